@@ -1,0 +1,20 @@
+"""causal-curiosity environments: causal factors and the simulated scenes.
+
+Importing this package registers every env ID of :mod:`registrations` with Gymnasium.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+import registrations
+from cc_envs.factors import Factor, FactorSpace, FactorValue
+
+try:
+    __version__ = version("causal-curiosity")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0"
+
+registrations.register_envs()
+
+__all__ = ["Factor", "FactorSpace", "FactorValue", "__version__"]

@@ -1,0 +1,51 @@
+"""The one table of causal-curiosity environment IDs.
+
+Entry points are strings, resolved lazily by Gymnasium's registry, so this module imports nothing
+of ``cc_envs`` and no import cycle can form. ``import cc_envs`` calls :func:`register_envs`, which is
+also what makes ``gym.make("cc_envs:CausalMass-v0")`` work in a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+_BLOCK_ENV = "cc_envs.manipulation.block_env:TriFingerBlockEnv"
+_EXPERIMENT_STEPS = 198
+"""The paper's experiment: 6 actions, each held 33 physics steps of 4 ms (frame_skip 1)."""
+
+ENV_TABLE: dict[str, dict[str, Any]] = {
+    "CausalMass-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
+        "max_episode_steps": _EXPERIMENT_STEPS,
+        "description": "TriFinger + cube; causal factor: block mass 0.1-0.5 kg (grid: 5 masses)",
+    },
+    "CausalSizeMass-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "size_mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
+        "max_episode_steps": _EXPERIMENT_STEPS,
+        "description": "TriFinger + cube; factors: mass 0.1-0.5 kg x size 0.05-0.10 m (grid: 30)",
+    },
+    "CausalShapeSizeMass-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "shape_size_mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
+        "max_episode_steps": _EXPERIMENT_STEPS,
+        "description": "TriFinger + block; factors: mass x size x shape cube/sphere (grid: 60)",
+    },
+}
+"""Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
+
+
+def register_envs() -> None:
+    """Register every ID of :data:`ENV_TABLE` with Gymnasium (idempotent)."""
+    for env_id, entry in ENV_TABLE.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point=entry["entry_point"],
+            kwargs=dict(entry["kwargs"]),
+            max_episode_steps=entry["max_episode_steps"],
+        )
