@@ -104,6 +104,8 @@ class Factor:
             For a wrong type (a string for a continuous factor, a bool, an array), NaN or an
             infinite value, a value outside ``[low, high]``, or an unknown category.
         """
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value.item()
         if self.is_categorical:
             if isinstance(value, np.str_):
                 value = str(value)

@@ -30,8 +30,10 @@ def _hold(env: TriFingerBlockEnv, steps: int) -> np.ndarray:
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("normalize", [False, True])
 def test_gymnasium_and_sb3_checkers_pass(env_id: str, normalize: bool) -> None:
-    env = gym.make(env_id, normalize_observations=normalize)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = gym.make(
+        env_id, normalize_observations=normalize, render_mode="rgb_array", render_width=32, render_height=24
+    )
+    check_env(env.unwrapped)
     sb3_check_env(env.unwrapped, warn=False)
     env.close()
 

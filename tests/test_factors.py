@@ -34,6 +34,7 @@ def test_validate_returns_exact_plain_values(space: FactorSpace) -> None:
     assert out == {"mass": float(np.float32(0.25)), "size": 0.1, "shape": "sphere"}
     assert type(out["mass"]) is float and type(out["shape"]) is str
     assert space.validate({"mass": 1 / 3, "size": 0.05, "shape": "cube"})["mass"] == 1 / 3
+    assert space.validate({"mass": np.array(0.2), "size": 0.05, "shape": "cube"})["mass"] == 0.2
 
 
 @pytest.mark.parametrize(
