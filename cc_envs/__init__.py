@@ -9,6 +9,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import registrations
 from cc_envs.factors import Factor, FactorSpace, FactorValue
+from cc_envs.population import Population, Trajectories, make_population
 
 try:
     __version__ = version("causal-curiosity")
@@ -17,4 +18,12 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 
 registrations.register_envs()
 
-__all__ = ["Factor", "FactorSpace", "FactorValue", "__version__"]
+__all__ = [
+    "Factor",
+    "FactorSpace",
+    "FactorValue",
+    "Population",
+    "Trajectories",
+    "__version__",
+    "make_population",
+]

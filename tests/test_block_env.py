@@ -329,3 +329,27 @@ def test_close_is_idempotent() -> None:
     env = TriFingerBlockEnv()
     env.close()
     env.close()
+
+
+@pytest.mark.parametrize("shape", ["cube", "sphere"])
+def test_episodes_do_not_depend_on_history(shape: str) -> None:
+    """A reset erases every trace of earlier episodes, contacts included: same as a fresh env."""
+    rng = np.random.default_rng(1)
+    factors = {"mass": 0.1, "shape": shape, "size": 0.07}
+    used = gym.make("CausalShapeSizeMass-v0", factors=factors)
+    moved = 0.0
+    for _ in range(4):
+        earlier = np.repeat(rng.uniform(-1, 1, size=(6, 9)), 33, axis=0)
+        plan = np.repeat(rng.uniform(-1, 1, size=(6, 9)), 33, axis=0)
+        used.reset()
+        _run(used, earlier)
+        used.reset()
+        got = _run(used, plan)
+        fresh = gym.make("CausalShapeSizeMass-v0", factors=factors)
+        fresh.reset()
+        np.testing.assert_array_equal(got, _run(fresh, plan))
+        fresh.close()
+        s = used.unwrapped.observation_slices["block_position"]
+        moved = max(moved, float(np.abs(got[:, s] - got[0, s]).max()))
+    assert moved > 0.01, "the plans must touch the block for the test to mean anything"
+    used.close()

@@ -43,6 +43,18 @@ _OBSERVATION_PARTS = (
 _GEOMETRY_FACTORS = ("shape", "size")
 
 
+def block_pose(observations: np.ndarray, slices: Mapping[str, slice]) -> np.ndarray:
+    """Block position and sign-canonical quaternion, (..., 7).
+
+    ``q`` and ``-q`` are the same rotation; flipping every quaternion to ``w >= 0`` keeps a
+    trajectory comparison from seeing a jump where the rotation is continuous.
+    """
+    position = observations[..., slices["block_position"]]
+    quaternion = observations[..., slices["block_orientation"]]
+    sign = np.where(quaternion[..., 3:4] < 0.0, -1.0, 1.0)
+    return np.concatenate([position, sign * quaternion], axis=-1)
+
+
 def _observation_slices() -> dict[str, slice]:
     slices, start = {}, 0
     for name, size in _OBSERVATION_PARTS:
@@ -109,6 +121,10 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
     default_curiosity_features: tuple[str, ...] = ("block_position",)
     """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
+    derived_features = {"block_pose": block_pose}
+    """Features computed from observations: name -> ``f(observations, observation_slices)``."""
+    experiment_defaults = {"horizon": 6, "action_repeat": 33}
+    """The paper's experiment shape: 6 actions, each held 33 steps of 4 ms (198 steps)."""
 
     def __init__(
         self,
@@ -229,7 +245,17 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         self._restore_start()
 
     def _restore_start(self) -> None:
-        pb.restoreState(self._start_state, physicsClientId=self._client)
+        c = self._client
+        # restoreState does not drop contact manifolds that the saved state lacks, so contacts left
+        # by the previous episode would warm-start the solver and make the episode depend on
+        # history (measured: block trajectories 0.5 m apart). Parking the block far away and the
+        # fingers in their start pose makes the broad phase drop every pair first, as in a fresh world.
+        pb.resetBasePositionAndOrientation(
+            self._block, (0.0, 0.0, 10.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=c
+        )
+        self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
+        pb.performCollisionDetection(physicsClientId=c)
+        pb.restoreState(self._start_state, physicsClientId=c)
         self._q, self._dq = self.robot.read_joints()
 
     def set_factors(self, **values: FactorValue) -> None:

@@ -1,0 +1,162 @@
+"""Population: construction, the vector-env API, open-loop rollouts, workers, bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cc_envs
+from cc_envs import make_population
+
+MASSES = [{"mass": 0.1}, {"mass": 0.3}, {"mass": 0.5}]
+
+
+def _plans(seed: int, num: int, horizon: int = 3) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-1, 1, size=(num, horizon, 9))
+
+
+def test_default_population_is_the_paper_grid() -> None:
+    pop = make_population("CausalShapeSizeMass-v0", workers=1)
+    assert pop.num_envs == 60 and pop.factors == pop_grid()
+    assert pop.single_action_space.shape == (9,) and pop.action_space.shape == (60, 9)
+    assert pop.observation_space.shape == (60, 45)
+    assert pop.default_curiosity_features == ("block_position",)
+    assert pop.experiment_defaults == {"horizon": 6, "action_repeat": 33}
+    pop.close()
+
+
+def pop_grid() -> list[dict]:
+    env = gym.make("CausalShapeSizeMass-v0")
+    grid = env.unwrapped.experiment_grid()
+    env.close()
+    return grid
+
+
+def test_sampled_population_is_seeded_and_in_training_range() -> None:
+    a = make_population("CausalSizeMass-v0", num_envs=7, seed=3, workers=1)
+    b = make_population("CausalSizeMass-v0", num_envs=7, seed=3, workers=1)
+    assert a.factors == b.factors and len(a.factors) == 7
+    assert all(0.1 <= f["mass"] <= 0.5 and 0.05 <= f["size"] <= 0.10 for f in a.factors)
+    assert a.factors != make_population("CausalSizeMass-v0", num_envs=7, seed=4, workers=1).factors
+
+
+def test_rollout_shapes_features_and_ground_truth() -> None:
+    pop = make_population("CausalMass-v0", factors=MASSES, workers=1)
+    plans = _plans(0, 2)
+    traj = pop.rollout(plans, action_repeat=4)
+    assert traj.observations.shape == (2, 3, 12, 45)
+    assert traj.features("block_position").shape == (2, 3, 12, 3)
+    assert traj.features(["block_position", "block_orientation"]).shape == (2, 3, 12, 7)
+    np.testing.assert_array_equal(
+        traj.features("block_position:z")[..., 0],
+        traj.observations[..., pop.observation_slices["block_position"]][..., 2],
+    )
+    pose = traj.features("block_pose")
+    assert pose.shape == (2, 3, 12, 7) and (pose[..., 6] >= 0).all()
+    assert [f["mass"] for f in traj.factors] == [0.1, 0.3, 0.5]
+    # Each action is held action_repeat steps: the time-left channel counts down by 4 ms a step.
+    time_left = traj.features("time_left")[0, 0, :, 0]
+    np.testing.assert_allclose(np.diff(time_left), -0.004)
+    single = pop.rollout(plans[0], action_repeat=4)
+    np.testing.assert_array_equal(single.observations[0], traj.observations[0])
+    subset = pop.rollout(plans, action_repeat=4, indices=[2, 0])
+    np.testing.assert_array_equal(subset.observations, traj.observations[:, [2, 0]])
+    pop.close()
+
+
+def test_rollout_matches_stepping_one_env_and_only_factors_differ() -> None:
+    """Sub-envs start from one common state: same plan, same factors -> identical trajectories."""
+    pop = make_population("CausalMass-v0", factors=[{"mass": 0.2}, {"mass": 0.2}, {"mass": 0.5}], workers=1)
+    plan = _plans(5, 1, horizon=6)[0]
+    traj = pop.rollout(plan, action_repeat=10)
+    np.testing.assert_array_equal(traj.observations[0, 0], traj.observations[0, 1])
+    env = gym.make("CausalMass-v0", factors={"mass": 0.5})
+    env.reset(seed=123)
+    expected = np.array([env.step(a)[0] for a in np.repeat(plan, 10, axis=0)])
+    np.testing.assert_array_equal(traj.observations[0, 2], expected)
+    env.close()
+    pop.close()
+
+
+def test_results_are_bit_identical_for_any_number_of_workers() -> None:
+    factors = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
+    plans = _plans(1, 3)
+    one = make_population("CausalMass-v0", factors=factors, workers=1)
+    two = make_population("CausalMass-v0", factors=factors, workers=2)
+    a = one.rollout(plans, action_repeat=5).observations
+    b = two.rollout(plans, action_repeat=5).observations
+    c = two.rollout(plans, action_repeat=5).observations  # cached worker envs restore their state
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, c)
+    one.close()
+    two.close()
+
+
+def test_crashed_worker_raises_instead_of_hanging() -> None:
+    pop = make_population("CausalMass-v0", factors=MASSES, workers=2)
+    pop.rollout(_plans(0, 1), action_repeat=1)
+    for pid in list(pop._pool._processes):
+        os.kill(pid, signal.SIGKILL)
+    with pytest.raises(RuntimeError, match="worker"):
+        pop.rollout(_plans(0, 1), action_repeat=1)
+    # A new pool is started on the next call.
+    assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
+    pop.close()
+
+
+def test_vector_env_api_keeps_factors_through_autoreset() -> None:
+    pop = make_population("CausalMass-v0", factors=MASSES, workers=1, episode_steps=3, max_episode_steps=3)
+    obs, info = pop.reset(seed=0)
+    assert obs.shape == (3, 45)
+    np.testing.assert_array_equal(info["factors"]["mass"], [0.1, 0.3, 0.5])
+    actions = np.zeros((3, 9))
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = pop.step(actions)
+    assert truncated.all() and not terminated.any()
+    obs, reward, terminated, truncated, info = pop.step(actions)  # autoreset step
+    np.testing.assert_allclose(obs[:, 0], 3 * 0.004)
+    np.testing.assert_array_equal(info["factors"]["mass"], [0.1, 0.3, 0.5])
+    pop.close()
+
+
+@pytest.mark.parametrize(
+    ("plans", "repeat", "message"),
+    [
+        (np.zeros((3, 8)), 1, "shape"),
+        (np.zeros((2, 3, 10)), 1, "shape"),
+        (np.zeros((2, 0, 9)), 1, "shape"),
+        (np.full((3, 9), np.nan), 1, "finite"),
+        (np.full((3, 9), 1.5), 1, "action space"),
+        (np.zeros((3, 9)), 0, "action_repeat"),
+        (np.zeros((3, 9)), 1.5, "action_repeat"),
+    ],
+)
+def test_bad_rollout_input_raises(plans: np.ndarray, repeat: object, message: str) -> None:
+    pop = make_population("CausalMass-v0", factors=MASSES, workers=1)
+    with pytest.raises(ValueError, match=message):
+        pop.rollout(plans, action_repeat=repeat)
+    with pytest.raises(ValueError, match="indices"):
+        pop.rollout(np.zeros((3, 9)), indices=[5])
+    pop.close()
+
+
+def test_bad_population_input_raises() -> None:
+    with pytest.raises(ValueError, match="at least 2"):
+        make_population("CausalMass-v0", factors=[{"mass": 0.2}])
+    with pytest.raises(ValueError, match="mass"):
+        make_population("CausalMass-v0", factors=[{"mass": 0.2}, {"mass": -1.0}])
+    with pytest.raises(ValueError, match="size"):
+        make_population("CausalMass-v0", factors=[{"mass": 0.2}, {"size": 0.1}])
+    with pytest.raises(ValueError, match="num_envs"):
+        make_population("CausalMass-v0", num_envs=1)
+    with pytest.raises(ValueError, match="num_envs"):
+        make_population("CausalMass-v0", factors=MASSES, num_envs=4)
+    with pytest.raises(ValueError, match="list of factor dicts"):
+        make_population("CausalMass-v0", factors={"mass": 0.2})
+    with pytest.raises(ValueError, match="workers"):
+        make_population("CausalMass-v0", factors=MASSES, workers=0)
+    assert cc_envs.Population is type(make_population("CausalMass-v0", factors=MASSES, workers=1))
