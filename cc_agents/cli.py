@@ -3,15 +3,19 @@
 Sub-commands:
 
 - ``envs``: list the registered environment IDs with their causal factors and experiment grids.
-
-Experiment discovery (``discover``) and inference arrive with later releases.
+- ``discover``: discover experiments on a population (defaults: the paper's Mass experiment) and
+  write ``tree.json``, ``report.json``, a plot of the clustered trajectories and GIFs of the
+  discovered behaviour.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import gymnasium as gym
 
@@ -36,6 +40,71 @@ def _list_envs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _factor_list(text: str) -> list[dict]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"--factors must be a JSON list of factor dicts: {error}") from None
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise argparse.ArgumentTypeError(
+            "--factors must be a JSON list of factor dicts, e.g. '[{\"mass\": 0.1}]'"
+        )
+    return value
+
+
+def _discover(args: argparse.Namespace) -> int:
+    from cc_agents.discovery import discover
+    from cc_agents.report import write_outputs
+    from cc_envs import make_population
+    from cc_envs.curiosity import CausalCuriosity
+
+    overrides = {
+        k: v
+        for k, v in {
+            "metric": args.metric,
+            "gamma": args.gamma,
+            "clustering": args.clustering,
+            "score": args.score,
+            "features": tuple(args.features) if args.features else None,
+        }.items()
+        if v is not None
+    }
+    curiosity = CausalCuriosity.preset(args.preset, **overrides)
+    settings = {
+        k: v
+        for k, v in {
+            "horizon": args.horizon,
+            "action_repeat": args.action_repeat,
+            "num_plans": args.plans,
+            "elite_fraction": args.elite_fraction,
+            "iterations": args.iterations,
+            "refit": args.refit,
+            "widening": args.widening,
+        }.items()
+        if v is not None
+    }
+    start = time.perf_counter()
+    population = make_population(args.env, factors=args.factors, workers=args.workers)
+    try:
+        tree = discover(
+            population,
+            levels=args.levels,
+            seed=args.seed,
+            curiosity=curiosity,
+            progress=not args.quiet,
+            **settings,
+        )
+        elapsed = time.perf_counter() - start
+        report = write_outputs(
+            tree, population, Path(args.out), wall_time_s=elapsed, videos=not args.no_video
+        )
+    finally:
+        population.close()
+    print(report["table"])
+    print(f"wrote {args.out}/tree.json, report.json, plots ({elapsed:.1f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``causal-curiosity`` command."""
     parser = argparse.ArgumentParser(
@@ -47,6 +116,52 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="command")
     envs = sub.add_parser("envs", help="list the environment IDs, their causal factors and grids")
     envs.set_defaults(func=_list_envs)
+
+    disc = sub.add_parser(
+        "discover",
+        help="discover experiments that split a population by its causal factors",
+        description="Discover experiments (CEM over open-loop plans, causal-curiosity score). "
+        "Defaults run the paper's Mass experiment: 5 masses 0.1-0.5 kg, block position as the feature.",
+    )
+    disc.add_argument("--env", default="CausalMass-v0", help="env ID (default: %(default)s)")
+    disc.add_argument("--seed", type=int, default=0)
+    disc.add_argument("--out", default="runs/mass", help="output folder (default: %(default)s)")
+    disc.add_argument("--levels", type=int, default=1, help="depth of the experiment tree")
+    disc.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
+    disc.add_argument(
+        "--factors",
+        type=_factor_list,
+        default=None,
+        help="JSON list of factor dicts, one per env (default: the env's experiment grid)",
+    )
+    cem = disc.add_argument_group("CEM (defaults: the paper's, horizon/repeat from the env)")
+    cem.add_argument("--horizon", type=int, default=None, help="actions per plan")
+    cem.add_argument("--action-repeat", type=int, default=None, help="env steps each action is held")
+    cem.add_argument("--plans", type=int, default=None, help="plans per iteration (30)")
+    cem.add_argument("--elite-fraction", type=float, default=None, help="(0.1)")
+    cem.add_argument("--iterations", type=int, default=None, help="(10)")
+    cem.add_argument("--refit", choices=("uniform", "gaussian"), default=None)
+    cem.add_argument(
+        "--widening",
+        type=lambda v: v if v == "paper" else float(v),
+        default=None,
+        help="uniform refit widening w, or 'paper' for (n+2)/n (1.35)",
+    )
+    cur = disc.add_argument_group("curiosity")
+    cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")
+    cur.add_argument(
+        "--features",
+        nargs="+",
+        default=None,
+        help="curiosity features, e.g. block_position or block_position:z (default: the env's)",
+    )
+    cur.add_argument("--metric", default=None, help="softdtw_divergence, softdtw, dtw or euclidean")
+    cur.add_argument("--gamma", type=float, default=None, help="soft-DTW gamma")
+    cur.add_argument("--clustering", default=None, help="kmedoids, average or kmeans")
+    cur.add_argument("--score", default=None, help="paper or silhouette")
+    disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
+    disc.add_argument("--quiet", action="store_true", help="no progress bars")
+    disc.set_defaults(func=_discover)
     return parser
 
 
@@ -57,7 +172,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ValueError as error:  # bad input: a clear message, no traceback
+        parser.exit(2, f"causal-curiosity: error: {error}\n")
 
 
 if __name__ == "__main__":

@@ -310,14 +310,20 @@ class Population(VectorEnv):
         return self._pool
 
     def _rollout_workers(self, factors: list[dict], plans: np.ndarray, action_repeat: int) -> np.ndarray:
-        chunks = [list(c) for c in np.array_split(np.arange(len(factors)), min(self.workers, len(factors)))]
+        # Split the (plan, sub-env) grid evenly: by plans when there are enough (every worker then
+        # simulates all sub-envs, which also balances sub-envs of different cost), else by sub-envs.
+        by_plans = len(plans) >= self.workers
+        count = min(self.workers, len(plans) if by_plans else len(factors))
         executor = self._executor()
-        futures = [
-            executor.submit(
-                rollout_task, self.env_id, self.env_kwargs, [factors[i] for i in c], plans, action_repeat
+        futures = []
+        for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
+            task_factors = factors if by_plans else [factors[i] for i in chunk]
+            task_plans = plans[chunk] if by_plans else plans
+            futures.append(
+                executor.submit(
+                    rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
+                )
             )
-            for c in chunks
-        ]
         try:
             parts = [future.result() for future in futures]
         except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
@@ -326,7 +332,7 @@ class Population(VectorEnv):
             if self._pool is not None and "BrokenProcessPool" in type(error).__name__:
                 self._pool = None  # a new pool is started on the next call
             raise RuntimeError(f"population rollout failed in a worker: {error!r}") from error
-        return np.concatenate(parts, axis=1)
+        return np.concatenate(parts, axis=0 if by_plans else 1)
 
 
 def make_population(

@@ -92,6 +92,8 @@ def test_results_are_bit_identical_for_any_number_of_workers() -> None:
     c = two.rollout(plans, action_repeat=5).observations  # cached worker envs restore their state
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(a, c)
+    # One plan is split over sub-envs instead of plans: the same again.
+    np.testing.assert_array_equal(two.rollout(plans[1], action_repeat=5).observations[0], a[1])
     one.close()
     two.close()
 

@@ -1,0 +1,193 @@
+"""Soft-DTW divergence matrix: ``pairwise_distances`` against tslearn's ``cdist_soft_dtw``, same run.
+
+For each shape (N, T, D) the script times, on the same random-walk trajectories:
+
+- ``tslearn``: ``cdist_soft_dtw(X, gamma=g)`` with ``n_jobs=None`` and with ``n_jobs=2``. It already
+  computes the diagonal self terms, so the divergence needs nothing else; only the cdist is timed.
+- ``ours``: ``pairwise_distances(X, "softdtw_divergence", gamma=g)`` (the whole call, validation and
+  assembly included).
+
+Both sides solve N(N+1)/2 DPs of T*T cells; the table reports median wall times over ``--repeats``,
+the speed-up of ours against each tslearn setting, and DP cells per second. Everything is warmed up
+first (numba compilation, joblib workers), so only steady-state calls are timed. The maximum relative
+difference between our divergence and the one built from tslearn's matrix is printed per shape. The
+second core of a shared machine is noisy: compare the ratios, not absolute times.
+
+Usage::
+
+    python benchmarks/bench_softdtw.py [--shapes 60x198x3,10x50x11] [--repeats 3] [--gamma 0.5]
+                                       [--quick] [--out results.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import tempfile
+import time
+
+import numba
+import numpy as np
+import tslearn
+from tslearn.metrics import cdist_soft_dtw
+
+from cc_envs.curiosity.distances import pairwise_distances
+
+DEFAULT_SHAPES = ((60, 198, 3), (10, 50, 11), (200, 198, 3))
+# --quick drops shapes above this many DP cells (the 200 x 198 case: ~7.9e8 cells, tens of seconds
+# per tslearn call).
+QUICK_MAX_CELLS = 1e8
+
+
+def _parse_shapes(text: str) -> list[tuple[int, int, int]]:
+    shapes = []
+    for item in text.split(","):
+        parts = item.lower().split("x")
+        if len(parts) != 3:
+            raise argparse.ArgumentTypeError(f"shape {item!r} is not NxTxD")
+        shapes.append(tuple(int(p) for p in parts))
+    return shapes
+
+
+def _cells(shape: tuple[int, int, int]) -> float:
+    n, t, _ = shape
+    return t * t * n * (n + 1) / 2
+
+
+def _median_time(repeats: int, fn, *args, **kwargs) -> tuple[float, object]:
+    """Median wall time of ``fn(*args, **kwargs)`` over ``repeats`` calls, and the last result."""
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn(*args, **kwargs)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
+def _trajectories(shape: tuple[int, int, int], seed: int) -> np.ndarray:
+    # Random walks: smooth like recorded trajectories (speed does not depend on the values).
+    return np.cumsum(np.random.default_rng(seed).normal(scale=0.1, size=shape), axis=1)
+
+
+def _max_rel_diff(ours: np.ndarray, cdist: np.ndarray) -> float:
+    diag = np.diag(cdist)
+    ref = cdist - 0.5 * (diag[:, None] + diag[None, :])
+    off = ~np.eye(len(ref), dtype=bool)
+    if not off.any():
+        return 0.0
+    return float(np.max(np.abs(ours[off] - ref[off]) / np.abs(ref[off])))
+
+
+def run(shapes, repeats: int, gamma: float, seed: int) -> list[dict]:
+    rows = []
+    for shape in shapes:
+        x = _trajectories(shape, seed)
+        cells = _cells(shape)
+        # Warm-up: numba compilation / cache load of both sides, joblib worker start-up.
+        pairwise_distances(x, "softdtw_divergence", gamma=gamma)
+        cdist_soft_dtw(x[:2], gamma=gamma)
+        cdist_soft_dtw(x[:4], gamma=gamma, n_jobs=2)
+        t_ours, ours = _median_time(repeats, pairwise_distances, x, "softdtw_divergence", gamma=gamma)
+        t_ts1, cdist = _median_time(repeats, cdist_soft_dtw, x, gamma=gamma)
+        t_ts2, _ = _median_time(repeats, cdist_soft_dtw, x, gamma=gamma, n_jobs=2)
+        rows.append(
+            {
+                "shape": list(shape),
+                "dp_cells": cells,
+                "tslearn_njobs_none_s": t_ts1,
+                "tslearn_njobs_2_s": t_ts2,
+                "ours_s": t_ours,
+                "speedup_vs_njobs_none": t_ts1 / t_ours,
+                "speedup_vs_njobs_2": t_ts2 / t_ours,
+                "cells_per_s_tslearn_njobs_none": cells / t_ts1,
+                "cells_per_s_tslearn_njobs_2": cells / t_ts2,
+                "cells_per_s_ours": cells / t_ours,
+                "max_rel_diff_vs_tslearn": _max_rel_diff(ours, cdist),
+            }
+        )
+    return rows
+
+
+def _print_table(rows: list[dict]) -> None:
+    head = (
+        f"{'shape (N,T,D)':>15} {'tslearn 1 [s]':>13} {'tslearn 2 [s]':>13} {'ours [s]':>10} "
+        f"{'x vs 1':>7} {'x vs 2':>7} {'Mcell/s ts1':>11} {'Mcell/s ts2':>11} {'Mcell/s ours':>12} "
+        f"{'max rel diff':>12}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        shape = "x".join(str(v) for v in r["shape"])
+        print(
+            f"{shape:>15} {r['tslearn_njobs_none_s']:13.4f} {r['tslearn_njobs_2_s']:13.4f} "
+            f"{r['ours_s']:10.4f} {r['speedup_vs_njobs_none']:7.1f} {r['speedup_vs_njobs_2']:7.1f} "
+            f"{r['cells_per_s_tslearn_njobs_none'] / 1e6:11.1f} "
+            f"{r['cells_per_s_tslearn_njobs_2'] / 1e6:11.1f} "
+            f"{r['cells_per_s_ours'] / 1e6:12.1f} {r['max_rel_diff_vs_tslearn']:12.2e}"
+        )
+
+
+def _write_json(path: str, payload: dict) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".bench_softdtw.", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument(
+        "--shapes", type=_parse_shapes, default=list(DEFAULT_SHAPES), help="e.g. 60x198x3,10x50x11"
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="timed calls per setting (median reported)")
+    parser.add_argument("--gamma", type=float, default=0.5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--quick", action="store_true", help=f"skip shapes above {QUICK_MAX_CELLS:.0e} DP cells"
+    )
+    parser.add_argument("--out", help="write the results as JSON to this file")
+    args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    shapes = [s for s in args.shapes if not (args.quick and _cells(s) > QUICK_MAX_CELLS)]
+
+    start = time.perf_counter()
+    pairwise_distances(np.zeros((2, 3, 1)))
+    first_call = time.perf_counter() - start
+    print(
+        f"numba {numba.__version__} ({numba.threading_layer()}, {numba.get_num_threads()} threads), "
+        f"tslearn {tslearn.__version__}, {os.cpu_count()} CPUs; first call (compile or cache load) "
+        f"{first_call:.2f} s; gamma {args.gamma}, median of {args.repeats}"
+    )
+    rows = run(shapes, args.repeats, args.gamma, args.seed)
+    _print_table(rows)
+    if args.out:
+        _write_json(
+            args.out,
+            {
+                "gamma": args.gamma,
+                "repeats": args.repeats,
+                "seed": args.seed,
+                "first_call_s": first_call,
+                "numba": numba.__version__,
+                "numba_threads": numba.get_num_threads(),
+                "threading_layer": numba.threading_layer(),
+                "tslearn": tslearn.__version__,
+                "cpu_count": os.cpu_count(),
+                "machine": platform.processor() or platform.machine(),
+                "rows": rows,
+            },
+        )
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

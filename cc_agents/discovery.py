@@ -1,0 +1,450 @@
+"""Experiment discovery (the paper's Algorithm 1) and the experiment tree it builds.
+
+:func:`discover` runs the CEM planner with the causal-curiosity score as its objective: it finds
+an open-loop plan whose outcome splits the population in two, assigns each env a bit, and (for
+``levels > 1``) recurses into each half with a new experiment. The result is an
+:class:`ExperimentTree`: per node the plan, the clustering model, the envs and their bits.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_agents.cem import CEM
+from cc_envs.curiosity import CausalCuriosity, ClusterModel
+from cc_envs.curiosity.curiosity import curiosity_features
+from cc_envs.factors import FactorValue
+from cc_envs.features import validate_features
+from cc_envs.population import Population
+
+TREE_FORMAT = "causal-curiosity/experiment-tree"
+TREE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DiscoverySettings:
+    """Settings of :func:`discover`; defaults are the paper's (appendix: horizon 6, 30 plans,
+    top 10 %, 10 iterations). ``horizon`` and ``action_repeat`` default to the env's
+    ``experiment_defaults`` (TriFinger: 6 actions x 33 steps, the paper's code).
+    """
+
+    horizon: int | None = None
+    action_repeat: int | None = None
+    num_plans: int = 30
+    elite_fraction: float = 0.1
+    iterations: int = 10
+    refit: str = "uniform"
+    widening: float | str = 1.35
+    min_split_size: int = 4
+    """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
+
+    def resolved(self, population: Population) -> DiscoverySettings:
+        """Fill ``horizon``/``action_repeat`` from the env's experiment defaults (else 6 and 1)."""
+        defaults = population.experiment_defaults
+        return replace(
+            self,
+            horizon=self.horizon if self.horizon is not None else int(defaults.get("horizon", 6)),
+            action_repeat=(
+                self.action_repeat
+                if self.action_repeat is not None
+                else int(defaults.get("action_repeat", 1))
+            ),
+        )
+
+
+@dataclass
+class ExperimentNode:
+    """One experiment of the tree.
+
+    Attributes
+    ----------
+    path
+        Bits leading to this node from the root (``""`` is the root, ``"01"`` the second level).
+    env_indices
+        Population indices of the envs in this node.
+    plan
+        (horizon, action_dim) the discovered plan, or None if the node was not split.
+    action_repeat
+        Env steps each action of the plan is held.
+    features
+        Feature names the clustering model compares.
+    model
+        Assigns a new trajectory's features to bit 0 or 1 (None if not split).
+    bits
+        (n,) the bit of each env of ``env_indices``.
+    score
+        Curiosity score of the plan.
+    score_history
+        Per CEM iteration: best score, elite mean, best so far.
+    """
+
+    path: str
+    env_indices: list[int]
+    plan: np.ndarray | None = None
+    action_repeat: int = 1
+    features: tuple[str, ...] = ()
+    model: ClusterModel | None = None
+    bits: np.ndarray | None = None
+    score: float = -math.inf
+    score_history: list[dict[str, float]] | None = None
+
+    @property
+    def level(self) -> int:
+        """Depth of the node (the root is 0)."""
+        return len(self.path)
+
+    @property
+    def is_split(self) -> bool:
+        """Whether an experiment split this node."""
+        return self.plan is not None
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+class ExperimentTree:
+    """The binary tree of experiments; ``codes`` holds the binary code of every env.
+
+    Parameters
+    ----------
+    env_id, env_kwargs, frame_skip
+        The env the experiments were discovered on (``infer`` checks them).
+    factors
+        Ground-truth factors of the population, in population order.
+    levels
+        Depth of the tree.
+    seed
+        Seed of the discovery.
+    settings, curiosity
+        The discovery settings and curiosity configuration, as dicts.
+    nodes
+        Path -> node.
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        env_kwargs: Mapping[str, Any],
+        frame_skip: int | None,
+        factors: list[dict[str, FactorValue]],
+        levels: int,
+        seed: int,
+        settings: Mapping[str, Any],
+        curiosity: Mapping[str, Any],
+        nodes: Mapping[str, ExperimentNode],
+    ) -> None:
+        self.env_id = env_id
+        self.env_kwargs = dict(env_kwargs)
+        self.frame_skip = frame_skip
+        self.factors = factors
+        self.levels = levels
+        self.seed = seed
+        self.settings = dict(settings)
+        self.curiosity = dict(curiosity)
+        self.nodes: dict[str, ExperimentNode] = dict(nodes)
+
+    @property
+    def root(self) -> ExperimentNode:
+        """The first experiment, over the whole population."""
+        return self.nodes[""]
+
+    @property
+    def codes(self) -> np.ndarray:
+        """(N, levels) int64: each env's bits, -1 from the level where its node was not split."""
+        codes = np.full((len(self.factors), self.levels), -1, dtype=np.int64)
+        for node in self.nodes.values():
+            if node.is_split and node.level < self.levels:
+                codes[node.env_indices, node.level] = node.bits
+        return codes
+
+    def __repr__(self) -> str:
+        split = sum(node.is_split for node in self.nodes.values())
+        envs, levels = len(self.factors), self.levels
+        return f"ExperimentTree({self.env_id}, {envs} envs, {levels} levels, {split} experiments)"
+
+    # -- persistence ----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict of the whole tree (floats exact; -inf scores as null)."""
+        nodes = []
+        for node in self.nodes.values():
+            nodes.append(
+                {
+                    "path": node.path,
+                    "env_indices": list(map(int, node.env_indices)),
+                    "plan": node.plan.tolist() if node.plan is not None else None,
+                    "action_repeat": node.action_repeat,
+                    "features": list(node.features),
+                    "model": node.model.to_dict() if node.model is not None else None,
+                    "bits": node.bits.tolist() if node.bits is not None else None,
+                    "score": _finite_or_none(node.score),
+                    "score_history": [
+                        {k: _finite_or_none(v) if isinstance(v, float) else v for k, v in h.items()}
+                        for h in node.score_history or []
+                    ],
+                }
+            )
+        return {
+            "format": TREE_FORMAT,
+            "version": TREE_VERSION,
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "frame_skip": self.frame_skip,
+            "factors": self.factors,
+            "levels": self.levels,
+            "seed": self.seed,
+            "settings": self.settings,
+            "curiosity": self.curiosity,
+            "nodes": nodes,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the tree as JSON, atomically (a temporary file renamed into place)."""
+        return write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> ExperimentTree:
+        """Read a tree written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            If the file is not valid JSON, not an experiment tree, of another version, or
+            malformed (the message names the file and the problem).
+        """
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise ValueError(f"cannot read experiment tree {path}: {error}") from None
+        try:
+            return cls.from_dict(data)
+        except (KeyError, TypeError, ValueError, IndexError) as error:
+            raise ValueError(f"corrupt experiment tree {path}: {error!r}") from None
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ExperimentTree:
+        """Inverse of :meth:`to_dict`; raises ``ValueError``/``KeyError`` for malformed data."""
+        if not isinstance(data, Mapping) or data.get("format") != TREE_FORMAT:
+            raise ValueError(f"not an experiment tree (format must be {TREE_FORMAT!r})")
+        if data.get("version") != TREE_VERSION:
+            raise ValueError(
+                f"unsupported tree version {data.get('version')!r}; this is version {TREE_VERSION}"
+            )
+        factors = list(data["factors"])
+        levels = int(data["levels"])
+        nodes = {}
+        for raw in data["nodes"]:
+            indices = [int(i) for i in raw["env_indices"]]
+            if any(i < 0 or i >= len(factors) for i in indices):
+                raise ValueError(f"node {raw['path']!r} has env indices outside the population")
+            bits = None if raw["bits"] is None else np.asarray(raw["bits"], dtype=np.int64)
+            if bits is not None and (bits.shape != (len(indices),) or not np.isin(bits, (0, 1)).all()):
+                raise ValueError(f"node {raw['path']!r}: bits must be one 0/1 per env")
+            plan = None if raw["plan"] is None else np.asarray(raw["plan"], dtype=np.float64)
+            if plan is not None and (plan.ndim != 2 or not np.isfinite(plan).all()):
+                raise ValueError(f"node {raw['path']!r}: plan must be a finite (H, act_dim) array")
+            score = raw["score"]
+            node = ExperimentNode(
+                path=str(raw["path"]),
+                env_indices=indices,
+                plan=plan,
+                action_repeat=int(raw["action_repeat"]),
+                features=tuple(raw["features"]),
+                model=None if raw["model"] is None else ClusterModel.from_dict(raw["model"]),
+                bits=bits,
+                score=-math.inf if score is None else float(score),
+                score_history=[
+                    {k: (-math.inf if v is None else v) for k, v in h.items()} for h in raw["score_history"]
+                ],
+            )
+            if set(node.path) - {"0", "1"}:
+                raise ValueError(f"node path {node.path!r} must be made of 0 and 1")
+            nodes[node.path] = node
+        if "" not in nodes:
+            raise ValueError("the tree has no root node")
+        return cls(
+            env_id=str(data["env_id"]),
+            env_kwargs=dict(data["env_kwargs"]),
+            frame_skip=data["frame_skip"],
+            factors=factors,
+            levels=levels,
+            seed=int(data["seed"]),
+            settings=dict(data["settings"]),
+            curiosity=dict(data["curiosity"]),
+            nodes=nodes,
+        )
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
+    """Write ``data`` as JSON to ``path`` via a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1, allow_nan=False)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _node_rng(seed: int, path: str) -> np.random.Generator:
+    # Every node's planner is seeded from the tree seed and the node's position only, so a node's
+    # result does not depend on the order in which nodes are run.
+    return np.random.default_rng([seed, len(path), int(path, 2) if path else 0])
+
+
+ProgressFactory = Callable[[str, int], Any]
+
+
+def discover(
+    population: Population,
+    levels: int = 1,
+    seed: int = 0,
+    curiosity: CausalCuriosity | None = None,
+    progress: bool | ProgressFactory = True,
+    **settings: Any,
+) -> ExperimentTree:
+    """Discover experiments that split ``population`` by its causal factors (Algorithm 1).
+
+    Parameters
+    ----------
+    population
+        The environments (at least 2), e.g. ``make_population("CausalMass-v0")``.
+    levels
+        Depth of the tree: 1 is one experiment for the whole population.
+    seed
+        Seeds every node's CEM (results are reproducible for any number of workers).
+    curiosity
+        Metric, clustering, score and features (default :class:`CausalCuriosity`; features
+        default to the env's ``default_curiosity_features``).
+    progress
+        Show a progress bar per experiment (tqdm), or a callable ``(description, total)`` that
+        returns an object with ``update(n)``, ``set_postfix_str(s)`` and ``close()``.
+    **settings
+        Fields of :class:`DiscoverySettings` (``num_plans``, ``iterations``, ``horizon``, ...).
+
+    Raises
+    ------
+    ValueError
+        For unknown settings, ``levels < 1``, or an unknown feature name.
+    """
+    known = {f.name for f in fields(DiscoverySettings)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise ValueError(f"unknown discovery setting(s) {unknown}; known: {sorted(known)}")
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
+        raise ValueError(f"levels must be an int >= 1, got {levels!r}")
+    config = DiscoverySettings(**settings).resolved(population)
+    curiosity = curiosity or CausalCuriosity()
+    features = validate_features(
+        curiosity_features(curiosity, population.default_curiosity_features),
+        population.observation_slices,
+        population.derived_features,
+    )
+    if config.min_split_size < 2 * curiosity.min_cluster_size:
+        raise ValueError(
+            f"min_split_size {config.min_split_size} cannot hold two clusters of min_cluster_size "
+            f"{curiosity.min_cluster_size}"
+        )
+    action_space = population.single_action_space
+    nodes: dict[str, ExperimentNode] = {}
+    frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
+    for _ in range(levels):
+        next_frontier = []
+        for node in frontier:
+            nodes[node.path] = node
+            if len(node.env_indices) < config.min_split_size:
+                continue
+            _run_experiment(population, node, config, curiosity, features, action_space, seed, progress)
+            for bit in (0, 1):
+                members = [i for i, b in zip(node.env_indices, node.bits) if b == bit]
+                next_frontier.append(ExperimentNode(path=node.path + str(bit), env_indices=members))
+        frontier = next_frontier
+    return ExperimentTree(
+        env_id=population.env_id,
+        env_kwargs=population.env_kwargs,
+        frame_skip=population.frame_skip,
+        factors=[dict(f) for f in population.factors],
+        levels=int(levels),
+        seed=int(seed),
+        settings=asdict(config),
+        curiosity=curiosity.to_dict(),
+        nodes=nodes,
+    )
+
+
+def _run_experiment(
+    population: Population,
+    node: ExperimentNode,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+    action_space: Any,
+    seed: int,
+    progress: bool | ProgressFactory,
+) -> None:
+    cem = CEM(
+        action_dim=action_space.shape[0],
+        horizon=config.horizon,
+        num_plans=config.num_plans,
+        elite_fraction=config.elite_fraction,
+        iterations=config.iterations,
+        refit=config.refit,
+        widening=config.widening,
+        low=action_space.low,
+        high=action_space.high,
+        seed=_node_rng(seed, node.path),
+    )
+
+    def objective(plans: np.ndarray) -> np.ndarray:
+        trajectories = population.rollout(plans, config.action_repeat, indices=node.env_indices)
+        x = trajectories.features(features)
+        return np.array([curiosity.evaluate(x[p]).score for p in range(len(plans))])
+
+    bar = _progress_bar(
+        progress, f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)", cem.iterations
+    )
+
+    def callback(iteration: int, entry: dict[str, float]) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
+
+    try:
+        result = cem.optimize(objective, callback=callback)
+    finally:
+        if bar is not None:
+            bar.close()
+    # Re-run the best plan once (deterministic) for its labels and clustering model.
+    best = population.rollout(result.best_plan, config.action_repeat, indices=node.env_indices)
+    outcome = curiosity.evaluate(best.features(features)[0])
+    node.plan = result.best_plan
+    node.action_repeat = config.action_repeat
+    node.features = features
+    node.model = outcome.model
+    node.bits = outcome.labels
+    node.score = outcome.score
+    node.score_history = result.history
+
+
+def _progress_bar(progress: bool | ProgressFactory, description: str, total: int) -> Any:
+    if progress is False or progress is None:
+        return None
+    if callable(progress) and progress is not True:
+        return progress(description, total)
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=description, unit="iter", leave=True)

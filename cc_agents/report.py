@@ -1,0 +1,133 @@
+"""The outputs of a discovery run: tree.json, report.json, plots, videos, and a printed table."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_agents.discovery import ExperimentTree, write_json_atomic
+from cc_agents.metrics import factor_alignment
+from cc_envs.population import Population
+
+ISOLATION_THRESHOLD = 0.9
+"""A node isolates a factor when a split on that factor reproduces its bits this well."""
+
+
+def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
+    """Per split node: size, score, cluster sizes, alignment with every factor, isolated factor."""
+    rows = []
+    for node in tree.nodes.values():
+        if not node.is_split:
+            continue
+        members = [tree.factors[i] for i in node.env_indices]
+        alignment = factor_alignment(node.bits, members)
+        best = max(alignment, key=alignment.get) if alignment else None
+        rows.append(
+            {
+                "path": node.path,
+                "level": node.level,
+                "num_envs": len(node.env_indices),
+                "cluster_sizes": [int(np.sum(node.bits == 0)), int(np.sum(node.bits == 1))],
+                "score": node.score if math.isfinite(node.score) else None,
+                "alignment": alignment,
+                "isolates": best if best is not None and alignment[best] >= ISOLATION_THRESHOLD else None,
+                "score_history": [
+                    {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in h.items()}
+                    for h in node.score_history or []
+                ],
+            }
+        )
+    return rows
+
+
+def code_table(tree: ExperimentTree) -> str:
+    """A text table: env index, factors, binary code (``-`` where a node was not split)."""
+    codes = tree.codes
+    rows = [("env", "factors", "code")]
+    for i, (factors, code) in enumerate(zip(tree.factors, codes)):
+        text = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in factors.items())
+        rows.append((str(i), text, "".join("-" if b < 0 else str(b) for b in code)))
+    widths = [max(len(r[c]) for r in rows) for c in range(3)]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
+
+
+def _plot_feature(population: Population) -> str:
+    if "block_position" in population.observation_slices:
+        return "block_position:z"
+    return f"{population.default_curiosity_features[0]}:0"
+
+
+def write_outputs(
+    tree: ExperimentTree,
+    population: Population,
+    out: Path,
+    wall_time_s: float | None = None,
+    videos: bool = True,
+) -> dict[str, Any]:
+    """Write tree.json, report.json, per-node trajectory plots and (optionally) GIFs into ``out``.
+
+    Returns the report dict, with the printed ``table`` added.
+    """
+    from cc_agents.plots import plot_clustered_trajectories, record_behaviour
+
+    out.mkdir(parents=True, exist_ok=True)
+    tree.save(out / "tree.json")
+    feature = _plot_feature(population)
+    files = ["tree.json", "report.json"]
+    for node in tree.nodes.values():
+        if not node.is_split:
+            continue
+        name = node.path or "root"
+        trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+        values = trajectories.features(feature)[0, :, :, 0]
+        labels = [
+            ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in f.items())
+            for f in trajectories.factors
+        ]
+        plot = plot_clustered_trajectories(
+            values,
+            node.bits,
+            labels,
+            out / f"trajectories_{name}.png",
+            dt=population.dt or 1.0,
+            ylabel=feature,
+            title=f"experiment {name}: {tree.env_id}, score {node.score:.4g}",
+        )
+        files.append(plot.name)
+        if videos:
+            for bit in (0, 1):
+                member = (
+                    node.env_indices[int(np.flatnonzero(node.bits == bit)[0])]
+                    if (node.bits == bit).any()
+                    else None
+                )
+                if member is None:
+                    continue
+                gif = record_behaviour(
+                    tree.env_id,
+                    tree.env_kwargs,
+                    tree.factors[member],
+                    node.plan,
+                    node.action_repeat,
+                    out / f"behaviour_{name}_bit{bit}.gif",
+                )
+                files.append(gif.name)
+    report = {
+        "env_id": tree.env_id,
+        "seed": tree.seed,
+        "levels": tree.levels,
+        "wall_time_s": wall_time_s,
+        "settings": tree.settings,
+        "curiosity": tree.curiosity,
+        "nodes": node_report(tree),
+        "envs": [
+            {"index": i, "factors": f, "code": c.tolist()}
+            for i, (f, c) in enumerate(zip(tree.factors, tree.codes))
+        ],
+        "files": files,
+    }
+    write_json_atomic(out / "report.json", report)
+    return {**report, "table": code_table(tree)}

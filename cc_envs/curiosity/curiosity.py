@@ -1,0 +1,227 @@
+"""The causal-curiosity score of one experiment: distances, a two-cluster split, and its score.
+
+:class:`CausalCuriosity` bundles the metric, the clustering, the score and the feature selection.
+``evaluate`` takes the features of one plan's trajectories in every sub-env, (N, T, F), and returns
+a :class:`CuriosityResult` with the score, the 0/1 labels and a :class:`ClusterModel` that assigns
+new trajectories (the learnt clustering model of the paper's Algorithm 2).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from cc_envs.curiosity.clustering import (
+    CLUSTERINGS,
+    average_linkage,
+    canonical_labels,
+    medoids_of,
+    two_medoids,
+)
+from cc_envs.curiosity.distances import METRICS, cross_distances, pairwise_distances
+from cc_envs.curiosity.scores import SCORES, score_split
+
+
+@dataclass(frozen=True)
+class ClusterModel:
+    """Assigns trajectories to the nearer of two centres (cluster 0 or 1).
+
+    Attributes
+    ----------
+    centers
+        (2, T, F): the medoids (or the soft-DTW barycentres of k-means) of clusters 0 and 1.
+    metric, gamma
+        The distance used to compare a trajectory with the centres.
+    """
+
+    centers: np.ndarray
+    metric: str
+    gamma: float
+
+    def assign(self, trajectories: np.ndarray) -> np.ndarray:
+        """Bits (M,) int64 of trajectories (M, T, F) or (T, F)."""
+        x = np.asarray(trajectories, dtype=np.float64)
+        if x.ndim == 2:
+            x = x[None]
+        if x.ndim != 3 or x.shape[2] != self.centers.shape[2]:
+            raise ValueError(
+                f"trajectories must be (M, T, {self.centers.shape[2]}) features, got {np.shape(trajectories)}"
+            )
+        d = cross_distances(x, self.centers, metric=self.metric, gamma=self.gamma)
+        return (d[:, 1] < d[:, 0]).astype(np.int64)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (floats written exactly)."""
+        return {"centers": self.centers.tolist(), "metric": self.metric, "gamma": self.gamma}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ClusterModel:
+        """Inverse of :meth:`to_dict`; raises ``ValueError`` for malformed data."""
+        centers = np.asarray(data["centers"], dtype=np.float64)
+        if centers.ndim != 3 or centers.shape[0] != 2:
+            raise ValueError(f"cluster centres must have shape (2, T, F), got {centers.shape}")
+        if data["metric"] not in METRICS:
+            raise ValueError(f"unknown metric {data['metric']!r} in cluster model")
+        return cls(centers=centers, metric=str(data["metric"]), gamma=float(data["gamma"]))
+
+
+@dataclass(frozen=True)
+class CuriosityResult:
+    """Outcome of :meth:`CausalCuriosity.evaluate` for one plan.
+
+    Attributes
+    ----------
+    score
+        The curiosity score (``-inf`` for a degenerate split).
+    labels
+        (N,) int64 bits, canonical: trajectory 0 is in cluster 0.
+    distances
+        (N, N) distances the split was computed from (the metric of the curiosity).
+    model
+        Assigns new trajectories to the two clusters.
+    """
+
+    score: float
+    labels: np.ndarray
+    distances: np.ndarray
+    model: ClusterModel
+
+
+@dataclass(frozen=True)
+class CausalCuriosity:
+    """Metric + clustering + score + features: the intrinsic reward of one experiment.
+
+    Parameters
+    ----------
+    metric
+        Trajectory distance: ``"softdtw_divergence"``, ``"softdtw"``, ``"dtw"`` or ``"euclidean"``.
+    gamma
+        Soft-DTW smoothing, in the units of the squared features (m^2 for positions).
+    clustering
+        ``"kmedoids"`` (exhaustive 2-medoids on the distance matrix), ``"average"`` (average
+        linkage) or ``"kmeans"`` (tslearn soft-DTW k-means on the raw trajectories, the paper's code).
+    score
+        ``"paper"`` (min inter - max intra of each cluster) or ``"silhouette"``.
+    features
+        Feature spec (see :mod:`cc_envs.features`); None uses the env's default curiosity features.
+    min_cluster_size
+        Smaller clusters make the split degenerate (worst score); 2 forbids singletons.
+    score_metric
+        Distance used by the score if different from ``metric`` (the paper's code: ``"dtw"``).
+    kmeans_gamma
+        Soft-DTW gamma of the k-means route (the paper's code: 0.5).
+    """
+
+    metric: str = "softdtw_divergence"
+    gamma: float = 1.0
+    clustering: str = "kmedoids"
+    score: str = "paper"
+    features: tuple[str, ...] | None = None
+    min_cluster_size: int = 2
+    score_metric: str | None = None
+    kmeans_gamma: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.metric not in METRICS:
+            raise ValueError(f"unknown metric {self.metric!r}; choose one of {METRICS}")
+        if self.score_metric is not None and self.score_metric not in METRICS:
+            raise ValueError(f"unknown score_metric {self.score_metric!r}; choose one of {METRICS}")
+        if self.clustering not in CLUSTERINGS:
+            raise ValueError(f"unknown clustering {self.clustering!r}; choose one of {CLUSTERINGS}")
+        if self.score not in SCORES:
+            raise ValueError(f"unknown score {self.score!r}; choose one of {SCORES}")
+        if not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma) and self.gamma > 0):
+            raise ValueError(f"gamma must be a positive finite number, got {self.gamma!r}")
+        if not isinstance(self.min_cluster_size, int) or self.min_cluster_size < 1:
+            raise ValueError(f"min_cluster_size must be an int >= 1, got {self.min_cluster_size!r}")
+        if isinstance(self.features, str):
+            object.__setattr__(self, "features", (self.features,))
+        elif self.features is not None:
+            object.__setattr__(self, "features", tuple(self.features))
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> CausalCuriosity:
+        """A named configuration (see :data:`PRESETS`), with fields overridden by keyword."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown curiosity preset {name!r}; choose one of {sorted(PRESETS)}")
+        return replace(PRESETS[name], **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The configuration as a JSON-ready dict."""
+        data = asdict(self)
+        data["features"] = list(self.features) if self.features is not None else None
+        return data
+
+    def evaluate(self, trajectories: np.ndarray) -> CuriosityResult:
+        """Split trajectories (N, T, F) of one plan in two and score the split.
+
+        Raises
+        ------
+        ValueError
+            For fewer than 2 trajectories, a non-3-D array or non-finite values.
+        """
+        x = np.asarray(trajectories, dtype=np.float64)
+        if x.ndim != 3:
+            raise ValueError(f"trajectories must be (N, T, F), got shape {x.shape}")
+        if x.shape[0] < 2:
+            raise ValueError(f"need at least 2 trajectories to split, got {x.shape[0]}")
+        if self.clustering == "kmeans":
+            labels, centers, model_metric, model_gamma = self._kmeans(x)
+            distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
+        else:
+            distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
+            if self.clustering == "kmedoids":
+                labels, medoids = two_medoids(distances, min_size=self.min_cluster_size)
+            else:
+                labels = average_linkage(distances)
+                medoids = medoids_of(distances, labels)
+            # A degenerate split may leave a cluster empty: its centre is then the other medoid.
+            medoids = np.where(medoids < 0, medoids.max(), medoids)
+            centers, model_metric, model_gamma = x[medoids], self.metric, self.gamma
+        score_distances = distances
+        if self.score_metric is not None and self.score_metric != self.metric:
+            score_distances = pairwise_distances(x, metric=self.score_metric, gamma=self.gamma)
+        score = score_split(score_distances, labels, self.score, min_size=self.min_cluster_size)
+        model = ClusterModel(centers=np.array(centers), metric=model_metric, gamma=model_gamma)
+        return CuriosityResult(score=score, labels=labels, distances=distances, model=model)
+
+    def _kmeans(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, float]:
+        from tslearn.clustering import TimeSeriesKMeans
+
+        # The paper's code: refit from scratch for every plan, deterministic initialisation.
+        km = TimeSeriesKMeans(
+            n_clusters=2,
+            metric="softdtw",
+            metric_params={"gamma": self.kmeans_gamma},
+            max_iter=100,
+            max_iter_barycenter=5,
+            random_state=0,
+        )
+        raw = np.asarray(km.fit_predict(x), dtype=np.int64)
+        labels = canonical_labels(raw)
+        centers = km.cluster_centers_
+        if raw[0] == 1:
+            centers = centers[::-1]
+        if centers.shape[0] < 2:  # all trajectories identical: one centre
+            centers = np.repeat(centers, 2, axis=0)
+        return labels, centers, "softdtw", self.kmeans_gamma
+
+
+PRESETS: dict[str, CausalCuriosity] = {
+    "default": CausalCuriosity(),
+    # The paper's code (DESIGN.md §6): tslearn soft-DTW k-means (gamma 0.5, 100 iterations,
+    # 5 barycentre iterations, random_state 0) refit per plan, scored by the DTW silhouette.
+    "paper_code": CausalCuriosity(
+        metric="dtw", clustering="kmeans", score="silhouette", score_metric="dtw", kmeans_gamma=0.5
+    ),
+}
+"""Named curiosity configurations for :meth:`CausalCuriosity.preset`."""
+
+
+def curiosity_features(curiosity: CausalCuriosity, default: Sequence[str]) -> tuple[str, ...]:
+    """The curiosity's feature names, or ``default`` (the env's) when it names none."""
+    return tuple(curiosity.features) if curiosity.features is not None else tuple(default)

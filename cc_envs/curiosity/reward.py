@@ -1,0 +1,92 @@
+"""The causal-curiosity reward as a vector-env wrapper, for any training loop.
+
+:class:`CuriosityReward` wraps a vector env whose sub-envs run synchronised episodes (a
+:class:`~cc_envs.population.Population`, or a Gymnasium ``SyncVectorEnv`` of causal envs). It
+records the curiosity features after every step; when every sub-env's episode ends on the same
+step it splits the trajectories in two and pays the score to every sub-env. Every other step pays 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import VectorEnv, VectorWrapper
+
+from cc_envs.curiosity.curiosity import CausalCuriosity, CuriosityResult, curiosity_features
+from cc_envs.features import select_features, validate_features
+
+
+def _sub_env_attribute(env: VectorEnv, name: str, default: Any = None) -> Any:
+    if hasattr(env, name):
+        return getattr(env, name)
+    try:
+        return env.get_attr(name)[0]
+    except AttributeError:
+        return default
+
+
+class CuriosityReward(VectorWrapper):
+    """Pay the causal-curiosity score of the whole population at the end of each episode.
+
+    Parameters
+    ----------
+    env
+        A vector env of causal envs with synchronised episodes (same length, no early
+        termination) and next-step autoreset (Gymnasium's default).
+    curiosity
+        Metric, clustering, score and features.
+
+    The info dict of the final step carries, per sub-env (Gymnasium's vector-info convention,
+    with ``_``-prefixed masks): ``curiosity_score`` (N,), ``curiosity_label`` (N,) the sub-env's
+    bit, and ``curiosity_distances`` (N, N), row i the distances from sub-env i to all others.
+    ``last_result`` keeps the full :class:`~cc_envs.curiosity.curiosity.CuriosityResult`.
+    """
+
+    def __init__(self, env: VectorEnv, curiosity: CausalCuriosity | None = None) -> None:
+        super().__init__(env)
+        self.curiosity = curiosity or CausalCuriosity()
+        slices = _sub_env_attribute(env, "observation_slices")
+        if slices is None:
+            raise ValueError("CuriosityReward needs sub-envs with observation_slices (causal envs)")
+        self._slices = dict(slices)
+        self._derived = dict(_sub_env_attribute(env, "derived_features", {}) or {})
+        default = _sub_env_attribute(env, "default_curiosity_features", tuple(self._slices))
+        self.features = validate_features(
+            curiosity_features(self.curiosity, default), self._slices, self._derived
+        )
+        self._buffer: list[np.ndarray] = []
+        self._autoreset = False
+        self.last_result: CuriosityResult | None = None
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        """Reset every sub-env and clear the recorded trajectories."""
+        self._buffer, self._autoreset = [], False
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, actions: np.ndarray):
+        """Step every sub-env; the reward is 0 except on the step that ends the episode."""
+        obs, _, terminated, truncated, info = self.env.step(actions)
+        n = self.num_envs
+        rewards = np.zeros(n)
+        if self._autoreset:  # this step reset the sub-envs (next-step autoreset): a new episode
+            self._buffer, self._autoreset = [], False
+            return obs, rewards, terminated, truncated, info
+        self._buffer.append(select_features(np.asarray(obs), self.features, self._slices, self._derived))
+        done = np.logical_or(terminated, truncated)
+        if done.any():
+            if not done.all():
+                raise RuntimeError(
+                    "CuriosityReward needs synchronised episodes, but sub-envs "
+                    f"{np.flatnonzero(done).tolist()} ended alone at step {len(self._buffer)}"
+                )
+            result = self.curiosity.evaluate(np.stack(self._buffer, axis=1))
+            self.last_result = result
+            rewards[:] = result.score
+            info = dict(info)
+            mask = np.ones(n, dtype=bool)
+            info["curiosity_score"], info["_curiosity_score"] = np.full(n, result.score), mask
+            info["curiosity_label"], info["_curiosity_label"] = result.labels, mask
+            info["curiosity_distances"], info["_curiosity_distances"] = result.distances, mask
+            self._autoreset = True
+        return obs, rewards, terminated, truncated, info

@@ -1,0 +1,75 @@
+"""Scores of a two-cluster split: how cleanly the experiment separated the population.
+
+- ``paper``: the seed's Eq. "implementation distance cost": the smallest distance between the
+  clusters minus the largest distance inside each cluster.
+- ``silhouette``: the mean silhouette coefficient on the precomputed distances (the paper's code
+  uses tslearn's silhouette with DTW).
+
+A degenerate split (a cluster smaller than ``min_size``, by default empty or a singleton) scores
+:data:`WORST_SCORE`: the paper's score gives a one-env cluster no intra-cluster penalty, so an
+optimiser would happily split off a single outlier.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SCORES = ("paper", "silhouette")
+WORST_SCORE = -math.inf
+"""Score of a degenerate split."""
+
+
+def _check(distances: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = np.asarray(distances, dtype=np.float64)
+    labels = np.asarray(labels)
+    if d.ndim != 2 or d.shape[0] != d.shape[1] or labels.shape != (d.shape[0],):
+        raise ValueError(f"need an (N, N) distance matrix and (N,) labels, got {d.shape} and {labels.shape}")
+    return d, labels
+
+
+def is_degenerate(labels: np.ndarray, min_size: int = 2) -> bool:
+    """Whether either cluster of a 0/1 labelling (N,) has fewer than ``min_size`` members."""
+    ones = int(np.sum(labels))
+    return min(ones, len(labels) - ones) < min_size
+
+
+def paper_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 2) -> float:
+    """min inter-cluster distance - max intra-cluster distance of cluster 0 - that of cluster 1."""
+    d, labels = _check(distances, labels)
+    if is_degenerate(labels, min_size):
+        return WORST_SCORE
+    in0, in1 = labels == 0, labels == 1
+    inter = d[np.ix_(in0, in1)].min()
+    return float(inter - d[np.ix_(in0, in0)].max() - d[np.ix_(in1, in1)].max())
+
+
+def silhouette_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 2) -> float:
+    """Mean silhouette (b - a) / max(a, b) over all N trajectories, from precomputed distances.
+
+    As in scikit-learn, a trajectory alone in its cluster contributes 0.
+    """
+    d, labels = _check(distances, labels)
+    if is_degenerate(labels, min_size):
+        return WORST_SCORE
+    values = np.zeros(len(labels))
+    for k in (0, 1):
+        own, other = labels == k, labels != k
+        n_own = own.sum()
+        if n_own < 2:
+            continue
+        a = d[np.ix_(own, own)].sum(axis=1) / (n_own - 1)
+        b = d[np.ix_(own, other)].mean(axis=1)
+        denominator = np.maximum(a, b)
+        values[own] = np.divide(b - a, denominator, out=np.zeros_like(a), where=denominator > 0)
+    return float(values.mean())
+
+
+def score_split(distances: np.ndarray, labels: np.ndarray, score: str = "paper", min_size: int = 2) -> float:
+    """Dispatch to :func:`paper_score` or :func:`silhouette_score` by name."""
+    if score == "paper":
+        return paper_score(distances, labels, min_size)
+    if score == "silhouette":
+        return silhouette_score(distances, labels, min_size)
+    raise ValueError(f"unknown score {score!r}; choose one of {SCORES}")

@@ -1,0 +1,100 @@
+"""CEM: seeding, bounds, refits, convergence, ask/tell and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cc_agents.cem import CEM
+
+
+def _quadratic(target: np.ndarray):
+    def objective(plans: np.ndarray) -> np.ndarray:
+        return -((plans - target) ** 2).sum(axis=(1, 2))
+
+    return objective
+
+
+def test_paper_defaults_and_seeding() -> None:
+    cem = CEM(action_dim=9, seed=0)
+    assert (cem.horizon, cem.num_plans, cem.num_elites, cem.iterations) == (6, 30, 3, 10)
+    a, b = CEM(action_dim=9, seed=1).ask(), CEM(action_dim=9, seed=1).ask()
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (30, 6, 9) and a.min() >= -1 and a.max() <= 1
+    assert not np.array_equal(a, CEM(action_dim=9, seed=2).ask())
+
+
+@pytest.mark.parametrize("refit", ["uniform", "gaussian"])
+def test_default_refits_converge_to_the_optimum(refit: str) -> None:
+    target = np.random.default_rng(100).uniform(-0.8, 0.8, size=(2, 2))
+    cem = CEM(action_dim=2, horizon=2, iterations=30, refit=refit, seed=0)
+    result = cem.optimize(_quadratic(target))
+    width = cem.upper - cem.lower if refit == "uniform" else cem.std
+    assert width.max() < 0.05, "the sampling distribution must shrink"
+    # CEM with 3 elites may settle a little off the optimum, but far nearer than its start.
+    assert np.abs(result.best_plan - target).max() < 0.25
+    assert result.best_score > 10 * result.history[0]["best"]
+    scores = [h["best_so_far"] for h in result.history]
+    assert scores == sorted(scores) and len(scores) == 30
+
+
+def test_paper_widening_does_not_shrink_by_itself() -> None:
+    """Without a selection signal the paper's (n + 2) / n widening keeps the bounds wide; ours shrink.
+
+    Measured over 10 seeds: mean width 0.84 (paper) against 0.20 (default) after 10 iterations.
+    """
+    noise = np.random.default_rng(7)
+
+    def uninformative(plans: np.ndarray) -> np.ndarray:
+        return noise.standard_normal(len(plans))
+
+    paper = CEM(action_dim=9, widening="paper", seed=0)
+    assert paper.widening == pytest.approx(5 / 3)
+    paper.optimize(uninformative)
+    ours = CEM(action_dim=9, seed=0)
+    ours.optimize(uninformative)
+    assert (paper.upper - paper.lower).mean() > 0.5
+    assert (ours.upper - ours.lower).mean() < 0.35
+    # With a signal the default improves on the uniform initialisation within 10 iterations.
+    target = np.random.default_rng(100).uniform(-0.8, 0.8, size=(6, 9))
+    history = CEM(action_dim=9, seed=0).optimize(_quadratic(target)).history
+    assert history[-1]["best_so_far"] > history[0]["best"] + 1.0
+
+
+def test_tell_tracks_the_best_plan_and_handles_degenerate_scores() -> None:
+    cem = CEM(action_dim=2, horizon=3, num_plans=4, widening=1.0, seed=0)
+    plans = cem.ask()
+    scores = np.array([-np.inf, 0.5, np.nan, 0.2])
+    elites = cem.tell(plans, scores)
+    np.testing.assert_array_equal(elites[0], plans[1])
+    np.testing.assert_array_equal(cem.best_plan, plans[1])
+    assert cem.best_score == 0.5
+    # Bounds hug the elites (uniform refit, widening 1).
+    np.testing.assert_allclose(cem.lower, np.minimum(plans[1], plans[3]))
+    cem.tell(cem.ask(), np.full(4, -np.inf))
+    assert cem.best_score == 0.5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"action_dim": 0}, "action_dim"),
+        ({"action_dim": 2, "horizon": 0}, "horizon"),
+        ({"action_dim": 2, "num_plans": 1}, "num_plans"),
+        ({"action_dim": 2, "elite_fraction": 0.0}, "elite_fraction"),
+        ({"action_dim": 2, "refit": "cma"}, "refit"),
+        ({"action_dim": 2, "widening": 0.1}, "widening"),
+        ({"action_dim": 2, "low": 1.0, "high": -1.0}, "low < high"),
+    ],
+)
+def test_bad_settings_raise(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        CEM(**kwargs)
+
+
+def test_tell_rejects_wrong_shapes() -> None:
+    cem = CEM(action_dim=2, horizon=3, num_plans=4)
+    with pytest.raises(ValueError, match="plans"):
+        cem.tell(np.zeros((4, 3, 5)), np.zeros(4))
+    with pytest.raises(ValueError, match="scores"):
+        cem.tell(np.zeros((4, 3, 2)), np.zeros(3))

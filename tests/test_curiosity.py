@@ -1,0 +1,131 @@
+"""Clustering, scores, CausalCuriosity and the CuriosityReward wrapper on real trajectories."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cc_envs  # noqa: F401
+from cc_envs import make_population
+from cc_envs.curiosity import CausalCuriosity, CuriosityReward, paper_score, silhouette_score, two_medoids
+from cc_envs.curiosity.scores import WORST_SCORE
+
+
+def _two_groups(rng: np.random.Generator, n0: int = 3, n1: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(0, 1, 40)[:, None]
+    a = np.sin(6 * t) + 0.02 * rng.standard_normal((n0, 40, 1))
+    b = np.cos(6 * t) + 0.02 * rng.standard_normal((n1, 40, 1))
+    return np.concatenate([a, b]), np.array([0] * n0 + [1] * n1)
+
+
+def test_two_medoids_finds_the_obvious_split_and_respects_min_size() -> None:
+    x = np.array([0.0, 0.1, 0.2, 5.0, 5.1, 9.0])
+    d = np.abs(x[:, None] - x[None])
+    labels, medoids = two_medoids(d)
+    assert labels.tolist() == [0, 0, 0, 1, 1, 1] and labels[medoids].tolist() == [0, 1]
+    outlier = np.array([0.0, 0.1, 0.2, 0.3, 50.0])
+    d = np.abs(outlier[:, None] - outlier[None])
+    assert two_medoids(d, min_size=1)[0].tolist() == [0, 0, 0, 0, 1]
+    assert min(np.bincount(two_medoids(d, min_size=2)[0])) >= 2
+
+
+def test_scores_by_hand() -> None:
+    x = np.array([0.0, 1.0, 10.0, 12.0])
+    d = np.abs(x[:, None] - x[None])
+    labels = np.array([0, 0, 1, 1])
+    assert paper_score(d, labels) == pytest.approx(9.0 - 1.0 - 2.0)
+    a = np.array([1.0, 1.0, 2.0, 2.0])
+    b = np.array([11.0, 10.0, 9.5, 11.5])
+    assert silhouette_score(d, labels) == pytest.approx(np.mean((b - a) / np.maximum(a, b)))
+    from sklearn.metrics import silhouette_score as sklearn_silhouette
+
+    rng = np.random.default_rng(0)
+    points = rng.standard_normal((9, 2))
+    dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    split = np.array([0, 1, 1, 0, 1, 0, 0, 1, 0])
+    assert silhouette_score(dist, split) == pytest.approx(
+        sklearn_silhouette(dist, split, metric="precomputed")
+    )
+    assert paper_score(d, np.array([0, 0, 0, 1])) == WORST_SCORE
+    assert silhouette_score(d, np.zeros(4, int)) == WORST_SCORE
+
+
+@pytest.mark.parametrize("preset", ["default", "paper_code"])
+def test_curiosity_separates_two_groups_and_assigns_new_ones(preset: str) -> None:
+    rng = np.random.default_rng(0)
+    x, truth = _two_groups(rng)
+    result = CausalCuriosity.preset(preset).evaluate(x)
+    assert result.labels.tolist() == truth.tolist()
+    assert result.score > 0 and result.distances.shape == (7, 7)
+    fresh, fresh_truth = _two_groups(np.random.default_rng(1), 2, 2)
+    assert result.model.assign(fresh).tolist() == fresh_truth.tolist()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"metric": "cosine"}, "metric"),
+        ({"clustering": "spectral"}, "clustering"),
+        ({"score": "davies"}, "score"),
+        ({"gamma": 0.0}, "gamma"),
+        ({"min_cluster_size": 0}, "min_cluster_size"),
+    ],
+)
+def test_bad_curiosity_settings_raise(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        CausalCuriosity(**kwargs)
+
+
+def test_evaluate_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="at least 2"):
+        CausalCuriosity().evaluate(np.zeros((1, 5, 3)))
+    with pytest.raises(ValueError, match="N, T, F"):
+        CausalCuriosity().evaluate(np.zeros((4, 5)))
+    with pytest.raises(ValueError, match="preset"):
+        CausalCuriosity.preset("nope")
+
+
+def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
+    """Drive the wrapper with a plain Gymnasium loop (no CEM): reward only at the episode's end."""
+    steps = 60
+    pop = make_population(
+        "CausalMass-v0",
+        factors=[{"mass": m} for m in (0.1, 0.15, 0.45, 0.5)],
+        workers=1,
+        episode_steps=steps,
+        max_episode_steps=steps,
+    )
+    env = CuriosityReward(pop)
+    assert env.features == ("block_position",)
+    # A sweep of finger 0 through the block (see test_block_env): light blocks move, heavy barely.
+    probe = gym.make("CausalMass-v0").unwrapped
+    joints = np.tile([0.0, 1.2, -2.4], 3)
+    joints[0:3] = [-0.8, 0.1, -0.5]
+    beside = probe.joint_position_action(joints)
+    joints[0] = 0.4
+    sweep = probe.joint_position_action(joints)
+    probe.close()
+    env.reset(seed=0)
+    rewards = []
+    for t in range(steps):
+        action = beside if t < 20 else sweep
+        _, reward, terminated, truncated, info = env.step(np.tile(action, (4, 1)))
+        rewards.append(reward)
+    rewards = np.array(rewards)
+    assert truncated.all()
+    assert (rewards[:-1] == 0).all() and np.isfinite(rewards[-1]).all()
+    assert np.all(rewards[-1] == rewards[-1][0])
+    assert info["curiosity_label"].tolist() in ([0, 0, 1, 1], [0, 1, 1, 1])
+    assert info["curiosity_distances"].shape == (4, 4)
+    # The next step autoresets: a new episode, reward 0 again.
+    _, reward, _, _, info = env.step(np.tile(beside, (4, 1)))
+    assert (reward == 0).all() and "curiosity_score" not in info
+    env.close()
+
+
+def test_curiosity_reward_rejects_unknown_features() -> None:
+    pop = make_population("CausalMass-v0", factors=[{"mass": 0.1}, {"mass": 0.2}], workers=1)
+    with pytest.raises(ValueError, match="unknown feature"):
+        CuriosityReward(pop, CausalCuriosity(features=("block_colour",)))
+    pop.close()

@@ -1,0 +1,132 @@
+"""discover(), ExperimentTree persistence and the discover CLI, on real pybullet populations."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cc_agents import ExperimentTree, discover, factor_alignment
+from cc_agents.cli import main
+from cc_envs import make_population
+
+SMALL = {"horizon": 3, "action_repeat": 20, "num_plans": 6, "iterations": 2}
+MASSES = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
+
+
+@pytest.fixture(scope="module")
+def small_tree() -> ExperimentTree:
+    pop = make_population("CausalMass-v0", factors=MASSES, workers=1)
+    tree = discover(pop, seed=3, progress=False, **SMALL)
+    pop.close()
+    return tree
+
+
+def test_tree_structure(small_tree: ExperimentTree) -> None:
+    root = small_tree.root
+    assert small_tree.codes.shape == (5, 1) and set(small_tree.codes[:, 0]) <= {0, 1}
+    assert root.plan.shape == (3, 9) and root.action_repeat == 20
+    assert root.features == ("block_position",)
+    assert root.env_indices == [0, 1, 2, 3, 4]
+    assert len(root.score_history) == 2
+    assert small_tree.settings["num_plans"] == 6 and small_tree.env_id == "CausalMass-v0"
+    assert root.model.centers.shape == (2, 60, 3)
+
+
+def test_save_load_round_trip(small_tree: ExperimentTree, tmp_path) -> None:
+    path = small_tree.save(tmp_path / "sub" / "tree.json")
+    loaded = ExperimentTree.load(path)
+    np.testing.assert_array_equal(loaded.codes, small_tree.codes)
+    np.testing.assert_array_equal(loaded.root.plan, small_tree.root.plan)
+    np.testing.assert_array_equal(loaded.root.model.centers, small_tree.root.model.centers)
+    assert loaded.root.score == small_tree.root.score and loaded.factors == small_tree.factors
+    assert [p.name for p in path.parent.iterdir()] == ["tree.json"], "no temporary files left behind"
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda text: text[: len(text) // 2], "cannot read"),
+        (lambda text: text.replace('"version": 1', '"version": 99'), "version"),
+        (lambda text: text.replace("causal-curiosity/experiment-tree", "other"), "not an experiment tree"),
+        (lambda text: json.dumps({**json.loads(text), "nodes": []}), "root"),
+        (lambda text: text.replace('"bits": [', '"bits": [7, '), "bits"),
+    ],
+)
+def test_corrupt_tree_files_raise_clear_errors(small_tree: ExperimentTree, tmp_path, edit, message) -> None:
+    path = small_tree.save(tmp_path / "tree.json")
+    path.write_text(edit(path.read_text()))
+    with pytest.raises(ValueError, match=message):
+        ExperimentTree.load(path)
+
+
+def test_same_seed_same_tree_for_one_and_two_workers() -> None:
+    trees = []
+    for workers in (1, 2):
+        pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=workers)
+        trees.append(discover(pop, seed=5, progress=False, **SMALL))
+        pop.close()
+    np.testing.assert_array_equal(trees[0].root.plan, trees[1].root.plan)
+    np.testing.assert_array_equal(trees[0].codes, trees[1].codes)
+    assert trees[0].root.score == trees[1].root.score
+
+
+def test_discover_rejects_bad_input() -> None:
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    with pytest.raises(ValueError, match="unknown discovery setting"):
+        discover(pop, plans=3)
+    with pytest.raises(ValueError, match="levels"):
+        discover(pop, levels=0)
+    from cc_envs.curiosity import CausalCuriosity
+
+    with pytest.raises(ValueError, match="unknown feature"):
+        discover(pop, curiosity=CausalCuriosity(features=("block_mass",)))
+    with pytest.raises(ValueError, match="action_repeat"):
+        discover(pop, progress=False, **{**SMALL, "action_repeat": 0})
+    pop.close()
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory) -> tuple:
+    """The main job with its defaults (the paper's Mass experiment), through the CLI."""
+    out = tmp_path_factory.mktemp("mass")
+    import contextlib
+    import io
+
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["discover", "--seed", "0", "--out", str(out), "--quiet"]) == 0
+    return out, printed.getvalue()
+
+
+def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
+    out, printed = paper_run
+    report = json.loads((out / "report.json").read_text())
+    tree = ExperimentTree.load(out / "tree.json")
+    bits = tree.codes[:, 0]
+    assert factor_alignment(bits, tree.factors)["mass"] == 1.0
+    assert report["nodes"][0]["alignment"]["mass"] == 1.0 and report["nodes"][0]["isolates"] == "mass"
+    assert tree.settings["num_plans"] == 30 and tree.settings["iterations"] == 10
+    assert tree.settings["horizon"] == 6 and tree.settings["action_repeat"] == 33
+    for name in ("trajectories_root.png", "behaviour_root_bit0.gif", "behaviour_root_bit1.gif"):
+        assert (out / name).stat().st_size > 1000
+    assert "mass=0.1" in printed and "code" in printed
+
+
+def test_the_clustering_model_reproduces_the_bits(paper_run) -> None:
+    tree = ExperimentTree.load(paper_run[0] / "tree.json")
+    pop = make_population("CausalMass-v0", workers=1)
+    traj = pop.rollout(tree.root.plan, tree.root.action_repeat)
+    bits = tree.root.model.assign(traj.features("block_position")[0])
+    np.testing.assert_array_equal(bits, tree.root.bits)
+    pop.close()
+
+
+def test_cli_reports_bad_input_cleanly(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["discover", "--factors", '[{"mass": 0.2}]', "--out", str(tmp_path), "--quiet"])
+    assert info.value.code == 2 and "at least 2" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["discover", "--factors", "{not json", "--out", str(tmp_path)])
+    assert not any(tmp_path.iterdir()), "nothing half-written"
