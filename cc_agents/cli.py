@@ -52,37 +52,36 @@ def _factor_list(text: str) -> list[dict]:
     return value
 
 
+def _given(**options: object) -> dict[str, object]:
+    """The options the user set (argparse leaves the others None)."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
 def _discover(args: argparse.Namespace) -> int:
     from cc_agents.discovery import discover
     from cc_agents.report import write_outputs
     from cc_envs import make_population
     from cc_envs.curiosity import CausalCuriosity
 
-    overrides = {
-        k: v
-        for k, v in {
-            "metric": args.metric,
-            "gamma": args.gamma,
-            "clustering": args.clustering,
-            "score": args.score,
-            "features": tuple(args.features) if args.features else None,
-        }.items()
-        if v is not None
-    }
-    curiosity = CausalCuriosity.preset(args.preset, **overrides)
-    settings = {
-        k: v
-        for k, v in {
-            "horizon": args.horizon,
-            "action_repeat": args.action_repeat,
-            "num_plans": args.plans,
-            "elite_fraction": args.elite_fraction,
-            "iterations": args.iterations,
-            "refit": args.refit,
-            "widening": args.widening,
-        }.items()
-        if v is not None
-    }
+    curiosity = CausalCuriosity.preset(
+        args.preset,
+        **_given(
+            metric=args.metric,
+            gamma=args.gamma,
+            clustering=args.clustering,
+            score=args.score,
+            features=tuple(args.features) if args.features else None,
+        ),
+    )
+    settings = _given(
+        horizon=args.horizon,
+        action_repeat=args.action_repeat,
+        num_plans=args.plans,
+        elite_fraction=args.elite_fraction,
+        iterations=args.iterations,
+        refit=args.refit,
+        widening=args.widening,
+    )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
     try:
