@@ -1,8 +1,9 @@
-"""causal-curiosity agents: the CEM planner and experiment discovery."""
+"""causal-curiosity agents: the CEM planner, experiment discovery and inference."""
 
 from cc_agents.cem import CEM, CEMResult
 from cc_agents.discovery import DiscoverySettings, ExperimentNode, ExperimentTree, discover
-from cc_agents.metrics import factor_alignment
+from cc_agents.inference import infer, infer_population
+from cc_agents.metrics import disentanglement, factor_alignment
 from cc_envs import __version__
 
 __all__ = [
@@ -13,5 +14,8 @@ __all__ = [
     "ExperimentTree",
     "__version__",
     "discover",
+    "disentanglement",
     "factor_alignment",
+    "infer",
+    "infer_population",
 ]

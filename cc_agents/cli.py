@@ -6,6 +6,7 @@ Sub-commands:
 - ``discover``: discover experiments on a population (defaults: the paper's Mass experiment) and
   write ``tree.json``, ``report.json``, a plot of the clustered trajectories and GIFs of the
   discovered behaviour.
+- ``infer``: the binary code of unseen envs (given factor dicts) under a saved tree.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def _factor_list(text: str) -> list[dict]:
         value = json.loads(text)
     except json.JSONDecodeError as error:
         raise argparse.ArgumentTypeError(f"--factors must be a JSON list of factor dicts: {error}") from None
+    if isinstance(value, dict):
+        value = [value]
     if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
         raise argparse.ArgumentTypeError(
             "--factors must be a JSON list of factor dicts, e.g. '[{\"mass\": 0.1}]'"
@@ -101,6 +104,26 @@ def _discover(args: argparse.Namespace) -> int:
         population.close()
     print(report["table"])
     print(f"wrote {args.out}/tree.json, report.json, plots ({elapsed:.1f} s)")
+    return 0
+
+
+def _infer(args: argparse.Namespace) -> int:
+    from cc_agents.discovery import ExperimentTree
+    from cc_agents.inference import infer
+
+    tree = ExperimentTree.load(args.tree)
+    env_id = args.env or tree.env_id
+    factor_list = args.factors if args.factors is not None else [{}]
+    print(f"{'factors':<40} code")
+    for factors in factor_list:
+        env = gym.make(env_id, factors=factors, **tree.env_kwargs)
+        try:
+            code = infer(env, tree)
+            shown = env.unwrapped.factors
+        finally:
+            env.close()
+        text = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in shown.items())
+        print(f"{text:<40} {''.join('-' if b < 0 else str(b) for b in code)}")
     return 0
 
 
@@ -161,6 +184,21 @@ def build_parser() -> argparse.ArgumentParser:
     disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
     disc.add_argument("--quiet", action="store_true", help="no progress bars")
     disc.set_defaults(func=_discover)
+
+    inf = sub.add_parser(
+        "infer",
+        help="the binary code of envs under a saved experiment tree (Algorithm 2)",
+        description="Run a saved tree's experiments in fresh envs and print each env's code.",
+    )
+    inf.add_argument("--tree", required=True, help="tree.json written by discover")
+    inf.add_argument("--env", default=None, help="env ID (default: the tree's; must match it)")
+    inf.add_argument(
+        "--factors",
+        type=_factor_list,
+        default=None,
+        help="a JSON factor dict or list of dicts, e.g. '{\"mass\": 0.25}' (default: env defaults)",
+    )
+    inf.set_defaults(func=_infer)
     return parser
 
 

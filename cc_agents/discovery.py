@@ -167,6 +167,42 @@ class ExperimentTree:
                 codes[node.env_indices, node.level] = node.bits
         return codes
 
+    def assign(self, trajectories_by_node: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Codes (M, levels) of M envs from their trajectories under each node's experiment.
+
+        Parameters
+        ----------
+        trajectories_by_node
+            Node path -> (M, T, F) features of all M envs under that node's plan (the node's
+            ``features``). Only the nodes some env reaches are needed.
+
+        Raises
+        ------
+        ValueError
+            If a reached node's trajectories are missing or of the wrong shape.
+        """
+        if "" not in trajectories_by_node:
+            raise ValueError("trajectories_by_node needs the root experiment's trajectories (path '')")
+        m = len(trajectories_by_node[""])
+        codes = np.full((m, self.levels), -1, dtype=np.int64)
+        paths = [""] * m
+        for level in range(self.levels):
+            for path in sorted(set(paths)):
+                node = self.nodes.get(path)
+                if node is None or not node.is_split:
+                    continue
+                if path not in trajectories_by_node:
+                    raise ValueError(f"envs reach node {path!r} but its trajectories are missing")
+                x = np.asarray(trajectories_by_node[path])
+                if x.shape[0] != m:
+                    raise ValueError(f"node {path!r}: trajectories for {x.shape[0]} envs, expected {m}")
+                members = [i for i in range(m) if paths[i] == path]
+                bits = node.model.assign(x[members])
+                codes[members, level] = bits
+                for i, bit in zip(members, bits):
+                    paths[i] = path + str(int(bit))
+        return codes
+
     def __repr__(self) -> str:
         split = sum(node.is_split for node in self.nodes.values())
         envs, levels = len(self.factors), self.levels

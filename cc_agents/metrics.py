@@ -68,3 +68,42 @@ def factor_alignment(
         else:
             out[name] = threshold_alignment(values, bits, min_side_fraction)
     return out
+
+
+def isolated_factor(alignment: Mapping[str, float], threshold: float = 0.9) -> str | None:
+    """The factor a split isolates: the best-aligned one, if its alignment reaches ``threshold``."""
+    if not alignment:
+        return None
+    best = max(alignment, key=alignment.get)
+    return best if alignment[best] >= threshold else None
+
+
+def disentanglement(nodes: Mapping[str, tuple[int, str | None]], min_node_size: int = 8) -> dict[str, object]:
+    """Does each level of a tree isolate one factor, different from the levels above?
+
+    Parameters
+    ----------
+    nodes
+        Path of every split node -> (number of envs, isolated factor or None).
+    min_node_size
+        Smaller nodes are not judged (too few envs for a meaningful alignment).
+
+    Returns
+    -------
+    dict
+        ``per_level``: level -> factors isolated by its judged nodes (None where none);
+        ``path_disentangled``: every judged node isolates a factor and no factor repeats along any
+        root-to-leaf path; ``level_consistent``: additionally, all judged nodes of a level isolate the
+        same factor.
+    """
+    judged = {path: factor for path, (size, factor) in nodes.items() if size >= min_node_size}
+    per_level: dict[int, list[str | None]] = {}
+    for path in sorted(judged, key=lambda p: (len(p), p)):
+        per_level.setdefault(len(path), []).append(judged[path])
+    path_ok = all(factor is not None for factor in judged.values())
+    for path, factor in judged.items():
+        ancestors = [judged[path[:k]] for k in range(len(path)) if path[:k] in judged]
+        if factor is not None and factor in ancestors:
+            path_ok = False
+    level_ok = path_ok and all(len(set(factors)) == 1 for factors in per_level.values())
+    return {"per_level": per_level, "path_disentangled": path_ok, "level_consistent": level_ok}

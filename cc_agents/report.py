@@ -9,11 +9,13 @@ from typing import Any
 import numpy as np
 
 from cc_agents.discovery import ExperimentTree, write_json_atomic
-from cc_agents.metrics import factor_alignment
+from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor
 from cc_envs.population import Population
 
 ISOLATION_THRESHOLD = 0.9
 """A node isolates a factor when a split on that factor reproduces its bits this well."""
+MIN_SIDE_FRACTION = 0.25
+"""Alignment only counts thresholds leaving at least this fraction of a node's envs on each side."""
 
 
 def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
@@ -23,8 +25,7 @@ def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
         if not node.is_split:
             continue
         members = [tree.factors[i] for i in node.env_indices]
-        alignment = factor_alignment(node.bits, members)
-        best = max(alignment, key=alignment.get) if alignment else None
+        alignment = factor_alignment(node.bits, members, min_side_fraction=MIN_SIDE_FRACTION)
         rows.append(
             {
                 "path": node.path,
@@ -33,7 +34,7 @@ def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
                 "cluster_sizes": [int(np.sum(node.bits == 0)), int(np.sum(node.bits == 1))],
                 "score": node.score if math.isfinite(node.score) else None,
                 "alignment": alignment,
-                "isolates": best if best is not None and alignment[best] >= ISOLATION_THRESHOLD else None,
+                "isolates": isolated_factor(alignment, ISOLATION_THRESHOLD),
                 "score_history": [
                     {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in h.items()}
                     for h in node.score_history or []
@@ -115,6 +116,8 @@ def write_outputs(
                     out / f"behaviour_{name}_bit{bit}.gif",
                 )
                 files.append(gif.name)
+    nodes = node_report(tree)
+    summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
     report = {
         "env_id": tree.env_id,
         "seed": tree.seed,
@@ -122,7 +125,8 @@ def write_outputs(
         "wall_time_s": wall_time_s,
         "settings": tree.settings,
         "curiosity": tree.curiosity,
-        "nodes": node_report(tree),
+        "nodes": nodes,
+        "disentanglement": summary,
         "envs": [
             {"index": i, "factors": f, "code": c.tolist()}
             for i, (f, c) in enumerate(zip(tree.factors, tree.codes))
@@ -130,4 +134,30 @@ def write_outputs(
         "files": files,
     }
     write_json_atomic(out / "report.json", report)
-    return {**report, "table": code_table(tree)}
+    return {**report, "table": code_table(tree) + "\n\n" + node_table(nodes, summary)}
+
+
+def node_table(nodes: list[dict[str, Any]], summary: dict[str, Any]) -> str:
+    """A text table of the experiments: path, size, score, alignment per factor, isolated factor."""
+    factors = sorted({f for n in nodes for f in n["alignment"]})
+    header = ["node", "envs", "sizes", "score", *[f"align {f}" for f in factors], "isolates"]
+    rows = [header]
+    for n in nodes:
+        score = "-inf" if n["score"] is None else f"{n['score']:.4g}"
+        cells = [f"{n['alignment'][f]:.2f}" if f in n["alignment"] else "-" for f in factors]
+        rows.append(
+            [
+                n["path"] or "root",
+                str(n["num_envs"]),
+                "/".join(map(str, n["cluster_sizes"])),
+                score,
+                *cells,
+                str(n["isolates"]),
+            ]
+        )
+    widths = [max(len(r[c]) for r in rows) for c in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines.append(
+        f"path-disentangled: {summary['path_disentangled']}; level-consistent: {summary['level_consistent']}"
+    )
+    return "\n".join(lines)

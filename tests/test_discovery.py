@@ -130,3 +130,95 @@ def test_cli_reports_bad_input_cleanly(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["discover", "--factors", "{not json", "--out", str(tmp_path)])
     assert not any(tmp_path.iterdir()), "nothing half-written"
+
+
+def test_infer_returns_members_codes_and_the_matching_side_for_unseen_masses(paper_run) -> None:
+    import gymnasium as gym
+
+    from cc_agents import infer
+
+    tree = ExperimentTree.load(paper_run[0] / "tree.json")
+    for factors, code in zip(tree.factors, tree.codes):
+        env = gym.make("cc_envs:CausalMass-v0", factors=factors)
+        np.testing.assert_array_equal(infer(env, tree), code)
+        env.close()
+    light = tree.codes[0, 0]
+    heavy = tree.codes[-1, 0]
+    for mass, expected in ((0.12, light), (0.47, heavy)):
+        env = gym.make("CausalMass-v0", factors={"mass": mass})
+        assert infer(env, tree)[0] == expected
+        env.close()
+
+
+def test_infer_refuses_an_env_that_does_not_match_the_tree(paper_run) -> None:
+    import gymnasium as gym
+
+    from cc_agents import infer
+
+    tree = ExperimentTree.load(paper_run[0] / "tree.json")
+    for make, message in [
+        (lambda: gym.make("CausalSizeMass-v0"), "discovered on"),
+        (lambda: gym.make("CausalMass-v0", frame_skip=2), "frame_skip"),
+        (lambda: gym.make("CausalMass-v0", robot="pro"), "robot"),
+    ]:
+        env = make()
+        with pytest.raises(ValueError, match=message):
+            infer(env, tree)
+        env.close()
+
+
+def test_batch_assignment_matches_the_tree(paper_run) -> None:
+    from cc_agents import infer_population
+
+    tree = ExperimentTree.load(paper_run[0] / "tree.json")
+    pop = make_population("CausalMass-v0", workers=1)
+    np.testing.assert_array_equal(infer_population(pop, tree), tree.codes)
+    with pytest.raises(ValueError, match="root"):
+        tree.assign({})
+    pop.close()
+
+
+def test_cli_infer(paper_run, capsys) -> None:
+    assert (
+        main(
+            [
+                "infer",
+                "--tree",
+                str(paper_run[0] / "tree.json"),
+                "--factors",
+                '[{"mass": 0.1}, {"mass": 0.5}]',
+            ]
+        )
+        == 0
+    )
+    lines = capsys.readouterr().out.strip().splitlines()
+    tree = ExperimentTree.load(paper_run[0] / "tree.json")
+    assert lines[1].split()[-1] == str(tree.codes[0, 0]) and lines[2].split()[-1] == str(tree.codes[-1, 0])
+
+
+def test_two_level_tree_partitions_the_population() -> None:
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    tree = discover(pop, levels=2, seed=1, progress=False, **SMALL)
+    pop.close()
+    codes = tree.codes
+    assert codes.shape == (8, 2) and set(codes[:, 0]) == {0, 1}
+    for bit in (0, 1):
+        child = tree.nodes[str(bit)]
+        assert sorted(child.env_indices) == [i for i in range(8) if codes[i, 0] == bit]
+        expected_split = len(child.env_indices) >= tree.settings["min_split_size"]
+        assert child.is_split == expected_split
+        assert (codes[child.env_indices, 1] >= 0).all() == expected_split
+
+
+def test_disentanglement_summary() -> None:
+    from cc_agents import disentanglement
+
+    good = disentanglement({"": (60, "mass"), "0": (30, "shape"), "1": (30, "shape"), "00": (15, "size")})
+    assert good["path_disentangled"] and good["level_consistent"]
+    mixed = disentanglement({"": (60, "mass"), "0": (30, "shape"), "1": (30, "size")})
+    assert mixed["path_disentangled"] and not mixed["level_consistent"]
+    repeated = disentanglement({"": (60, "mass"), "0": (30, "mass"), "1": (30, "size")})
+    assert not repeated["path_disentangled"]
+    small_ignored = disentanglement({"": (60, "mass"), "0": (5, None), "1": (30, "size")})
+    assert small_ignored["path_disentangled"] and small_ignored["per_level"] == {0: ["mass"], 1: ["size"]}

@@ -1,0 +1,96 @@
+"""Inference in unseen environments (the paper's Algorithm 2): the binary code of one env.
+
+Run the root experiment, assign the bit with the node's clustering model, follow the branch and
+repeat down the tree. Every experiment starts from the env's common start state, so no seed is
+needed; the env must be the one the tree was discovered on (same ID, kwargs and frame skip).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from cc_agents.discovery import ExperimentTree
+from cc_envs.features import select_features
+from cc_envs.population import Population, run_plans
+
+# Keyword arguments that change how an env looks, not how it behaves.
+_PRESENTATION_KWARGS = frozenset({"render_mode", "render_width", "render_height", "factors"})
+
+
+def _effective_kwargs(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    registered = dict(gym.spec(env_id).kwargs)
+    registered.update(kwargs)
+    return {k: v for k, v in registered.items() if k not in _PRESENTATION_KWARGS}
+
+
+def check_env_matches(env: gym.Env, tree: ExperimentTree) -> None:
+    """Raise ``ValueError`` unless ``env`` is the env ``tree`` was discovered on.
+
+    Compares the env ID, the kwargs that change its dynamics (registry defaults plus the tree's
+    ``env_kwargs``; rendering options and factors may differ) and ``frame_skip``.
+    """
+    spec = env.spec
+    if spec is None:
+        raise ValueError("infer needs an env made by gym.make (its spec names the env ID and kwargs)")
+    env_id = spec.id.split(":")[-1]
+    if env_id != tree.env_id:
+        raise ValueError(f"the tree was discovered on {tree.env_id}, not on {env_id}")
+    expected = _effective_kwargs(tree.env_id, tree.env_kwargs)
+    got = _effective_kwargs(env_id, spec.kwargs)
+    if expected != got:
+        differing = sorted(k for k in set(expected) | set(got) if expected.get(k) != got.get(k))
+        details = ", ".join(f"{k}: tree {expected.get(k)!r}, env {got.get(k)!r}" for k in differing)
+        raise ValueError(f"the env's kwargs differ from the tree's: {details}")
+    frame_skip = getattr(env.unwrapped, "frame_skip", None)
+    if tree.frame_skip is not None and frame_skip != tree.frame_skip:
+        raise ValueError(f"the tree used frame_skip {tree.frame_skip}, the env has {frame_skip}")
+
+
+def infer(env: gym.Env, tree: ExperimentTree) -> np.ndarray:
+    """The binary code of ``env``, (levels,) int64 (-1 below a node that was not split).
+
+    Parameters
+    ----------
+    env
+        A ``gym.make`` env of the tree's ID (wrappers such as TimeLimit are fine: the experiments
+        run on ``env.unwrapped``, from its start state). Its factors are whatever it was made with.
+    tree
+        A discovered :class:`~cc_agents.discovery.ExperimentTree`.
+
+    Raises
+    ------
+    ValueError
+        If the env does not match the tree (ID, dynamics kwargs, frame skip).
+    """
+    check_env_matches(env, tree)
+    base = env.unwrapped
+    derived = getattr(base, "derived_features", {})
+    code = np.full(tree.levels, -1, dtype=np.int64)
+    path = ""
+    for level in range(tree.levels):
+        node = tree.nodes.get(path)
+        if node is None or not node.is_split:
+            break
+        observations = run_plans(base, node.plan[None], node.action_repeat)[0]
+        features = select_features(observations, node.features, base.observation_slices, derived)
+        bit = int(node.model.assign(features)[0])
+        code[level] = bit
+        path += str(bit)
+    return code
+
+
+def infer_population(population: Population, tree: ExperimentTree) -> np.ndarray:
+    """Codes (N, levels) of every sub-env of ``population``: each split node's experiment is run
+    once on all sub-envs, then :meth:`ExperimentTree.assign` follows each env's branch."""
+    if population.env_id != tree.env_id:
+        raise ValueError(f"the tree was discovered on {tree.env_id}, not on {population.env_id}")
+    features = {}
+    for path, node in tree.nodes.items():
+        if node.is_split:
+            trajectories = population.rollout(node.plan, node.action_repeat)
+            features[path] = trajectories.features(node.features)[0]
+    return tree.assign(features)
