@@ -62,6 +62,12 @@ def plot_clustered_trajectories(
     if len(labels) <= 12:
         ax.legend(fontsize=7)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    import matplotlib.pyplot as plt
+
     path, tmp = _atomic_target(path)
     try:
         fig.savefig(tmp, dpi=120)
@@ -70,6 +76,79 @@ def plot_clustered_trajectories(
         plt.close(fig)
         tmp.unlink(missing_ok=True)
     return path
+
+
+def plot_tree(nodes: Sequence[Mapping[str, Any]], path: str | os.PathLike, title: str = "") -> Path:
+    """Draw the experiment tree: one box per split node with its size, isolated factor and score.
+
+    ``nodes`` are the rows of ``report.json`` (``path``, ``num_envs``, ``isolates``, ``score``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    depth = max((len(n["path"]) for n in nodes), default=0) + 1
+    fig, ax = plt.subplots(figsize=(2.6 * 2 ** (depth - 1) + 1, 1.6 * depth + 0.6))
+    positions = {}
+    for n in nodes:
+        level, index = len(n["path"]), int(n["path"], 2) if n["path"] else 0
+        positions[n["path"]] = ((index + 0.5) / 2**level, -level)
+    for n in nodes:
+        x, y = positions[n["path"]]
+        parent = n["path"][:-1]
+        if n["path"] and parent in positions:
+            px, py = positions[parent]
+            ax.plot([px, x], [py, y], color="0.6", zorder=1)
+            ax.text((px + x) / 2, (py + y) / 2, f"bit {n['path'][-1]}", fontsize=7, ha="center", color="0.3")
+        score = "-inf" if n["score"] is None else f"{n['score']:.3g}"
+        label = f"{n['path'] or 'root'}: {n['num_envs']} envs\n{n['isolates'] or 'mixed'}\nscore {score}"
+        colour = "#d9ead3" if n["isolates"] else "#f4cccc"
+        ax.text(
+            x,
+            y,
+            label,
+            ha="center",
+            va="center",
+            fontsize=8,
+            zorder=2,
+            bbox={"boxstyle": "round", "facecolor": colour, "edgecolor": "0.4"},
+        )
+    ax.set_xlim(-0.05, 1.05)
+    ax.set_ylim(-depth + 0.5, 0.5)
+    ax.axis("off")
+    ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_principal_components(
+    features: np.ndarray, codes: np.ndarray, path: str | os.PathLike, title: str = ""
+) -> Path:
+    """The first two principal components of trajectories (N, T, F), coloured by binary code (N, L)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.asarray(features, dtype=np.float64).reshape(len(features), -1)
+    x = x - x.mean(axis=0)
+    u, s, _ = np.linalg.svd(x, full_matrices=False)
+    pcs = u[:, :2] * s[:2]
+    if pcs.shape[1] < 2:
+        pcs = np.column_stack([pcs, np.zeros(len(pcs))])
+    labels = ["".join("-" if b < 0 else str(b) for b in code) for code in np.asarray(codes)]
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    cmap = plt.get_cmap("tab10")
+    for k, label in enumerate(sorted(set(labels))):
+        mine = [i for i, lab in enumerate(labels) if lab == label]
+        ax.scatter(pcs[mine, 0], pcs[mine, 1], color=cmap(k % 10), label=f"code {label}", s=25)
+    ax.set_xlabel("PC 1")
+    ax.set_ylabel("PC 2")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def record_behaviour(

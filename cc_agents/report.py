@@ -72,7 +72,12 @@ def write_outputs(
 
     Returns the report dict, with the printed ``table`` added.
     """
-    from cc_agents.plots import plot_clustered_trajectories, record_behaviour
+    from cc_agents.plots import (
+        plot_clustered_trajectories,
+        plot_principal_components,
+        plot_tree,
+        record_behaviour,
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     tree.save(out / "tree.json")
@@ -118,6 +123,16 @@ def write_outputs(
                 files.append(gif.name)
     nodes = node_report(tree)
     summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
+    if tree.root.is_split:
+        files.append(plot_tree(nodes, out / "tree.png", title=f"{tree.env_id}, seed {tree.seed}").name)
+        root = population.rollout(tree.root.plan, tree.root.action_repeat).features(tree.root.features)[0]
+        pca = plot_principal_components(
+            root,
+            tree.codes,
+            out / "principal_components.png",
+            title="root experiment's trajectories, first two principal components",
+        )
+        files.append(pca.name)
     report = {
         "env_id": tree.env_id,
         "seed": tree.seed,

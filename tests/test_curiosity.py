@@ -129,3 +129,18 @@ def test_curiosity_reward_rejects_unknown_features() -> None:
     with pytest.raises(ValueError, match="unknown feature"):
         CuriosityReward(pop, CausalCuriosity(features=("block_colour",)))
     pop.close()
+
+
+def test_minimum_cluster_fraction_forbids_splitting_off_a_few_outliers() -> None:
+    """Two far outliers among 10 trajectories: the best raw split is 2 / 8, which is degenerate."""
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 30)[:, None]
+    ramp = np.concatenate([t * k for k in np.linspace(0.0, 1.0, 8)])  # a continuum, no clean gap
+    x = np.concatenate([ramp.reshape(8, 30, 1), 10 + 0.01 * rng.standard_normal((2, 30, 1))])
+    loose = CausalCuriosity(min_cluster_fraction=0.0).evaluate(x)
+    assert sorted(np.bincount(loose.labels)) == [2, 8]
+    strict = CausalCuriosity().evaluate(x)
+    assert CausalCuriosity().min_size(10) == 3
+    assert min(np.bincount(strict.labels)) >= 3
+    with pytest.raises(ValueError, match="min_cluster_fraction"):
+        CausalCuriosity(min_cluster_fraction=0.5)

@@ -110,6 +110,11 @@ class CausalCuriosity:
         Feature spec (see :mod:`cc_envs.features`); None uses the env's default curiosity features.
     min_cluster_size
         Smaller clusters make the split degenerate (worst score); 2 forbids singletons.
+    min_cluster_fraction
+        Smaller clusters, as a fraction of N, are degenerate too: the paper's score rewards
+        splitting off a few outliers (measured: a SizeMass root experiment split 28 / 2 envs with
+        the best score). The effective minimum is ``max(min_cluster_size, ceil(fraction N))``; 0.25
+        matches the alignment metric, which only counts thresholds with 25 % of the envs a side.
     score_metric
         Distance used by the score if different from ``metric`` (the paper's code: ``"dtw"``).
     kmeans_gamma
@@ -122,6 +127,7 @@ class CausalCuriosity:
     score: str = "paper"
     features: tuple[str, ...] | None = None
     min_cluster_size: int = 2
+    min_cluster_fraction: float = 0.25
     score_metric: str | None = None
     kmeans_gamma: float = 0.5
 
@@ -138,6 +144,8 @@ class CausalCuriosity:
             raise ValueError(f"gamma must be a positive finite number, got {self.gamma!r}")
         if not isinstance(self.min_cluster_size, int) or self.min_cluster_size < 1:
             raise ValueError(f"min_cluster_size must be an int >= 1, got {self.min_cluster_size!r}")
+        if not (0.0 <= self.min_cluster_fraction < 0.5):
+            raise ValueError(f"min_cluster_fraction must be in [0, 0.5), got {self.min_cluster_fraction!r}")
         if isinstance(self.features, str):
             object.__setattr__(self, "features", (self.features,))
         elif self.features is not None:
@@ -156,6 +164,10 @@ class CausalCuriosity:
         data["features"] = list(self.features) if self.features is not None else None
         return data
 
+    def min_size(self, n: int) -> int:
+        """Smallest non-degenerate cluster for a split of ``n`` trajectories."""
+        return max(self.min_cluster_size, math.ceil(self.min_cluster_fraction * n - 1e-9))
+
     def evaluate(self, trajectories: np.ndarray) -> CuriosityResult:
         """Split trajectories (N, T, F) of one plan in two and score the split.
 
@@ -169,13 +181,14 @@ class CausalCuriosity:
             raise ValueError(f"trajectories must be (N, T, F), got shape {x.shape}")
         if x.shape[0] < 2:
             raise ValueError(f"need at least 2 trajectories to split, got {x.shape[0]}")
+        min_size = self.min_size(x.shape[0])
         if self.clustering == "kmeans":
             labels, centers, model_metric, model_gamma = self._kmeans(x)
             distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
         else:
             distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
             if self.clustering == "kmedoids":
-                labels, medoids = two_medoids(distances, min_size=self.min_cluster_size)
+                labels, medoids = two_medoids(distances, min_size=min_size)
             else:
                 labels = average_linkage(distances)
                 medoids = medoids_of(distances, labels)
@@ -185,7 +198,7 @@ class CausalCuriosity:
         score_distances = distances
         if self.score_metric is not None and self.score_metric != self.metric:
             score_distances = pairwise_distances(x, metric=self.score_metric, gamma=self.gamma)
-        score = score_split(score_distances, labels, self.score, min_size=self.min_cluster_size)
+        score = score_split(score_distances, labels, self.score, min_size=min_size)
         model = ClusterModel(centers=np.array(centers), metric=model_metric, gamma=model_gamma)
         return CuriosityResult(score=score, labels=labels, distances=distances, model=model)
 

@@ -1,0 +1,125 @@
+"""Results tables for the README: discovery on an env for several seeds, every level scored.
+
+For each seed, runs ``discover`` with the paper's settings, then reports per level which factor
+each experiment isolates (alignment >= 0.9 with 25 % of the node's envs on each side), whether the
+tree is path-disentangled and level-consistent, and the wall time. Prints a Markdown table and,
+with ``--readme``, replaces the block between ``<!-- results:ENV -->`` and ``<!-- /results:ENV -->``.
+
+Usage::
+
+    python examples/results_tables.py --env CausalShapeSizeMass-v0 --levels 3 --seeds 0 1 2 3 4 \\
+        --out runs/results_shape_size_mass.json --readme README.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from pathlib import Path
+
+from cc_agents import discover
+from cc_agents.discovery import write_json_atomic
+from cc_agents.metrics import disentanglement
+from cc_agents.report import node_report
+from cc_envs import make_population
+
+
+def run(env_id: str, levels: int, seeds: list[int], workers: int | None) -> list[dict]:
+    """One discovery per seed; returns per-seed rows (nodes, summary, seconds)."""
+    population = make_population(env_id, workers=workers)
+    rows = []
+    try:
+        for seed in seeds:
+            start = time.perf_counter()
+            tree = discover(population, levels=levels, seed=seed, progress=False)
+            seconds = time.perf_counter() - start
+            nodes = node_report(tree)
+            summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
+            rows.append(
+                {
+                    "seed": seed,
+                    "seconds": seconds,
+                    "nodes": nodes,
+                    "summary": summary,
+                    "codes": tree.codes.tolist(),
+                }
+            )
+            print(f"seed {seed}: {summary} ({seconds:.0f} s)", flush=True)
+    finally:
+        population.close()
+    return rows
+
+
+def markdown(env_id: str, levels: int, rows: list[dict]) -> str:
+    """The Markdown table of ``rows``."""
+    header = [
+        "seed",
+        *[f"level {k}: isolated (alignment)" for k in range(levels)],
+        "path-disentangled",
+        "level-consistent",
+        "wall time",
+    ]
+    lines = [
+        f"`{env_id}`, {levels} level(s):",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for row in rows:
+        cells = [str(row["seed"])]
+        for level in range(levels):
+            parts = []
+            for n in (n for n in row["nodes"] if n["level"] == level):
+                best = max(n["alignment"].values(), default=0.0)
+                parts.append(f"{n['isolates'] or 'mixed'} ({best:.2f}, {n['num_envs']} envs)")
+            cells.append("; ".join(parts) or "-")
+        summary = row["summary"]
+        cells += [
+            "yes" if summary["path_disentangled"] else "no",
+            "yes" if summary["level_consistent"] else "no",
+            f"{row['seconds'] / 60:.1f} min",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    path_ok = sum(r["summary"]["path_disentangled"] for r in rows)
+    level_ok = sum(r["summary"]["level_consistent"] for r in rows)
+    lines += [
+        "",
+        f"Path-disentangled: {path_ok} of {len(rows)} seeds; level-consistent: {level_ok} of {len(rows)}.",
+    ]
+    return "\n".join(lines)
+
+
+def replace_block(readme: Path, env_id: str, text: str) -> None:
+    """Replace the README block between the results markers of ``env_id`` (atomically)."""
+    content = readme.read_text()
+    start, end = f"<!-- results:{env_id} -->", f"<!-- /results:{env_id} -->"
+    pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
+    if not pattern.search(content):
+        raise SystemExit(f"{readme} has no {start} ... {end} block")
+    updated = pattern.sub(lambda _: f"{start}\n{text}\n{end}", content)
+    tmp = readme.with_name(f".{readme.name}.tmp")
+    tmp.write_text(updated)
+    tmp.replace(readme)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="CausalShapeSizeMass-v0")
+    parser.add_argument("--levels", type=int, default=3)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--out", default=None, help="write the rows as JSON")
+    parser.add_argument("--readme", default=None, help="update this README's results block")
+    args = parser.parse_args()
+    rows = run(args.env, args.levels, args.seeds, args.workers)
+    text = markdown(args.env, args.levels, rows)
+    print(text)
+    if args.out:
+        write_json_atomic(args.out, {"env_id": args.env, "levels": args.levels, "rows": rows})
+    if args.readme:
+        replace_block(Path(args.readme), args.env, text)
+
+
+if __name__ == "__main__":
+    main()
