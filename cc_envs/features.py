@@ -4,7 +4,9 @@ A feature spec is a string or a sequence of strings; each string is
 
 - an observation part named in the env's ``observation_slices`` (``"block_position"``);
 - a part restricted to one coordinate, ``"block_position:z"`` (``x``, ``y``, ``z``, ``w`` or an index);
-- a derived feature the env class declares in ``derived_features`` (``"block_pose"``).
+- a derived feature the env class declares in ``derived_features`` (``"block_pose"``,
+  ``"block_displacement"``); a derived feature may use time, which is axis -2 of the
+  observations (..., T, obs_dim).
 
 Several strings are concatenated along the last axis, in order.
 """
@@ -77,5 +79,5 @@ def validate_features(
     """Check a feature spec against an env's observation layout; returns the names as a tuple."""
     names = feature_names(spec)
     width = max(s.stop for s in observation_slices.values())
-    select_features(np.zeros((1, width)), names, observation_slices, derived)
+    select_features(np.zeros((1, 2, width)), names, observation_slices, derived)
     return names

@@ -109,7 +109,14 @@ def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
     assert report["nodes"][0]["alignment"]["mass"] == 1.0 and report["nodes"][0]["isolates"] == "mass"
     assert tree.settings["num_plans"] == 30 and tree.settings["iterations"] == 10
     assert tree.settings["horizon"] == 6 and tree.settings["action_repeat"] == 33
-    for name in ("trajectories_root.png", "behaviour_root_bit0.gif", "behaviour_root_bit1.gif"):
+    assert report["disentanglement"]["per_level"] == {}, "a 5-env node is below the judged size of 8"
+    for name in (
+        "trajectories_root.png",
+        "behaviour_root_bit0.gif",
+        "behaviour_root_bit1.gif",
+        "tree.png",
+        "principal_components.png",
+    ):
         assert (out / name).stat().st_size > 1000
     assert "mass=0.1" in printed and "code" in printed
 

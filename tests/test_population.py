@@ -55,6 +55,12 @@ def test_rollout_shapes_features_and_ground_truth() -> None:
         traj.features("block_position:z")[..., 0],
         traj.observations[..., pop.observation_slices["block_position"]][..., 2],
     )
+    displacement = traj.features("block_displacement")
+    assert displacement.shape == (2, 3, 12, 3) and (displacement[:, :, 0] == 0).all()
+    np.testing.assert_array_equal(
+        displacement[:, :, 5],
+        traj.features("block_position")[:, :, 5] - traj.features("block_position")[:, :, 0],
+    )
     pose = traj.features("block_pose")
     assert pose.shape == (2, 3, 12, 7) and (pose[..., 6] >= 0).all()
     assert [f["mass"] for f in traj.factors] == [0.1, 0.3, 0.5]

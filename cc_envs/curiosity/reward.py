@@ -72,7 +72,7 @@ class CuriosityReward(VectorWrapper):
         if self._autoreset:  # this step reset the sub-envs (next-step autoreset): a new episode
             self._buffer, self._autoreset = [], False
             return obs, rewards, terminated, truncated, info
-        self._buffer.append(select_features(np.asarray(obs), self.features, self._slices, self._derived))
+        self._buffer.append(np.array(obs, dtype=np.float64))
         done = np.logical_or(terminated, truncated)
         if done.any():
             if not done.all():
@@ -80,7 +80,11 @@ class CuriosityReward(VectorWrapper):
                     "CuriosityReward needs synchronised episodes, but sub-envs "
                     f"{np.flatnonzero(done).tolist()} ended alone at step {len(self._buffer)}"
                 )
-            result = self.curiosity.evaluate(np.stack(self._buffer, axis=1))
+            # Features are taken from the whole (N, T, obs_dim) episode: derived ones may use time.
+            episode = np.stack(self._buffer, axis=1)
+            result = self.curiosity.evaluate(
+                select_features(episode, self.features, self._slices, self._derived)
+            )
             self.last_result = result
             rewards[:] = result.score
             info = dict(info)

@@ -55,6 +55,17 @@ def block_pose(observations: np.ndarray, slices: Mapping[str, slice]) -> np.ndar
     return np.concatenate([position, sign * quaternion], axis=-1)
 
 
+def block_displacement(observations: np.ndarray, slices: Mapping[str, slice]) -> np.ndarray:
+    """Block position relative to its first recorded step, (..., T, 3); time is axis -2.
+
+    The raw position carries the block's size in its height (z = size / 2 at rest), which any
+    plan, even one that never touches the block, reveals; the displacement only shows what the
+    experiment did to the block.
+    """
+    position = observations[..., slices["block_position"]]
+    return position - position[..., :1, :]
+
+
 def _observation_slices() -> dict[str, slice]:
     slices, start = {}, 0
     for name, size in _OBSERVATION_PARTS:
@@ -121,7 +132,7 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
     default_curiosity_features: tuple[str, ...] = ("block_position",)
     """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
-    derived_features = {"block_pose": block_pose}
+    derived_features = {"block_pose": block_pose, "block_displacement": block_displacement}
     """Features computed from observations: name -> ``f(observations, observation_slices)``."""
     experiment_defaults = {"horizon": 6, "action_repeat": 33}
     """The paper's experiment shape: 6 actions, each held 33 steps of 4 ms (198 steps)."""
