@@ -21,10 +21,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
-import tempfile
 import time
 
 import gymnasium as gym
@@ -32,6 +29,7 @@ import numpy as np
 import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the IDs)
+from cc_agents.discovery import write_json_atomic
 
 HORIZON, REPEAT = 6, 33
 
@@ -123,15 +121,6 @@ def run(env_id: str, repeats: int, episodes: int, seed: int) -> dict:
     }
 
 
-def _write_json(path: str, data: dict) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-    os.replace(tmp, path)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
@@ -159,7 +148,7 @@ def main() -> None:
             f"(spread {100 * lo:.1f}-{100 * hi:.1f} %)"
         )
     if args.out:
-        _write_json(args.out, result)
+        write_json_atomic(args.out, result)
 
 
 if __name__ == "__main__":

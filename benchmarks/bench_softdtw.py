@@ -22,11 +22,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
-import tempfile
 import time
 
 import numba
@@ -34,6 +32,7 @@ import numpy as np
 import tslearn
 from tslearn.metrics import cdist_soft_dtw
 
+from cc_agents.discovery import write_json_atomic
 from cc_envs.curiosity.distances import pairwise_distances
 
 DEFAULT_SHAPES = ((60, 198, 3), (10, 50, 11), (200, 198, 3))
@@ -130,18 +129,6 @@ def _print_table(rows: list[dict]) -> None:
         )
 
 
-def _write_json(path: str, payload: dict) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".bench_softdtw.", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument(
@@ -170,7 +157,7 @@ def main() -> None:
     rows = run(shapes, args.repeats, args.gamma, args.seed)
     _print_table(rows)
     if args.out:
-        _write_json(
+        write_json_atomic(
             args.out,
             {
                 "gamma": args.gamma,
