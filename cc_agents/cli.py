@@ -110,6 +110,7 @@ def _discover(args: argparse.Namespace) -> int:
 def _infer(args: argparse.Namespace) -> int:
     from cc_agents.discovery import ExperimentTree
     from cc_agents.inference import infer
+    from cc_agents.report import format_factors
 
     tree = ExperimentTree.load(args.tree)
     env_id = args.env or tree.env_id
@@ -122,8 +123,7 @@ def _infer(args: argparse.Namespace) -> int:
             shown = env.unwrapped.factors
         finally:
             env.close()
-        text = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in shown.items())
-        print(f"{text:<40} {''.join('-' if b < 0 else str(b) for b in code)}")
+        print(f"{format_factors(shown):<40} {''.join('-' if b < 0 else str(b) for b in code)}")
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,11 @@ ISOLATION_THRESHOLD = 0.9
 """A node isolates a factor when a split on that factor reproduces its bits this well."""
 MIN_SIDE_FRACTION = 0.25
 """Alignment only counts thresholds leaving at least this fraction of a node's envs on each side."""
+
+
+def format_factors(factors: Mapping[str, Any]) -> str:
+    """``"mass=0.1, size=0.05"``: a factor dict for tables and legends."""
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in factors.items())
 
 
 def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
@@ -49,7 +55,7 @@ def code_table(tree: ExperimentTree) -> str:
     codes = tree.codes
     rows = [("env", "factors", "code")]
     for i, (factors, code) in enumerate(zip(tree.factors, codes)):
-        text = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in factors.items())
+        text = format_factors(factors)
         rows.append((str(i), text, "".join("-" if b < 0 else str(b) for b in code)))
     widths = [max(len(r[c]) for r in rows) for c in range(3)]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
@@ -89,10 +95,7 @@ def write_outputs(
         name = node.path or "root"
         trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
         values = trajectories.features(feature)[0, :, :, 0]
-        labels = [
-            ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in f.items())
-            for f in trajectories.factors
-        ]
+        labels = [format_factors(f) for f in trajectories.factors]
         plot = plot_clustered_trajectories(
             values,
             node.bits,
