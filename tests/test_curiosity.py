@@ -88,7 +88,7 @@ def test_evaluate_rejects_bad_input() -> None:
 
 def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
     """Drive the wrapper with a plain Gymnasium loop (no CEM): reward only at the episode's end."""
-    steps = 60
+    steps = 350
     pop = make_population(
         "CausalMass-v0",
         factors=[{"mass": m} for m in (0.1, 0.15, 0.45, 0.5)],
@@ -109,14 +109,16 @@ def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
     env.reset(seed=0)
     rewards = []
     for t in range(steps):
-        action = beside if t < 20 else sweep
+        action = beside if t < 150 else sweep
         _, reward, terminated, truncated, info = env.step(np.tile(action, (4, 1)))
         rewards.append(reward)
     rewards = np.array(rewards)
     assert truncated.all()
     assert (rewards[:-1] == 0).all() and np.isfinite(rewards[-1]).all()
     assert np.all(rewards[-1] == rewards[-1][0])
-    assert info["curiosity_label"].tolist() in ([0, 0, 1, 1], [0, 1, 1, 1])
+    # The sweep moves the light blocks, not the heavy ones: the split is by mass, with a clear gap.
+    assert info["curiosity_label"].tolist() == [0, 0, 1, 1]
+    assert rewards[-1][0] > 0
     assert info["curiosity_distances"].shape == (4, 4)
     # The next step autoresets: a new episode, reward 0 again.
     _, reward, _, _, info = env.step(np.tile(beside, (4, 1)))
