@@ -108,7 +108,7 @@ def _discover(args: argparse.Namespace) -> int:
 
 
 def _infer(args: argparse.Namespace) -> int:
-    from cc_agents.discovery import ExperimentTree
+    from cc_agents.discovery import ExperimentTree, format_code
     from cc_agents.inference import infer
     from cc_agents.report import format_factors
 
@@ -123,7 +123,7 @@ def _infer(args: argparse.Namespace) -> int:
             shown = env.unwrapped.factors
         finally:
             env.close()
-        print(f"{format_factors(shown):<40} {''.join('-' if b < 0 else str(b) for b in code)}")
+        print(f"{format_factors(shown):<40} {format_code(code)}")
     return 0
 
 

@@ -108,8 +108,21 @@ class ExperimentNode:
         return self.plan is not None
 
 
-def _finite_or_none(value: float) -> float | None:
+def finite_or_none(value: float) -> float | None:
+    """``value`` for JSON: None for -inf (a degenerate split) and other non-finite values."""
     return float(value) if math.isfinite(value) else None
+
+
+def json_ready_history(history: list[dict[str, float]] | None) -> list[dict[str, Any]]:
+    """A CEM score history with its non-finite floats as None."""
+    return [
+        {k: finite_or_none(v) if isinstance(v, float) else v for k, v in h.items()} for h in history or []
+    ]
+
+
+def format_code(code: np.ndarray) -> str:
+    """A binary code as text, ``-`` where the env's node was not split (e.g. ``"01-"``)."""
+    return "".join("-" if b < 0 else str(int(b)) for b in code)
 
 
 class ExperimentTree:
@@ -222,11 +235,8 @@ class ExperimentTree:
                     "features": list(node.features),
                     "model": node.model.to_dict() if node.model is not None else None,
                     "bits": node.bits.tolist() if node.bits is not None else None,
-                    "score": _finite_or_none(node.score),
-                    "score_history": [
-                        {k: _finite_or_none(v) if isinstance(v, float) else v for k, v in h.items()}
-                        for h in node.score_history or []
-                    ],
+                    "score": finite_or_none(node.score),
+                    "score_history": json_ready_history(node.score_history),
                 }
             )
         return {

@@ -137,7 +137,9 @@ def plot_principal_components(
     pcs = u[:, :2] * s[:2]
     if pcs.shape[1] < 2:
         pcs = np.column_stack([pcs, np.zeros(len(pcs))])
-    labels = ["".join("-" if b < 0 else str(b) for b in code) for code in np.asarray(codes)]
+    from cc_agents.discovery import format_code
+
+    labels = [format_code(code) for code in np.asarray(codes)]
     fig, ax = plt.subplots(figsize=(6, 4.5))
     cmap = plt.get_cmap("tab10")
     for k, label in enumerate(sorted(set(labels))):

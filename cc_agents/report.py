@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cc_agents.discovery import ExperimentTree, write_json_atomic
+from cc_agents.discovery import (
+    ExperimentTree,
+    finite_or_none,
+    format_code,
+    json_ready_history,
+    write_json_atomic,
+)
 from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor
 from cc_envs.population import Population
 
@@ -38,13 +43,10 @@ def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
                 "level": node.level,
                 "num_envs": len(node.env_indices),
                 "cluster_sizes": [int(np.sum(node.bits == 0)), int(np.sum(node.bits == 1))],
-                "score": node.score if math.isfinite(node.score) else None,
+                "score": finite_or_none(node.score),
                 "alignment": alignment,
                 "isolates": isolated_factor(alignment, ISOLATION_THRESHOLD),
-                "score_history": [
-                    {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in h.items()}
-                    for h in node.score_history or []
-                ],
+                "score_history": json_ready_history(node.score_history),
             }
         )
     return rows
@@ -56,7 +58,7 @@ def code_table(tree: ExperimentTree) -> str:
     rows = [("env", "factors", "code")]
     for i, (factors, code) in enumerate(zip(tree.factors, codes)):
         text = format_factors(factors)
-        rows.append((str(i), text, "".join("-" if b < 0 else str(b) for b in code)))
+        rows.append((str(i), text, format_code(code)))
     widths = [max(len(r[c]) for r in rows) for c in range(3)]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
 
@@ -89,12 +91,15 @@ def write_outputs(
     tree.save(out / "tree.json")
     feature = _plot_feature(population)
     files = ["tree.json", "report.json"]
+    root_features = None
     for node in tree.nodes.values():
         if not node.is_split:
             continue
         name = node.path or "root"
         trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
         values = trajectories.features(feature)[0, :, :, 0]
+        if not node.path:
+            root_features = trajectories.features(node.features)[0]
         labels = [format_factors(f) for f in trajectories.factors]
         plot = plot_clustered_trajectories(
             values,
@@ -128,9 +133,8 @@ def write_outputs(
     summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
     if tree.root.is_split:
         files.append(plot_tree(nodes, out / "tree.png", title=f"{tree.env_id}, seed {tree.seed}").name)
-        root = population.rollout(tree.root.plan, tree.root.action_repeat).features(tree.root.features)[0]
         pca = plot_principal_components(
-            root,
+            root_features,
             tree.codes,
             out / "principal_components.png",
             title="root experiment's trajectories, first two principal components",

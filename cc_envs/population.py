@@ -146,39 +146,38 @@ class Population(VectorEnv):
         if "factors" in self.env_kwargs:
             raise ValueError("pass per-sub-env factors as the factors list, not in env_kwargs")
         probe = gym.make(env_id, **self.env_kwargs)
-        base = probe.unwrapped
-        for attribute in ("factor_space", "observation_slices"):
-            if not hasattr(base, attribute):
-                probe.close()
-                raise ValueError(f"{env_id} is not a causal env: its unwrapped env has no {attribute!r}")
-        self.factor_space = base.factor_space
-        if isinstance(factors, Mapping) or not isinstance(factors, Sequence):
+        try:
+            base = probe.unwrapped
+            for attribute in ("factor_space", "observation_slices"):
+                if not hasattr(base, attribute):
+                    raise ValueError(f"{env_id} is not a causal env: its unwrapped env has no {attribute!r}")
+            self.factor_space = base.factor_space
+            if isinstance(factors, Mapping) or not isinstance(factors, Sequence):
+                raise ValueError("factors must be a list of factor dicts, one per sub-env")
+            self.factors: list[dict[str, FactorValue]] = [
+                {**self.factor_space.default, **self.factor_space.validate(f, partial=True)} for f in factors
+            ]
+            if len(self.factors) < 2:
+                raise ValueError(f"a population needs at least 2 sub-envs, got {len(self.factors)}")
+            self.num_envs = len(self.factors)
+            self.observation_slices: dict[str, slice] = dict(base.observation_slices)
+            self.derived_features: dict[str, DerivedFeature] = dict(getattr(base, "derived_features", {}))
+            self.default_curiosity_features: tuple[str, ...] = tuple(
+                getattr(base, "default_curiosity_features", tuple(self.observation_slices))
+            )
+            self.experiment_defaults: dict[str, Any] = dict(getattr(base, "experiment_defaults", {}))
+            self.frame_skip = getattr(base, "frame_skip", None)
+            self.dt: float | None = getattr(base, "dt", None)
+            """Duration of one env step in seconds (if the env says)."""
+            self.single_observation_space = probe.observation_space
+            self.single_action_space = probe.action_space
+            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+            self.action_space = batch_space(self.single_action_space, self.num_envs)
+            self.metadata = {**probe.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
+            self.spec = probe.spec
+            self.render_mode = None
+        finally:
             probe.close()
-            raise ValueError("factors must be a list of factor dicts, one per sub-env")
-        self.factors: list[dict[str, FactorValue]] = [
-            {**self.factor_space.default, **self.factor_space.validate(f, partial=True)} for f in factors
-        ]
-        if len(self.factors) < 2:
-            probe.close()
-            raise ValueError(f"a population needs at least 2 sub-envs, got {len(self.factors)}")
-        self.num_envs = len(self.factors)
-        self.observation_slices: dict[str, slice] = dict(base.observation_slices)
-        self.derived_features: dict[str, DerivedFeature] = dict(getattr(base, "derived_features", {}))
-        self.default_curiosity_features: tuple[str, ...] = tuple(
-            getattr(base, "default_curiosity_features", tuple(self.observation_slices))
-        )
-        self.experiment_defaults: dict[str, Any] = dict(getattr(base, "experiment_defaults", {}))
-        self.frame_skip = getattr(base, "frame_skip", None)
-        self.dt: float | None = getattr(base, "dt", None)
-        """Duration of one env step in seconds (if the env says)."""
-        self.single_observation_space = probe.observation_space
-        self.single_action_space = probe.action_space
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.metadata = {**probe.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
-        self.spec = probe.spec
-        self.render_mode = None
-        probe.close()
 
         if workers is None:
             workers = os.cpu_count() or 1
