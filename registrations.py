@@ -34,6 +34,28 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
         "max_episode_steps": _EXPERIMENT_STEPS,
         "description": "TriFinger + block; factors: mass x size x shape cube/sphere (grid: 60)",
     },
+    **{
+        f"Causal{body}-v0": {
+            "entry_point": f"cc_envs.locomotion.walkers:Causal{body}Env",
+            "kwargs": {},
+            "max_episode_steps": 1000,
+            "description": f"Gymnasium {body}-v5; factor: whole-body mass scale 0.5-1.5 (grid: 10)",
+        }
+        for body in ("Hopper", "HalfCheetah", "Walker2d", "Ant")
+    },
+    **{
+        f"CausalDMC{name}-v0": {
+            "entry_point": "cc_envs.locomotion.dmc:DMCMassEnv",
+            "kwargs": {"domain": domain, "task": task},
+            "max_episode_steps": 1000,
+            "description": f"dm_control {domain}-{task}; factor: whole-body mass scale 0.5-1.5 (grid: 10)",
+        }
+        for name, domain, task in (
+            ("Cheetah", "cheetah", "run"),
+            ("Hopper", "hopper", "hop"),
+            ("Walker", "walker", "walk"),
+        )
+    },
 }
 """Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
 

@@ -32,33 +32,48 @@ TREE_VERSION = 1
 
 @dataclass(frozen=True)
 class DiscoverySettings:
-    """Settings of :func:`discover`; defaults are the paper's (appendix: horizon 6, 30 plans,
-    top 10 %, 10 iterations). ``horizon`` and ``action_repeat`` default to the env's
-    ``experiment_defaults`` (TriFinger: 6 actions x 33 steps, the paper's code).
+    """Settings of :func:`discover`. A field left None takes the env's ``experiment_defaults``, else
+    the paper's (appendix: horizon 6, 30 plans, top 10 %, 10 iterations). TriFinger's defaults are
+    6 actions x 33 steps (the paper's code); the MuJoCo walkers' are the paper's MuJoCo code: 10
+    actions x 5 steps, 10 plans, one iteration.
     """
 
     horizon: int | None = None
     action_repeat: int | None = None
-    num_plans: int = 30
-    elite_fraction: float = 0.1
-    iterations: int = 10
+    num_plans: int | None = None
+    elite_fraction: float | None = None
+    iterations: int | None = None
     refit: str = "uniform"
     widening: float | str = 1.35
     min_split_size: int = 4
     """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
-        """Fill ``horizon``/``action_repeat`` from the env's experiment defaults (else 6 and 1)."""
+        """Fill the None fields from the env's experiment defaults, else the paper's."""
         defaults = population.experiment_defaults
-        return replace(
-            self,
-            horizon=self.horizon if self.horizon is not None else int(defaults.get("horizon", 6)),
-            action_repeat=(
-                self.action_repeat
-                if self.action_repeat is not None
-                else int(defaults.get("action_repeat", 1))
-            ),
-        )
+        filled = {}
+        for name, cast in _ENV_DEFAULTED.items():
+            value = getattr(self, name)
+            if value is None:
+                value = defaults.get(name, _PAPER_DEFAULTS[name])
+            filled[name] = cast(value)
+        return replace(self, **filled)
+
+
+_PAPER_DEFAULTS: dict[str, Any] = {
+    "horizon": 6,
+    "action_repeat": 1,
+    "num_plans": 30,
+    "elite_fraction": 0.1,
+    "iterations": 10,
+}
+_ENV_DEFAULTED = {
+    "horizon": int,
+    "action_repeat": int,
+    "num_plans": int,
+    "elite_fraction": float,
+    "iterations": int,
+}
 
 
 @dataclass

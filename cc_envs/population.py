@@ -169,6 +169,7 @@ class Population(VectorEnv):
             self.frame_skip = getattr(base, "frame_skip", None)
             self.dt: float | None = getattr(base, "dt", None)
             """Duration of one env step in seconds (if the env says)."""
+            self._batched_rollout = getattr(type(base), "batched_rollout", None)
             self.single_observation_space = probe.observation_space
             self.single_action_space = probe.action_space
             self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -262,7 +263,14 @@ class Population(VectorEnv):
         if not indices or min(indices) < 0 or max(indices) >= self.num_envs:
             raise ValueError(f"indices must be a non-empty list of sub-envs in [0, {self.num_envs})")
         factors = [self.factors[i] for i in indices]
-        if self.workers == 1 and self._external_executor is None:
+        observations = None
+        if self._batched_rollout is not None and self._external_executor is None:
+            # The env's own batched engine (MuJoCo: one mujoco.rollout call, C threads).
+            envs = [self._local_envs()[i] for i in indices]
+            observations = self._batched_rollout(envs, plans, action_repeat, self.workers)
+        if observations is not None:
+            pass
+        elif self.workers == 1 and self._external_executor is None:
             observations = self._rollout_here(indices, plans, action_repeat)
         else:
             observations = self._rollout_workers(factors, plans, action_repeat)
@@ -291,12 +299,15 @@ class Population(VectorEnv):
             raise ValueError(f"plan actions must lie in the action space [{low.min()}, {high.max()}]")
         return plans
 
-    def _rollout_here(self, indices: list[int], plans: np.ndarray, action_repeat: int) -> np.ndarray:
+    def _local_envs(self) -> list[gym.Env]:
         if self._local_rollout_envs is None:
             self._local_rollout_envs = [
                 gym.make(self.env_id, factors=f, **self.env_kwargs).unwrapped for f in self.factors
             ]
-        envs = self._local_rollout_envs
+        return self._local_rollout_envs
+
+    def _rollout_here(self, indices: list[int], plans: np.ndarray, action_repeat: int) -> np.ndarray:
+        envs = self._local_envs()
         return np.stack([run_plans(envs[i], plans, action_repeat) for i in indices], axis=1)
 
     def _executor(self) -> Executor:

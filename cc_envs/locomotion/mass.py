@@ -1,0 +1,148 @@
+"""The whole-body mass factor of the locomotion envs, applied consistently to a MuJoCo model.
+
+Scaling ``body_mass`` alone leaves every derived constant stale (``body_subtreemass``,
+``dof_invweight0``, ``actuator_acc0``, ...; mujoco #609, #764), and a body whose mass grows k times
+at the same shape has k times the rotational inertia. :class:`MassScaler` therefore scales masses
+*and* inertias of every body by the same factor and recomputes the derived constants with
+``mujoco.mj_setConst``, which matches a model compiled from an XML with the scaled inertials.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from cc_envs.factors import Factor, FactorSpace, FactorValue
+
+MASS_FACTORS = FactorSpace(
+    [
+        Factor(
+            "mass_scale",
+            low=0.5,
+            high=1.5,
+            default=1.0,
+            unit="x default",
+            description="every body's mass and inertia, relative to the default model",
+        )
+    ]
+)
+"""The causal factor of every locomotion env: one whole-body mass scale."""
+
+MASS_GRID = tuple(float(k) for k in np.round(np.linspace(0.5, 1.5, 10), 12))
+"""Default experiment grid: 10 envs spanning 0.5x-1.5x (the paper's text)."""
+
+PAPER_CODE_MASS_GRID = tuple(round(0.5 + 0.1 * i, 10) for i in range(10))
+"""The paper's code: 0.5, 0.6, ..., 1.4."""
+
+
+class MassScaler:
+    """Scales every body of ``model`` relative to the masses and inertias it had when created.
+
+    Parameters
+    ----------
+    model, data
+        A compiled model at its default masses, and a data of it (``mj_setConst`` needs one).
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+        self.default_mass = model.body_mass.copy()
+        self.default_inertia = model.body_inertia.copy()
+        self.scale = 1.0
+
+    def apply(self, scale: float) -> None:
+        """Set masses (nbody,) and inertias (nbody, 3) to ``scale`` x the defaults, then ``mj_setConst``.
+
+        ``mj_setConst`` recomputes the constants that depend on masses at ``qpos0``; it leaves the
+        data's state as it is (reset the env afterwards for a clean start).
+        """
+        scale = float(scale)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"mass scale must be a positive finite number, got {scale!r}")
+        self.model.body_mass[:] = self.default_mass * scale
+        self.model.body_inertia[:] = self.default_inertia * scale
+        mujoco.mj_setConst(self.model, self.data)
+        self.scale = scale
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass of the model (kg)."""
+        return float(self.model.body_mass.sum())
+
+
+class MassFactorMixin:
+    """The causal-env API of a MuJoCo env whose one factor is ``mass_scale``.
+
+    The env sets ``self._scaler`` (a :class:`MassScaler`) and calls :meth:`_init_factors`.
+    """
+
+    factor_space: FactorSpace = MASS_FACTORS
+    experiment_defaults: dict[str, Any] = {
+        # The paper's code for MuJoCo (DESIGN.md section 7): 10 actions held 5 steps, 10 random
+        # plans, one CEM iteration, one elite.
+        "horizon": 10,
+        "action_repeat": 5,
+        "num_plans": 10,
+        "iterations": 1,
+        "elite_fraction": 0.1,
+    }
+    _scaler: MassScaler
+
+    def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> None:
+        self._factors: dict[str, FactorValue] = dict(MASS_FACTORS.default)
+        self.set_factors(**dict(factors or {}))
+
+    @property
+    def factors(self) -> dict[str, FactorValue]:
+        """Current values of the causal factors (a copy)."""
+        return dict(self._factors)
+
+    @property
+    def training_space(self) -> FactorSpace:
+        """The factors the paper trained on: mass scale 0.5-1.5."""
+        return MASS_FACTORS
+
+    def experiment_grid(self) -> list[dict[str, FactorValue]]:
+        """The default population: 10 mass scales spanning 0.5x-1.5x."""
+        return [{"mass_scale": k} for k in MASS_GRID]
+
+    def set_factors(self, **values: FactorValue) -> None:
+        """Intervene: ``do(mass_scale = k)`` scales every body's mass and inertia by k (lasts across resets).
+
+        Takes effect at once in the running simulation; call ``reset`` for a clean start state.
+
+        Raises
+        ------
+        ValueError
+            For an unknown factor or a value outside [0.5, 1.5] (nothing is changed then).
+        """
+        new = self.factor_space.validate(values, partial=True)
+        self._factors.update(new)
+        self._scaler.apply(float(self._factors["mass_scale"]))
+
+    @property
+    def total_mass(self) -> float:
+        """Total body mass (kg) at the current scale."""
+        return self._scaler.total_mass
+
+    def _apply_reset_options(self, options: Mapping[str, Any] | None) -> None:
+        options = dict(options or {})
+        factors = options.pop("factors", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; supported: ['factors']")
+        if factors is not None:
+            self.set_factors(**factors)
+
+
+def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``action`` as float64, or ``ValueError`` for a wrong shape or NaN/inf (MuJoCo would go on silently)."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"action must be finite (no NaN or inf), got {a}")
+    return a
