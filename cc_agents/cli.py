@@ -84,6 +84,7 @@ def _discover(args: argparse.Namespace) -> int:
         iterations=args.iterations,
         refit=args.refit,
         widening=args.widening,
+        novelty=args.novelty,
     )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
@@ -168,6 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=lambda v: v if v == "paper" else float(v),
         default=None,
         help="uniform refit widening w, or 'paper' for (n+2)/n (1.35)",
+    )
+    disc.add_argument(
+        "--novelty",
+        type=float,
+        default=None,
+        help="below the root, penalise splits the ancestors' experiments already show (weight; 0 off)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")

@@ -21,7 +21,8 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_envs.curiosity import CausalCuriosity, ClusterModel
-from cc_envs.curiosity.curiosity import curiosity_features
+from cc_envs.curiosity.curiosity import CuriosityResult, curiosity_features
+from cc_envs.curiosity.scores import silhouette_score
 from cc_envs.factors import FactorValue
 from cc_envs.features import validate_features
 from cc_envs.population import Population
@@ -47,10 +48,19 @@ class DiscoverySettings:
     widening: float | str = 1.35
     min_split_size: int = 4
     """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
+    novelty: float = 0.0
+    """Weight of the novelty term below the root (0: off). A node below the root then scores a
+    plan by the silhouette of its split minus ``novelty`` x the best silhouette the *same* split
+    has on the distances of any ancestor's experiment (clipped at 0): a split the experiments
+    above already show -- the factor they isolated, still varying inside the node -- is worth
+    little, one they cannot show is worth its full silhouette. Both terms are scale-free, hence
+    the silhouette whatever the curiosity's score (the root keeps the curiosity's score)."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
         """Fill the None fields from the env's experiment defaults, else the paper's."""
         defaults = population.experiment_defaults
+        if not (isinstance(self.novelty, (int, float)) and math.isfinite(self.novelty) and self.novelty >= 0):
+            raise ValueError(f"novelty must be a finite number >= 0, got {self.novelty!r}")
         filled = {}
         for name, cast in _ENV_DEFAULTED.items():
             value = getattr(self, name)
@@ -422,6 +432,8 @@ def discover(
         )
     action_space = population.single_action_space
     nodes: dict[str, ExperimentNode] = {}
+    # Path -> (env indices, distances of its chosen experiment): the novelty term's ancestors.
+    experiments: dict[str, tuple[list[int], np.ndarray]] = {}
     frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
     for _ in range(levels):
         next_frontier = []
@@ -429,7 +441,13 @@ def discover(
             nodes[node.path] = node
             if len(node.env_indices) < config.min_split_size:
                 continue
-            _run_experiment(population, node, config, curiosity, features, action_space, seed, progress)
+            ancestors = [
+                _restrict(*experiments[node.path[:k]], node.env_indices) for k in range(len(node.path))
+            ]
+            distances = _run_experiment(
+                population, node, config, curiosity, features, action_space, seed, progress, ancestors
+            )
+            experiments[node.path] = (node.env_indices, distances)
             for bit in (0, 1):
                 members = [i for i, b in zip(node.env_indices, node.bits) if b == bit]
                 next_frontier.append(ExperimentNode(path=node.path + str(bit), env_indices=members))
@@ -447,6 +465,38 @@ def discover(
     )
 
 
+def _restrict(indices: list[int], distances: np.ndarray, members: list[int]) -> np.ndarray:
+    position = {env: i for i, env in enumerate(indices)}
+    rows = [position[env] for env in members]
+    return distances[np.ix_(rows, rows)]
+
+
+def novelty_score(
+    outcome: CuriosityResult,
+    ancestors: list[np.ndarray],
+    weight: float,
+    min_size: int,
+) -> float:
+    """The score of a split below the root with the novelty term (see ``DiscoverySettings.novelty``).
+
+    Parameters
+    ----------
+    outcome
+        The curiosity's result for one plan at the node (its labels and (n, n) distances).
+    ancestors
+        (n, n) distances of each ancestor's experiment among the node's n envs.
+    weight
+        ``novelty``; 0 returns ``outcome.score`` unchanged.
+    """
+    if weight == 0 or not ancestors:
+        return outcome.score
+    own = silhouette_score(outcome.distances, outcome.labels, min_size)
+    if not math.isfinite(own):
+        return own
+    seen = max(silhouette_score(d, outcome.labels, 1) for d in ancestors)
+    return own - weight * max(seen, 0.0)
+
+
 def _run_experiment(
     population: Population,
     node: ExperimentNode,
@@ -456,7 +506,10 @@ def _run_experiment(
     action_space: Any,
     seed: int,
     progress: bool | ProgressFactory,
-) -> None:
+    ancestors: list[np.ndarray],
+) -> np.ndarray:
+    """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances."""
+    min_size = curiosity.min_size(len(node.env_indices))
     cem = CEM(
         action_dim=action_space.shape[0],
         horizon=config.horizon,
@@ -473,7 +526,12 @@ def _run_experiment(
     def objective(plans: np.ndarray) -> np.ndarray:
         trajectories = population.rollout(plans, config.action_repeat, indices=node.env_indices)
         x = trajectories.features(features)
-        return np.array([curiosity.evaluate(x[p]).score for p in range(len(plans))])
+        return np.array(
+            [
+                novelty_score(curiosity.evaluate(x[p]), ancestors, config.novelty, min_size)
+                for p in range(len(plans))
+            ]
+        )
 
     bar = _progress_bar(
         progress, f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)", cem.iterations
@@ -497,8 +555,9 @@ def _run_experiment(
     node.features = features
     node.model = outcome.model
     node.bits = outcome.labels
-    node.score = outcome.score
+    node.score = novelty_score(outcome, ancestors, config.novelty, min_size)
     node.score_history = result.history
+    return outcome.distances
 
 
 def _progress_bar(progress: bool | ProgressFactory, description: str, total: int) -> Any:

@@ -160,10 +160,16 @@ def record_behaviour(
     plan: np.ndarray,
     action_repeat: int,
     path: str | os.PathLike,
-    every: int = 3,
+    every: int | None = None,
     size: tuple[int, int] = (320, 240),
 ) -> Path:
-    """Render ``plan`` (H, act_dim) in one env with ``factors`` to a GIF (every ``every``-th step)."""
+    """Render ``plan`` (H, act_dim) in one env with ``factors`` to a GIF (every ``every``-th step).
+
+    ``every`` defaults to a frame per ~1/66 of the experiment (every 3rd of TriFinger's 198 steps,
+    every step of a walker's 50).
+    """
+    if every is None:
+        every = max(1, len(plan) * action_repeat // 66)
     import gymnasium as gym
     import imageio.v3 as iio
 

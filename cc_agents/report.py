@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from cc_agents.discovery import (
+    ExperimentNode,
     ExperimentTree,
     finite_or_none,
     format_code,
@@ -69,6 +70,21 @@ def _plot_feature(population: Population) -> str:
     return f"{population.default_curiosity_features[0]}:0"
 
 
+def _behaviour_members(node: ExperimentNode, factors: list[dict[str, Any]]) -> list[int | None]:
+    """The env to film on each side of a split: with one continuous factor (a walker's mass), the
+    extremes (the lightest on the lighter side, the heaviest on the heavier); else the first."""
+    sides = [[i for i, b in zip(node.env_indices, node.bits) if b == bit] for bit in (0, 1)]
+    names = list(factors[0]) if factors else []
+    if len(names) == 1 and all(sides) and not isinstance(factors[0][names[0]], str):
+        value = [[float(factors[i][names[0]]) for i in side] for side in sides]
+        low = 0 if np.mean(value[0]) <= np.mean(value[1]) else 1
+        return [
+            side[int(np.argmin(v))] if bit == low else side[int(np.argmax(v))]
+            for bit, (side, v) in enumerate(zip(sides, value))
+        ]
+    return [side[0] if side else None for side in sides]
+
+
 def write_outputs(
     tree: ExperimentTree,
     population: Population,
@@ -112,12 +128,7 @@ def write_outputs(
         )
         files.append(plot.name)
         if videos:
-            for bit in (0, 1):
-                member = (
-                    node.env_indices[int(np.flatnonzero(node.bits == bit)[0])]
-                    if (node.bits == bit).any()
-                    else None
-                )
+            for bit, member in enumerate(_behaviour_members(node, tree.factors)):
                 if member is None:
                     continue
                 gif = record_behaviour(

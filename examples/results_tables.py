@@ -25,14 +25,14 @@ from cc_agents.report import node_report
 from cc_envs import make_population
 
 
-def run(env_id: str, levels: int, seeds: list[int], workers: int | None) -> list[dict]:
+def run(env_id: str, levels: int, seeds: list[int], workers: int | None, **settings: float) -> list[dict]:
     """One discovery per seed; returns per-seed rows (nodes, summary, seconds)."""
     population = make_population(env_id, workers=workers)
     rows = []
     try:
         for seed in seeds:
             start = time.perf_counter()
-            tree = discover(population, levels=levels, seed=seed, progress=False)
+            tree = discover(population, levels=levels, seed=seed, progress=False, **settings)
             seconds = time.perf_counter() - start
             nodes = node_report(tree)
             summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
@@ -109,14 +109,18 @@ def main() -> None:
     parser.add_argument("--levels", type=int, default=3)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--readme", default=None, help="update this README's results block")
     args = parser.parse_args()
-    rows = run(args.env, args.levels, args.seeds, args.workers)
+    settings = {} if args.novelty is None else {"novelty": args.novelty}
+    rows = run(args.env, args.levels, args.seeds, args.workers, **settings)
     text = markdown(args.env, args.levels, rows)
     print(text)
     if args.out:
-        write_json_atomic(args.out, {"env_id": args.env, "levels": args.levels, "rows": rows})
+        write_json_atomic(
+            args.out, {"env_id": args.env, "levels": args.levels, "settings": settings, "rows": rows}
+        )
     if args.readme:
         replace_block(Path(args.readme), args.env, text)
 

@@ -229,3 +229,61 @@ def test_disentanglement_summary() -> None:
     assert not repeated["path_disentangled"]
     small_ignored = disentanglement({"": (60, "mass"), "0": (5, None), "1": (30, "size")})
     assert small_ignored["path_disentangled"] and small_ignored["per_level"] == {0: ["mass"], 1: ["size"]}
+
+
+def _block_distances(labels: np.ndarray, near: float = 1.0, far: float = 10.0) -> np.ndarray:
+    same = labels[:, None] == labels[None, :]
+    d = np.where(same, near, far)
+    np.fill_diagonal(d, 0.0)
+    return d
+
+
+def test_novelty_score_discounts_splits_the_ancestors_already_show() -> None:
+    from cc_agents.discovery import novelty_score
+    from cc_envs.curiosity import CausalCuriosity
+    from cc_envs.curiosity.scores import silhouette_score
+
+    labels = np.array([0, 0, 0, 1, 1, 1, 0, 1])
+    other = np.array([0, 1, 0, 1, 0, 1, 1, 0])  # orthogonal: 2 of each label pair
+    x = np.where(labels, 1.0, 0.0)[:, None, None] * np.ones((8, 5, 1))
+    outcome = CausalCuriosity(min_cluster_fraction=0.0).evaluate(x)
+    assert outcome.labels.tolist() == labels.tolist()
+    own = silhouette_score(outcome.distances, outcome.labels, 2)
+    # No ancestors or weight 0: the curiosity's own score.
+    assert novelty_score(outcome, [], 1.0, 2) == outcome.score
+    assert novelty_score(outcome, [_block_distances(labels)], 0.0, 2) == outcome.score
+    # An ancestor that shows the same split takes its silhouette off; one that shows another does not.
+    seen = silhouette_score(_block_distances(labels), labels, 1)
+    assert novelty_score(outcome, [_block_distances(labels)], 1.0, 2) == pytest.approx(own - seen)
+    assert silhouette_score(_block_distances(other), labels, 1) <= 0
+    assert novelty_score(outcome, [_block_distances(other)], 1.0, 2) == pytest.approx(own)
+    # The worst ancestor counts.
+    both = [_block_distances(other), _block_distances(labels)]
+    assert novelty_score(outcome, both, 0.5, 2) == pytest.approx(own - 0.5 * seen)
+
+
+def test_novelty_scores_children_against_the_root_experiment() -> None:
+    from cc_agents.discovery import novelty_score
+    from cc_envs.curiosity import CausalCuriosity
+
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    tree = discover(pop, levels=2, seed=1, progress=False, novelty=1.0, **SMALL)
+    assert tree.settings["novelty"] == 1.0
+    curiosity = CausalCuriosity()
+    root = tree.root
+    for bit in (0, 1):
+        child = tree.nodes[str(bit)]
+        if not child.is_split:
+            continue
+        # The stored score is the novelty score recomputed from the two experiments' rollouts.
+        parent = pop.rollout(root.plan, root.action_repeat, indices=child.env_indices)
+        own = pop.rollout(child.plan, child.action_repeat, indices=child.env_indices)
+        ancestor = curiosity.evaluate(parent.features(root.features)[0]).distances
+        outcome = curiosity.evaluate(own.features(child.features)[0])
+        expected = novelty_score(outcome, [ancestor], 1.0, curiosity.min_size(len(child.env_indices)))
+        assert child.score == pytest.approx(expected, rel=1e-12)
+        assert child.score <= 1.0
+    pop.close()
+    with pytest.raises(ValueError, match="novelty"):
+        discover(pop, levels=2, novelty=-1.0, progress=False)

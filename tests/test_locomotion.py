@@ -194,3 +194,43 @@ def test_bad_input_is_refused(env_id: str) -> None:
     with pytest.raises(ValueError, match="reset option"):
         env.reset(options={"mass": 1.0})
     assert env.unwrapped.factors == {"mass_scale": 1.0}
+
+
+@pytest.mark.parametrize("env_id", WALKER_IDS)
+def test_discovery_splits_light_from_heavy_with_the_paper_code_settings(env_id: str) -> None:
+    from cc_agents import discover, factor_alignment
+
+    pop = make_population(env_id)
+    tree = discover(pop, seed=0, progress=False)
+    assert tree.settings["num_plans"] == 10 and tree.settings["iterations"] == 1
+    assert tree.settings["horizon"] == pop.experiment_defaults["horizon"]
+    alignment = factor_alignment(tree.root.bits, tree.factors)["mass_scale"]
+    assert alignment >= 0.9
+    pop.close()
+
+
+def test_discover_cli_on_a_walker_writes_videos_of_the_lightest_and_heaviest(tmp_path) -> None:
+    import imageio.v3 as iio
+
+    from cc_agents.cli import main
+
+    out = tmp_path / "hopper"
+    assert main(["discover", "--env", "CausalHopper-v0", "--seed", "1", "--out", str(out), "--quiet"]) == 0
+    report = __import__("json").loads((out / "report.json").read_text())
+    assert report["nodes"][0]["isolates"] == "mass_scale"
+    frames = [iio.imread(out / f"behaviour_root_bit{b}.gif") for b in (0, 1)]
+    assert all(f.shape[0] == 51 and f.shape[1:] == (240, 320, 3) for f in frames)
+    # Different bodies do different things: the last frames differ.
+    assert np.abs(frames[0][-1].astype(int) - frames[1][-1].astype(int)).mean() > 1.0
+
+
+def test_behaviour_videos_film_the_extremes_of_a_one_factor_split() -> None:
+    from cc_agents.discovery import ExperimentNode
+    from cc_agents.report import _behaviour_members
+
+    factors = [{"mass_scale": k} for k in (1.4, 0.5, 1.5, 0.7, 0.6)]
+    node = ExperimentNode(path="", env_indices=[0, 1, 2, 3, 4], bits=np.array([0, 1, 0, 1, 1]))
+    assert _behaviour_members(node, factors) == [2, 1]  # heaviest of the heavy side, lightest of the light
+    blocks = [{"mass": 0.1, "size": 0.05}, {"mass": 0.5, "size": 0.1}]
+    two = ExperimentNode(path="", env_indices=[0, 1], bits=np.array([1, 0]))
+    assert _behaviour_members(two, blocks) == [1, 0]  # several factors: the first member of each side

@@ -42,6 +42,16 @@ class CausalMujocoMixin(MassFactorMixin):
 
     body: str = ""
 
+    @staticmethod
+    def _gymnasium_kwargs(defaults: Mapping[str, Any], kwargs: dict[str, Any]) -> dict[str, Any]:
+        """``defaults`` overridden by ``kwargs``, with the suite's ``render_width``/``render_height``
+        spelt as Gymnasium's ``width``/``height``."""
+        out = {**defaults, **kwargs}
+        for ours, theirs in (("render_width", "width"), ("render_height", "height")):
+            if ours in out:
+                out[theirs] = out.pop(ours)
+        return out
+
     def _init_causal(self, factors: Mapping[str, FactorValue] | None) -> None:
         self._scaler = MassScaler(self.model, self.data)
         self.observation_slices: dict[str, slice] = self._observation_slices()
@@ -127,7 +137,7 @@ class CausalHopperEnv(CausalMujocoMixin, HopperEnv):
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
         defaults = {"reset_noise_scale": 0.0, "terminate_when_unhealthy": False}
-        HopperEnv.__init__(self, **{**defaults, **kwargs})
+        HopperEnv.__init__(self, **self._gymnasium_kwargs(defaults, kwargs))
         self._init_causal(factors)
 
 
@@ -137,7 +147,7 @@ class CausalHalfCheetahEnv(CausalMujocoMixin, HalfCheetahEnv):
     body = "HalfCheetah"
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
-        HalfCheetahEnv.__init__(self, **{"reset_noise_scale": 0.0, **kwargs})
+        HalfCheetahEnv.__init__(self, **self._gymnasium_kwargs({"reset_noise_scale": 0.0}, kwargs))
         self._init_causal(factors)
 
 
@@ -148,7 +158,7 @@ class CausalWalker2dEnv(CausalMujocoMixin, Walker2dEnv):
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
         defaults = {"reset_noise_scale": 0.0, "terminate_when_unhealthy": False}
-        Walker2dEnv.__init__(self, **{**defaults, **kwargs})
+        Walker2dEnv.__init__(self, **self._gymnasium_kwargs(defaults, kwargs))
         self._init_causal(factors)
 
 
@@ -172,7 +182,7 @@ class CausalAntEnv(CausalMujocoMixin, AntEnv):
             "terminate_when_unhealthy": False,
             "include_cfrc_ext_in_observation": False,
         }
-        AntEnv.__init__(self, **{**defaults, **kwargs})
+        AntEnv.__init__(self, **self._gymnasium_kwargs(defaults, kwargs))
         self._init_causal(factors)
 
 
