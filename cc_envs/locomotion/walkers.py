@@ -171,7 +171,7 @@ class CausalAntEnv(CausalMujocoMixin, AntEnv):
     body = "Ant"
     # 3 actions held 2 steps (0.3 s) instead of the paper's 10 x 5 (2.5 s): the free-floating Ant
     # under random full torques is chaotic, and over a long experiment which env flips over stops
-    # following its mass. Measured (clean mass splits, 10 seeds per population): 10 x 5 gave 4 of
+    # following its mass. Measured (clean mass splits, 10 seeds per population): 10 x 5 gave 2 of
     # 10 on the grid; 3 x 5 gave 25 of 30 on sampled masses; 3 x 2 gave 69 of 70 on the grid and
     # sampled masses.
     experiment_defaults = {**MassFactorMixin.experiment_defaults, "horizon": 3, "action_repeat": 2}
