@@ -256,3 +256,18 @@ def test_cross_mismatched_features_raises(metric):
 def test_cross_euclidean_needs_equal_lengths():
     with pytest.raises(ValueError, match="equal lengths T; got 5 and 6"):
         cross_distances(_GOOD, np.zeros((2, 6, 2)), "euclidean")
+
+
+@pytest.mark.parametrize("metric", METRICS)
+def test_duplicate_trajectories_give_the_full_computation_bit_for_bit(metric):
+    # Untouched blocks give bitwise-identical trajectories; pairwise_distances solves distinct ones only.
+    from cc_envs.curiosity.distances import _pairwise
+
+    base = np.random.default_rng(5).normal(size=(7, 25, 3))
+    x = base[[0, 1, 0, 2, 3, 3, 3, 4, 5, 6, 1]]
+    fast = pairwise_distances(x, metric=metric, gamma=0.3)
+    full = _pairwise(np.ascontiguousarray(x), metric, 0.3)
+    np.testing.assert_array_equal(fast, full)
+    assert fast[0, 2] == full[0, 0] and fast[4, 5] == fast[4, 4]
+    # Each duplicate is as far from every other trajectory as its twin.
+    np.testing.assert_array_equal(fast[0], fast[2])

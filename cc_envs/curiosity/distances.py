@@ -123,7 +123,7 @@ def pairwise_distances(X: np.ndarray, metric: str = "softdtw_divergence", gamma:
         ``out[i, j] = d(X[i], X[j])``, exactly symmetric. The diagonal is 0 for
         ``softdtw_divergence``, ``dtw`` and ``euclidean``, and ``sdtw(X[i], X[i])`` for ``softdtw``.
         Only the upper triangle (plus, for the soft-DTW metrics, the N self terms: N(N+1)/2 DPs in
-        all) is computed.
+        all) of the distinct trajectories is computed.
 
     Raises
     ------
@@ -133,6 +133,18 @@ def pairwise_distances(X: np.ndarray, metric: str = "softdtw_divergence", gamma:
     """
     x = _as_dataset(X, "X")
     gamma = _check_options(metric, gamma)
+    # Bitwise-identical trajectories (blocks a plan never touched, of one size and shape) have
+    # identical rows: solve the distinct ones only. Every pair's arithmetic is independent of the
+    # others', so the result is bit-for-bit the full computation's.
+    distinct, inverse = np.unique(x.reshape(x.shape[0], -1), axis=0, return_inverse=True)
+    if len(distinct) < x.shape[0]:
+        inverse = inverse.reshape(-1)
+        out = _pairwise(np.ascontiguousarray(distinct.reshape(-1, *x.shape[1:])), metric, gamma)
+        return out[np.ix_(inverse, inverse)]
+    return _pairwise(x, metric, gamma)
+
+
+def _pairwise(x: np.ndarray, metric: str, gamma: float) -> np.ndarray:
     n, n_t = x.shape[0], x.shape[1]
     if metric == "euclidean":
         flat = x.reshape(n, -1)
