@@ -25,8 +25,16 @@ from cc_agents.report import node_report
 from cc_envs import make_population
 
 
-def run(env_id: str, levels: int, seeds: list[int], workers: int | None, **settings: float) -> list[dict]:
-    """One discovery per seed; returns per-seed rows (nodes, summary, seconds)."""
+def run(
+    env_id: str,
+    levels: int,
+    seeds: list[int],
+    workers: int | None,
+    trees: Path | None = None,
+    **settings: float,
+) -> list[dict]:
+    """One discovery per seed; returns per-seed rows (nodes, summary, seconds). Saves each tree as
+    ``trees/tree_<seed>.json`` when ``trees`` is given."""
     population = make_population(env_id, workers=workers)
     rows = []
     try:
@@ -34,6 +42,8 @@ def run(env_id: str, levels: int, seeds: list[int], workers: int | None, **setti
             start = time.perf_counter()
             tree = discover(population, levels=levels, seed=seed, progress=False, **settings)
             seconds = time.perf_counter() - start
+            if trees is not None:
+                tree.save(trees / f"tree_{seed}.json")
             nodes = node_report(tree)
             summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
             rows.append(
@@ -111,10 +121,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
+    parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
     parser.add_argument("--readme", default=None, help="update this README's results block")
     args = parser.parse_args()
     settings = {} if args.novelty is None else {"novelty": args.novelty}
-    rows = run(args.env, args.levels, args.seeds, args.workers, **settings)
+    trees = Path(args.trees) if args.trees else None
+    rows = run(args.env, args.levels, args.seeds, args.workers, trees, **settings)
     text = markdown(args.env, args.levels, rows)
     print(text)
     if args.out:

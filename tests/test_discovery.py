@@ -216,6 +216,15 @@ def test_two_level_tree_partitions_the_population() -> None:
         expected_split = len(child.env_indices) >= tree.settings["min_split_size"]
         assert child.is_split == expected_split
         assert (codes[child.env_indices, 1] >= 0).all() == expected_split
+    # Algorithm 2 follows the branches: a fresh env with a member's factors gets its whole code.
+    import gymnasium as gym
+
+    from cc_agents import infer
+
+    for factor, code in zip(factors, codes):
+        env = gym.make("CausalSizeMass-v0", factors=factor)
+        np.testing.assert_array_equal(infer(env, tree), code)
+        env.close()
 
 
 def test_disentanglement_summary() -> None:
