@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--novelty",
         type=float,
         default=None,
-        help="below the root, penalise splits the ancestors' experiments already show (weight; 0 off)",
+        help="below the root, penalise splits the ancestors' experiments already show (weight, 1; 0 off)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")

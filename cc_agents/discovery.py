@@ -48,13 +48,15 @@ class DiscoverySettings:
     widening: float | str = 1.35
     min_split_size: int = 4
     """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
-    novelty: float = 0.0
-    """Weight of the novelty term below the root (0: off). A node below the root then scores a
-    plan by the silhouette of its split minus ``novelty`` x the best silhouette the *same* split
-    has on the distances of any ancestor's experiment (clipped at 0): a split the experiments
-    above already show -- the factor they isolated, still varying inside the node -- is worth
-    little, one they cannot show is worth its full silhouette. Both terms are scale-free, hence
-    the silhouette whatever the curiosity's score (the root keeps the curiosity's score)."""
+    novelty: float = 1.0
+    """Weight of the novelty term below the root (0: off, every node scored like the root). A node
+    below the root scores a plan by the silhouette of its split minus ``novelty`` x the best
+    silhouette the *same* split has on the distances of any ancestor's experiment (clipped at 0):
+    a split the experiments above already show -- the factor they isolated, still varying inside
+    the node -- is worth little, one they cannot show is worth its full silhouette. Both terms are
+    scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
+    curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
+    height at rest (size / 2) makes most children split by size again; with it no child does."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
         """Fill the None fields from the env's experiment defaults, else the paper's."""

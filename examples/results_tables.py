@@ -1,9 +1,11 @@
 """Results tables for the README: discovery on an env for several seeds, every level scored.
 
-For each seed, runs ``discover`` with the paper's settings, then reports per level which factor
+For each seed, runs ``discover`` with the paper's settings (``--novelty`` overrides the novelty
+weight; 0 switches it off), then reports per level which factor
 each experiment isolates (alignment >= 0.9 with 25 % of the node's envs on each side), whether the
 tree is path-disentangled and level-consistent, and the wall time. Prints a Markdown table and,
-with ``--readme``, replaces the block between ``<!-- results:ENV -->`` and ``<!-- /results:ENV -->``.
+with ``--readme``, replaces the block between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``
+(NAME: ``--block``, default the env ID). ``--from-json`` tabulates rows saved by ``--out``.
 
 Usage::
 
@@ -14,6 +16,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import time
 from pathlib import Path
@@ -61,8 +64,8 @@ def run(
     return rows
 
 
-def markdown(env_id: str, levels: int, rows: list[dict]) -> str:
-    """The Markdown table of ``rows``."""
+def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None = None) -> str:
+    """The Markdown table of ``rows`` (``settings``: the discovery settings given, for the title)."""
     header = [
         "seed",
         *[f"level {k}: isolated (alignment)" for k in range(levels)],
@@ -70,8 +73,9 @@ def markdown(env_id: str, levels: int, rows: list[dict]) -> str:
         "level-consistent",
         "wall time",
     ]
+    given = ", ".join(f"{k}={v}" for k, v in (settings or {}).items())
     lines = [
-        f"`{env_id}`, {levels} level(s):",
+        f"`{env_id}`, {levels} level(s){', ' + given if given else ''}:",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -81,8 +85,9 @@ def markdown(env_id: str, levels: int, rows: list[dict]) -> str:
         for level in range(levels):
             parts = []
             for n in (n for n in row["nodes"] if n["level"] == level):
-                best = max(n["alignment"].values(), default=0.0)
-                parts.append(f"{n['isolates'] or 'mixed'} ({best:.2f}, {n['num_envs']} envs)")
+                name, best = max(n["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
+                label = n["isolates"] or f"mixed, best {name}"
+                parts.append(f"{label} ({best:.2f}, {n['num_envs']} envs)")
             cells.append("; ".join(parts) or "-")
         summary = row["summary"]
         cells += [
@@ -100,10 +105,10 @@ def markdown(env_id: str, levels: int, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def replace_block(readme: Path, env_id: str, text: str) -> None:
-    """Replace the README block between the results markers of ``env_id`` (atomically)."""
+def replace_block(readme: Path, block: str, text: str) -> None:
+    """Replace the README block between the results markers named ``block`` (atomically)."""
     content = readme.read_text()
-    start, end = f"<!-- results:{env_id} -->", f"<!-- /results:{env_id} -->"
+    start, end = f"<!-- results:{block} -->", f"<!-- /results:{block} -->"
     pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
     if not pattern.search(content):
         raise SystemExit(f"{readme} has no {start} ... {end} block")
@@ -122,19 +127,29 @@ def main() -> None:
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
+    parser.add_argument("--from-json", default=None, help="tabulate rows saved by --out instead of running")
+    parser.add_argument("--block", default=None, help="README block name (default: the env ID)")
     parser.add_argument("--readme", default=None, help="update this README's results block")
     args = parser.parse_args()
-    settings = {} if args.novelty is None else {"novelty": args.novelty}
-    trees = Path(args.trees) if args.trees else None
-    rows = run(args.env, args.levels, args.seeds, args.workers, trees, **settings)
-    text = markdown(args.env, args.levels, rows)
-    print(text)
-    if args.out:
-        write_json_atomic(
-            args.out, {"env_id": args.env, "levels": args.levels, "settings": settings, "rows": rows}
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        env_id, levels, settings, rows = (
+            saved["env_id"],
+            saved["levels"],
+            saved.get("settings", {}),
+            saved["rows"],
         )
+    else:
+        env_id, levels = args.env, args.levels
+        settings = {} if args.novelty is None else {"novelty": args.novelty}
+        trees = Path(args.trees) if args.trees else None
+        rows = run(env_id, levels, args.seeds, args.workers, trees, **settings)
+    text = markdown(env_id, levels, rows, settings)
+    print(text)
+    if args.out and not args.from_json:
+        write_json_atomic(args.out, {"env_id": env_id, "levels": levels, "settings": settings, "rows": rows})
     if args.readme:
-        replace_block(Path(args.readme), args.env, text)
+        replace_block(Path(args.readme), args.block or env_id, text)
 
 
 if __name__ == "__main__":
