@@ -82,6 +82,23 @@ def _worker_env(env_id: str, env_kwargs: Mapping[str, Any], factors: Mapping[str
     return env
 
 
+def _exit_with_parent(parent: int) -> None:
+    """Worker initializer: exit when the process that made the pool is gone.
+
+    A pool's workers block on its task queue; if their parent is killed (SIGTERM, SIGKILL) rather
+    than closed, nothing tells them, and they would linger holding memory and simulators.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray:
     """Apply every plan (P, H, act_dim) open-loop to ``env`` from its start state.
 
@@ -316,7 +333,12 @@ class Population(VectorEnv):
         if self._pool is None:
             # spawn: a forked child would inherit this process's pybullet clients and threads.
             context = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=context,
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
+            )
         return self._pool
 
     def _rollout_workers(self, factors: list[dict], plans: np.ndarray, action_repeat: int) -> np.ndarray:

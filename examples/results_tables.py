@@ -34,6 +34,7 @@ def run(
     seeds: list[int],
     workers: int | None,
     trees: Path | None = None,
+    out: Path | None = None,
     **settings: float,
 ) -> list[dict]:
     """One discovery per seed; returns per-seed rows (nodes, summary, seconds). Saves each tree as
@@ -59,6 +60,9 @@ def run(
                 }
             )
             print(f"seed {seed}: {summary} ({seconds:.0f} s)", flush=True)
+            if out is not None:  # after every seed, so that a cut-off run keeps what it measured
+                saved = {"env_id": env_id, "levels": levels, "settings": settings, "rows": rows}
+                write_json_atomic(out, saved)
     finally:
         population.close()
     return rows
@@ -143,11 +147,10 @@ def main() -> None:
         env_id, levels = args.env, args.levels
         settings = {} if args.novelty is None else {"novelty": args.novelty}
         trees = Path(args.trees) if args.trees else None
-        rows = run(env_id, levels, args.seeds, args.workers, trees, **settings)
+        out = Path(args.out) if args.out else None
+        rows = run(env_id, levels, args.seeds, args.workers, trees, out, **settings)
     text = markdown(env_id, levels, rows, settings)
     print(text)
-    if args.out and not args.from_json:
-        write_json_atomic(args.out, {"env_id": env_id, "levels": levels, "settings": settings, "rows": rows})
     if args.readme:
         replace_block(Path(args.readme), args.block or env_id, text)
 

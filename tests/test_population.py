@@ -116,6 +116,46 @@ def test_crashed_worker_raises_instead_of_hanging() -> None:
     pop.close()
 
 
+def test_workers_exit_when_their_parent_is_killed() -> None:
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import numpy as np\n"
+        "from cc_envs import make_population\n"
+        "if __name__ == '__main__':\n"
+        "    pop = make_population('CausalMass-v0', factors=[{'mass': 0.1}, {'mass': 0.5}], workers=2)\n"
+        "    pop.rollout(np.zeros((2, 1, 9)), action_repeat=1)\n"
+        "    print(*pop._pool._processes, flush=True)\n"
+        "    time.sleep(60)\n"
+    ).replace("import numpy", "import time\nimport numpy")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    workers = [int(pid) for pid in parent.stdout.readline().split()]
+    assert len(workers) == 2
+    parent.kill()  # SIGKILL: no cleanup runs in the parent
+    parent.wait()
+    deadline = time.monotonic() + 15
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in alive if _running(pid)]
+    assert not alive, f"workers {alive} outlived their parent"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (exited, not yet reaped by init) counts as gone.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 def test_vector_env_api_keeps_factors_through_autoreset() -> None:
     pop = make_population("CausalMass-v0", factors=MASSES, workers=1, episode_steps=3, max_episode_steps=3)
     obs, info = pop.reset(seed=0)
