@@ -61,7 +61,7 @@ def _given(**options: object) -> dict[str, object]:
 
 
 def _discover(args: argparse.Namespace) -> int:
-    from cc_agents.discovery import discover
+    from cc_agents.discovery import ExperimentTree, discover
     from cc_agents.report import write_outputs
     from cc_envs import make_population
     from cc_envs.curiosity import CausalCuriosity
@@ -95,6 +95,7 @@ def _discover(args: argparse.Namespace) -> int:
             seed=args.seed,
             curiosity=curiosity,
             progress=not args.quiet,
+            resume=ExperimentTree.load(args.resume) if args.resume else None,
             **settings,
         )
         elapsed = time.perf_counter() - start
@@ -156,6 +157,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=_factor_list,
         default=None,
         help="JSON list of factor dicts, one per env (default: the env's experiment grid)",
+    )
+    disc.add_argument(
+        "--resume",
+        default=None,
+        help="tree.json of a shallower run with the same env, seed and settings: deepen it to --levels",
     )
     cem = disc.add_argument_group("CEM (defaults: the paper's, horizon/repeat from the env)")
     cem.add_argument("--horizon", type=int, default=None, help="actions per plan")

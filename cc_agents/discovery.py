@@ -388,6 +388,7 @@ def discover(
     seed: int = 0,
     curiosity: CausalCuriosity | None = None,
     progress: bool | ProgressFactory = True,
+    resume: ExperimentTree | None = None,
     **settings: Any,
 ) -> ExperimentTree:
     """Discover experiments that split ``population`` by its causal factors (Algorithm 1).
@@ -406,13 +407,19 @@ def discover(
     progress
         Show a progress bar per experiment (tqdm), or a callable ``(description, total)`` that
         returns an object with ``update(n)``, ``set_postfix_str(s)`` and ``close()``.
+    resume
+        A shallower tree from the same population, seed, settings and curiosity to deepen to
+        ``levels``: its nodes are kept and only the deeper levels are searched. Its experiments are
+        rerun once (for the novelty term's distances) and must reproduce its bits. Since every
+        node's planner is seeded by its path, the result equals a run from scratch.
     **settings
         Fields of :class:`DiscoverySettings` (``num_plans``, ``iterations``, ``horizon``, ...).
 
     Raises
     ------
     ValueError
-        For unknown settings, ``levels < 1``, or an unknown feature name.
+        For unknown settings, ``levels < 1``, an unknown feature name, or a ``resume`` tree that
+        does not match the population, seed, settings or curiosity, or is deeper than ``levels``.
     """
     known = {f.name for f in fields(DiscoverySettings)}
     unknown = sorted(set(settings) - known)
@@ -437,7 +444,12 @@ def discover(
     # Path -> (env indices, distances of its chosen experiment): the novelty term's ancestors.
     experiments: dict[str, tuple[list[int], np.ndarray]] = {}
     frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
-    for _ in range(levels):
+    start = 0
+    if resume is not None:
+        _check_resumable(resume, population, levels, seed, config, curiosity)
+        nodes, experiments, frontier = _resumed(resume, population, curiosity, features)
+        start = resume.levels
+    for _ in range(start, levels):
         next_frontier = []
         for node in frontier:
             nodes[node.path] = node
@@ -465,6 +477,58 @@ def discover(
         curiosity=curiosity.to_dict(),
         nodes=nodes,
     )
+
+
+def _check_resumable(
+    tree: ExperimentTree,
+    population: Population,
+    levels: int,
+    seed: int,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+) -> None:
+    def same(a: Any, b: Any) -> bool:
+        return json.dumps(a, sort_keys=True, default=repr) == json.dumps(b, sort_keys=True, default=repr)
+
+    checks = [
+        ("env id", tree.env_id, population.env_id),
+        ("env kwargs", tree.env_kwargs, population.env_kwargs),
+        ("frame_skip", tree.frame_skip, population.frame_skip),
+        ("factors", tree.factors, [dict(f) for f in population.factors]),
+        ("seed", tree.seed, int(seed)),
+        ("settings", tree.settings, asdict(config)),
+        ("curiosity", tree.curiosity, curiosity.to_dict()),
+    ]
+    for name, saved, given in checks:
+        if not same(saved, given):
+            raise ValueError(f"cannot resume: the tree's {name} {saved!r} differs from this run's {given!r}")
+    if tree.levels > levels:
+        raise ValueError(f"cannot resume a {tree.levels}-level tree to {levels} levels")
+
+
+def _resumed(
+    tree: ExperimentTree,
+    population: Population,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+) -> tuple[dict[str, ExperimentNode], dict[str, tuple[list[int], np.ndarray]], list[ExperimentNode]]:
+    """The kept nodes, each split node's distances (its experiment rerun) and the next frontier."""
+    nodes = {path: node for path, node in tree.nodes.items() if node.level < tree.levels}
+    experiments: dict[str, tuple[list[int], np.ndarray]] = {}
+    frontier = []
+    for path, node in sorted(nodes.items(), key=lambda item: (len(item[0]), item[0])):
+        if not node.is_split:
+            continue
+        rerun = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+        outcome = curiosity.evaluate(rerun.features(features)[0])
+        if not np.array_equal(outcome.labels, node.bits):
+            raise ValueError(f"cannot resume: node {path or 'root'!r} no longer reproduces its bits")
+        experiments[path] = (node.env_indices, outcome.distances)
+        if node.level == tree.levels - 1:
+            for bit in (0, 1):
+                members = [i for i, b in zip(node.env_indices, node.bits) if b == bit]
+                frontier.append(ExperimentNode(path=path + str(bit), env_indices=members))
+    return nodes, experiments, frontier
 
 
 def _restrict(indices: list[int], distances: np.ndarray, members: list[int]) -> np.ndarray:

@@ -21,7 +21,7 @@ import re
 import time
 from pathlib import Path
 
-from cc_agents import discover
+from cc_agents import ExperimentTree, discover
 from cc_agents.discovery import write_json_atomic
 from cc_agents.metrics import disentanglement
 from cc_agents.report import node_report
@@ -35,17 +35,30 @@ def run(
     workers: int | None,
     trees: Path | None = None,
     out: Path | None = None,
+    resume: Path | None = None,
     **settings: float,
 ) -> list[dict]:
     """One discovery per seed; returns per-seed rows (nodes, summary, seconds). Saves each tree as
-    ``trees/tree_<seed>.json`` when ``trees`` is given."""
+    ``trees/tree_<seed>.json`` when ``trees`` is given. With ``resume`` (the ``--out`` JSON of a
+    shallower run saved with ``--trees``), each seed's saved tree is deepened instead, and its wall
+    time is the saved run's plus the deepening's."""
+    previous = {}
+    if resume is not None:
+        saved = json.loads(resume.read_text())
+        previous = {row["seed"]: row["seconds"] for row in saved["rows"]}
+        resume_trees = Path(saved["trees"])
     population = make_population(env_id, workers=workers)
     rows = []
     try:
         for seed in seeds:
+            shallow = None
+            if resume is not None:
+                if seed not in previous:
+                    raise SystemExit(f"{resume} has no row for seed {seed}")
+                shallow = ExperimentTree.load(resume_trees / f"tree_{seed}.json")
             start = time.perf_counter()
-            tree = discover(population, levels=levels, seed=seed, progress=False, **settings)
-            seconds = time.perf_counter() - start
+            tree = discover(population, levels=levels, seed=seed, progress=False, resume=shallow, **settings)
+            seconds = time.perf_counter() - start + previous.get(seed, 0.0)
             if trees is not None:
                 tree.save(trees / f"tree_{seed}.json")
             nodes = node_report(tree)
@@ -62,6 +75,8 @@ def run(
             print(f"seed {seed}: {summary} ({seconds:.0f} s)", flush=True)
             if out is not None:  # after every seed, so that a cut-off run keeps what it measured
                 saved = {"env_id": env_id, "levels": levels, "settings": settings, "rows": rows}
+                if trees is not None:
+                    saved["trees"] = str(trees.resolve())
                 write_json_atomic(out, saved)
     finally:
         population.close()
@@ -131,6 +146,9 @@ def main() -> None:
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
+    parser.add_argument(
+        "--resume", default=None, help="--out JSON of a shallower run saved with --trees: deepen its trees"
+    )
     parser.add_argument("--from-json", default=None, help="tabulate rows saved by --out instead of running")
     parser.add_argument("--block", default=None, help="README block name (default: the env ID)")
     parser.add_argument("--readme", default=None, help="update this README's results block")
@@ -148,7 +166,8 @@ def main() -> None:
         settings = {} if args.novelty is None else {"novelty": args.novelty}
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
-        rows = run(env_id, levels, args.seeds, args.workers, trees, out, **settings)
+        resume = Path(args.resume) if args.resume else None
+        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, **settings)
     text = markdown(env_id, levels, rows, settings)
     print(text)
     if args.readme:

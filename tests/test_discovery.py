@@ -296,3 +296,42 @@ def test_novelty_scores_children_against_the_root_experiment() -> None:
     pop.close()
     with pytest.raises(ValueError, match="novelty"):
         discover(pop, levels=2, novelty=-1.0, progress=False)
+
+
+def test_resuming_a_saved_tree_equals_discovering_from_scratch(tmp_path) -> None:
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    full = discover(pop, levels=2, seed=1, progress=False, **SMALL)
+    shallow = discover(pop, levels=1, seed=1, progress=False, **SMALL)
+    shallow.save(tmp_path / "tree.json")
+    resumed = discover(
+        pop, levels=2, seed=1, progress=False, resume=ExperimentTree.load(tmp_path / "tree.json"), **SMALL
+    )
+    assert resumed.to_dict() == full.to_dict()
+    with pytest.raises(ValueError, match="seed"):
+        discover(pop, levels=2, seed=2, progress=False, resume=shallow, **SMALL)
+    with pytest.raises(ValueError, match="settings"):
+        discover(pop, levels=2, seed=1, progress=False, resume=shallow, **{**SMALL, "num_plans": 8})
+    with pytest.raises(ValueError, match="2-level tree to 1 levels"):
+        discover(pop, levels=1, seed=1, progress=False, resume=full, **SMALL)
+    other = make_population("CausalSizeMass-v0", factors=factors[::-1], workers=1)
+    with pytest.raises(ValueError, match="factors"):
+        discover(other, levels=2, seed=1, progress=False, resume=shallow, **SMALL)
+    other.close()
+    pop.close()
+
+
+def test_cli_resume_deepens_a_saved_tree(tmp_path, capsys) -> None:
+    factors = json.dumps([{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.1)])
+    common = ["discover", "--env", "CausalSizeMass-v0", "--factors", factors, "--seed", "2", "--quiet"]
+    common += ["--no-video", "--horizon", "2", "--action-repeat", "20", "--plans", "4", "--iterations", "1"]
+    assert main([*common, "--out", str(tmp_path / "one")]) == 0
+    resumed = [*common, "--levels", "2", "--resume", str(tmp_path / "one" / "tree.json")]
+    assert main([*resumed, "--out", str(tmp_path / "two")]) == 0
+    assert main([*common, "--levels", "2", "--out", str(tmp_path / "scratch")]) == 0
+    deep, scratch = (ExperimentTree.load(tmp_path / d / "tree.json") for d in ("two", "scratch"))
+    assert deep.levels == 2 and deep.to_dict() == scratch.to_dict()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main([*resumed[:-1], str(tmp_path / "missing.json"), "--out", str(tmp_path / "bad")])
+    assert info.value.code == 2 and "missing.json" in capsys.readouterr().err
