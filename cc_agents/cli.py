@@ -85,6 +85,7 @@ def _discover(args: argparse.Namespace) -> int:
         refit=args.refit,
         widening=args.widening,
         novelty=args.novelty,
+        novelty_measure=args.novelty_measure,
     )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
@@ -181,6 +182,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="below the root, penalise splits the ancestors' experiments already show (weight, 1; 0 off)",
+    )
+    disc.add_argument(
+        "--novelty-measure",
+        choices=("silhouette", "neighbours"),
+        default=None,
+        help="how much an ancestor's experiment already shows a split (default: silhouette)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")

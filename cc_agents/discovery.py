@@ -22,7 +22,7 @@ import numpy as np
 from cc_agents.cem import CEM
 from cc_envs.curiosity import CausalCuriosity, ClusterModel
 from cc_envs.curiosity.curiosity import CuriosityResult, curiosity_features
-from cc_envs.curiosity.scores import silhouette_score
+from cc_envs.curiosity.scores import neighbour_agreement, silhouette_score
 from cc_envs.factors import FactorValue
 from cc_envs.features import validate_features
 from cc_envs.population import Population
@@ -57,12 +57,24 @@ class DiscoverySettings:
     scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
     curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
     height at rest (size / 2) makes most children split by size again; with it no child does."""
+    novelty_measure: str = "silhouette"
+    """How much an ancestor's experiment already shows a split: ``"silhouette"`` (the split's
+    silhouette on the ancestor's distances, clipped at 0) or ``"neighbours"`` (how well the
+    ancestor's distances predict the split: 2 x the balanced agreement of each env's bit with its
+    ``min_size`` nearest neighbours' - 1, clipped at 0; see ``neighbour_agreement``). The
+    silhouette only sees a split that forms two clusters in the ancestor's outcome; the neighbour
+    measure also sees one the ancestor determines without clustering it, e.g. the middle of three
+    sizes against the other two."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
         """Fill the None fields from the env's experiment defaults, else the paper's."""
         defaults = population.experiment_defaults
         if not (isinstance(self.novelty, (int, float)) and math.isfinite(self.novelty) and self.novelty >= 0):
             raise ValueError(f"novelty must be a finite number >= 0, got {self.novelty!r}")
+        if self.novelty_measure not in NOVELTY_MEASURES:
+            raise ValueError(
+                f"unknown novelty_measure {self.novelty_measure!r}; choose one of {NOVELTY_MEASURES}"
+            )
         filled = {}
         for name, cast in _ENV_DEFAULTED.items():
             value = getattr(self, name)
@@ -71,6 +83,8 @@ class DiscoverySettings:
             filled[name] = cast(value)
         return replace(self, **filled)
 
+
+NOVELTY_MEASURES = ("silhouette", "neighbours")
 
 _PAPER_DEFAULTS: dict[str, Any] = {
     "horizon": 6,
@@ -542,6 +556,7 @@ def novelty_score(
     ancestors: list[np.ndarray],
     weight: float,
     min_size: int,
+    measure: str = "silhouette",
 ) -> float:
     """The score of a split below the root with the novelty term (see ``DiscoverySettings.novelty``).
 
@@ -553,13 +568,20 @@ def novelty_score(
         (n, n) distances of each ancestor's experiment among the node's n envs.
     weight
         ``novelty``; 0 returns ``outcome.score`` unchanged.
+    min_size
+        The node's smallest non-degenerate cluster (also the neighbours of ``"neighbours"``).
+    measure
+        ``novelty_measure``: how much an ancestor already shows the split.
     """
     if weight == 0 or not ancestors:
         return outcome.score
     own = silhouette_score(outcome.distances, outcome.labels, min_size)
     if not math.isfinite(own):
         return own
-    seen = max(silhouette_score(d, outcome.labels, 1) for d in ancestors)
+    if measure == "neighbours":
+        seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in ancestors)
+    else:
+        seen = max(silhouette_score(d, outcome.labels, 1) for d in ancestors)
     return own - weight * max(seen, 0.0)
 
 
@@ -594,7 +616,9 @@ def _run_experiment(
         x = trajectories.features(features)
         return np.array(
             [
-                novelty_score(curiosity.evaluate(x[p]), ancestors, config.novelty, min_size)
+                novelty_score(
+                    curiosity.evaluate(x[p]), ancestors, config.novelty, min_size, config.novelty_measure
+                )
                 for p in range(len(plans))
             ]
         )
@@ -621,7 +645,7 @@ def _run_experiment(
     node.features = features
     node.model = outcome.model
     node.bits = outcome.labels
-    node.score = novelty_score(outcome, ancestors, config.novelty, min_size)
+    node.score = novelty_score(outcome, ancestors, config.novelty, min_size, config.novelty_measure)
     node.score_history = result.history
     return outcome.distances
 

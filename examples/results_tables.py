@@ -144,6 +144,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
+    parser.add_argument("--novelty-measure", default=None, help="DiscoverySettings.novelty_measure")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
     parser.add_argument(
@@ -164,6 +165,8 @@ def main() -> None:
     else:
         env_id, levels = args.env, args.levels
         settings = {} if args.novelty is None else {"novelty": args.novelty}
+        if args.novelty_measure is not None:
+            settings["novelty_measure"] = args.novelty_measure
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None

@@ -146,3 +146,25 @@ def test_minimum_cluster_fraction_forbids_splitting_off_a_few_outliers() -> None
     assert min(np.bincount(strict.labels)) >= 3
     with pytest.raises(ValueError, match="min_cluster_fraction"):
         CausalCuriosity(min_cluster_fraction=0.5)
+
+
+def test_neighbour_agreement_measures_how_well_distances_predict_labels() -> None:
+    from cc_envs.curiosity.scores import neighbour_agreement, silhouette_score
+
+    # Three sizes on a line, five envs each (identical within a size): the middle size against the
+    # other two is determined by the distances but forms no two clusters.
+    position = np.repeat([0.0, 1.0, 2.0], 5)
+    d = np.abs(position[:, None] - position[None, :])
+    middle = (position == 1.0).astype(np.int64)
+    assert neighbour_agreement(d, middle, 4) == 1.0
+    assert silhouette_score(d, middle, 1) < 0.3  # the silhouette sees it only in part
+    # A labelling that cuts across the sizes (a second factor) is not predicted: chance or below.
+    other = np.tile([0, 0, 1, 1, 1], 3)
+    assert neighbour_agreement(d, other, 4) <= 0.5
+    # Scale-free, and ties at the k-th distance all count (k = 1 here sees the 4 tied envs).
+    assert neighbour_agreement(1e-6 * d, middle, 1) == 1.0
+    assert neighbour_agreement(d, other, 1) == neighbour_agreement(d, other, 4)
+    with pytest.raises(ValueError, match="k must be"):
+        neighbour_agreement(d, middle, 15)
+    with pytest.raises(ValueError, match="both labels"):
+        neighbour_agreement(d, np.zeros(15, dtype=np.int64), 4)

@@ -335,3 +335,27 @@ def test_cli_resume_deepens_a_saved_tree(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit) as info:
         main([*resumed[:-1], str(tmp_path / "missing.json"), "--out", str(tmp_path / "bad")])
     assert info.value.code == 2 and "missing.json" in capsys.readouterr().err
+
+
+def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clustering() -> None:
+    from cc_agents.discovery import novelty_score
+    from cc_envs.curiosity import CausalCuriosity
+    from cc_envs.curiosity.scores import silhouette_score
+
+    # An ancestor showed three sizes (five envs each); the new experiment splits the middle size off.
+    size = np.repeat([0.0, 1.0, 2.0], 5)
+    ancestor = np.abs(size[:, None] - size[None, :])
+    middle = (size == 1.0).astype(float)
+    outcome = CausalCuriosity().evaluate(middle[:, None, None] * np.ones((15, 4, 1)))
+    own = silhouette_score(outcome.distances, outcome.labels, 4)
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == pytest.approx(own - 1.0)
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "silhouette") > own - 0.3
+    # A split across the sizes (a new factor) keeps its whole score.
+    across = np.tile([0.0, 0.0, 1.0, 1.0, 1.0], 3)
+    outcome = CausalCuriosity().evaluate(across[:, None, None] * np.ones((15, 4, 1)))
+    own = silhouette_score(outcome.distances, outcome.labels, 4)
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == own
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    with pytest.raises(ValueError, match="novelty_measure"):
+        discover(pop, levels=2, novelty_measure="knn", progress=False)
+    pop.close()

@@ -73,3 +73,37 @@ def score_split(distances: np.ndarray, labels: np.ndarray, score: str = "paper",
     if score == "silhouette":
         return silhouette_score(distances, labels, min_size)
     raise ValueError(f"unknown score {score!r}; choose one of {SCORES}")
+
+
+def neighbour_agreement(distances: np.ndarray, labels: np.ndarray, k: int) -> float:
+    """How well ``distances`` predict ``labels``: the balanced leave-one-out agreement of each
+    trajectory's label with its ``k`` nearest neighbours' (ties at the k-th distance all count).
+
+    Returns the mean over the two labels of the mean fraction of neighbours sharing the label, in
+    [0, 1]: about 0.5 when the distances carry no information about the labels, 1 when every
+    trajectory's nearest neighbours share its label. Only ranks of distances matter, so it is
+    scale-free, and unlike the silhouette it also sees a labelling that the distances determine
+    without forming two clusters (e.g. the middle one of three sizes against the other two).
+
+    Parameters
+    ----------
+    distances
+        (N, N) symmetric distances.
+    labels
+        (N,) 0/1 labels with both labels present.
+    k
+        Neighbours per trajectory, 1 <= k < N.
+    """
+    d, labels = _check(distances, labels)
+    n = len(labels)
+    if not 1 <= k < n:
+        raise ValueError(f"k must be in [1, {n - 1}], got {k}")
+    if is_degenerate(labels, 1):
+        raise ValueError("neighbour_agreement needs both labels present")
+    d = d.copy()
+    np.fill_diagonal(d, np.inf)
+    kth = np.partition(d, k - 1, axis=1)[:, k - 1 : k]
+    near = d <= kth
+    same = labels[:, None] == labels[None, :]
+    fraction = (near & same).sum(axis=1) / near.sum(axis=1)
+    return float(np.mean([fraction[labels == c].mean() for c in (0, 1)]))
