@@ -348,15 +348,16 @@ class Population(VectorEnv):
         count = min(self.workers, len(plans) if by_plans else len(factors))
         executor = self._executor()
         futures = []
-        for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
-            task_factors = factors if by_plans else [factors[i] for i in chunk]
-            task_plans = plans[chunk] if by_plans else plans
-            futures.append(
-                executor.submit(
-                    rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
-                )
-            )
         try:
+            # Inside the try: once the pool has noticed a dead worker, submit itself raises.
+            for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
+                task_factors = factors if by_plans else [factors[i] for i in chunk]
+                task_plans = plans[chunk] if by_plans else plans
+                futures.append(
+                    executor.submit(
+                        rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
+                    )
+                )
             parts = [future.result() for future in futures]
         except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
             for future in futures:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -112,6 +113,16 @@ def test_crashed_worker_raises_instead_of_hanging() -> None:
     with pytest.raises(RuntimeError, match="worker"):
         pop.rollout(_plans(0, 1), action_repeat=1)
     # A new pool is started on the next call.
+    assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
+    # Once the pool has noticed the dead workers, submitting raises at once: the same clear error.
+    for pid in list(pop._pool._processes):
+        os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while not pop._pool._broken and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert pop._pool._broken
+    with pytest.raises(RuntimeError, match="worker"):
+        pop.rollout(_plans(0, 1), action_repeat=1)
     assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
     pop.close()
 
