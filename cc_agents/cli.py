@@ -86,6 +86,7 @@ def _discover(args: argparse.Namespace) -> int:
         widening=args.widening,
         novelty=args.novelty,
         novelty_measure=args.novelty_measure,
+        novelty_reference=args.novelty_reference,
     )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
@@ -188,6 +189,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("silhouette", "neighbours"),
         default=None,
         help="how much an ancestor's experiment already shows a split (default: silhouette)",
+    )
+    disc.add_argument(
+        "--novelty-reference",
+        choices=("ancestors", "rest"),
+        default=None,
+        help="compare a split with the ancestors' experiments or with the population at rest (ancestors)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")

@@ -22,6 +22,7 @@ import numpy as np
 from cc_agents.cem import CEM
 from cc_envs.curiosity import CausalCuriosity, ClusterModel
 from cc_envs.curiosity.curiosity import CuriosityResult, curiosity_features
+from cc_envs.curiosity.distances import pairwise_distances
 from cc_envs.curiosity.scores import neighbour_agreement, silhouette_score
 from cc_envs.factors import FactorValue
 from cc_envs.features import validate_features
@@ -57,6 +58,12 @@ class DiscoverySettings:
     scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
     curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
     height at rest (size / 2) makes most children split by size again; with it no child does."""
+    novelty_reference: str = "ancestors"
+    """What the novelty term compares a split with: ``"ancestors"`` (each ancestor's experiment) or
+    ``"rest"`` (the population left still for as long as an experiment lasts, i.e. what passive
+    observation shows: the robot holds ``population.rest_action``). An ancestor's experiment may
+    show more than the factor it isolated (ShapeSizeMass: the rolling that isolates shape also
+    shows mass), and ``"ancestors"`` then discounts that factor below it too."""
     novelty_measure: str = "silhouette"
     """How much an ancestor's experiment already shows a split: ``"silhouette"`` (the split's
     silhouette on the ancestor's distances, clipped at 0) or ``"neighbours"`` (how well the
@@ -71,6 +78,10 @@ class DiscoverySettings:
         defaults = population.experiment_defaults
         if not (isinstance(self.novelty, (int, float)) and math.isfinite(self.novelty) and self.novelty >= 0):
             raise ValueError(f"novelty must be a finite number >= 0, got {self.novelty!r}")
+        if self.novelty_reference not in NOVELTY_REFERENCES:
+            raise ValueError(
+                f"unknown novelty_reference {self.novelty_reference!r}; choose one of {NOVELTY_REFERENCES}"
+            )
         if self.novelty_measure not in NOVELTY_MEASURES:
             raise ValueError(
                 f"unknown novelty_measure {self.novelty_measure!r}; choose one of {NOVELTY_MEASURES}"
@@ -85,6 +96,7 @@ class DiscoverySettings:
 
 
 NOVELTY_MEASURES = ("silhouette", "neighbours")
+NOVELTY_REFERENCES = ("ancestors", "rest")
 
 _PAPER_DEFAULTS: dict[str, Any] = {
     "horizon": 6,
@@ -463,15 +475,24 @@ def discover(
         _check_resumable(resume, population, levels, seed, config, curiosity)
         nodes, experiments, frontier = _resumed(resume, population, curiosity, features)
         start = resume.levels
+    rest = None
+    if config.novelty_reference == "rest" and config.novelty > 0 and levels > 1:
+        plan = np.broadcast_to(population.rest_action, (1, config.horizon, action_space.shape[0]))
+        still = population.rollout(plan, config.action_repeat).features(features)[0]
+        rest_distances = pairwise_distances(still, curiosity.metric, curiosity.gamma)
+        rest = (list(range(population.num_envs)), rest_distances)
     for _ in range(start, levels):
         next_frontier = []
         for node in frontier:
             nodes[node.path] = node
             if len(node.env_indices) < config.min_split_size:
                 continue
-            ancestors = [
-                _restrict(*experiments[node.path[:k]], node.env_indices) for k in range(len(node.path))
-            ]
+            if rest is not None:
+                ancestors = [_restrict(*rest, node.env_indices)] if node.path else []
+            else:
+                ancestors = [
+                    _restrict(*experiments[node.path[:k]], node.env_indices) for k in range(len(node.path))
+                ]
             distances = _run_experiment(
                 population, node, config, curiosity, features, action_space, seed, progress, ancestors
             )

@@ -194,6 +194,9 @@ class Population(VectorEnv):
             self.metadata = {**probe.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
             self.spec = probe.spec
             self.render_mode = None
+            self.rest_action: np.ndarray = self._rest_action(probe)
+            """(act_dim,) the action that leaves the robot still after a reset: the env's
+            ``hold_action()`` where it has one, else the middle of the action space (zero torque)."""
         finally:
             probe.close()
 
@@ -340,6 +343,15 @@ class Population(VectorEnv):
                 initargs=(os.getpid(),),
             )
         return self._pool
+
+    @staticmethod
+    def _rest_action(probe: gym.Env) -> np.ndarray:
+        space = probe.action_space
+        hold = getattr(probe.unwrapped, "hold_action", None)
+        if callable(hold):
+            probe.reset()
+            return np.asarray(hold(), dtype=space.dtype)
+        return ((space.low + space.high) / 2).astype(space.dtype)
 
     def _rollout_workers(self, factors: list[dict], plans: np.ndarray, action_repeat: int) -> np.ndarray:
         # Split the (plan, sub-env) grid evenly: by plans when there are enough (every worker then

@@ -145,6 +145,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--novelty-measure", default=None, help="DiscoverySettings.novelty_measure")
+    parser.add_argument("--novelty-reference", default=None, help="DiscoverySettings.novelty_reference")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
     parser.add_argument(
@@ -167,6 +168,8 @@ def main() -> None:
         settings = {} if args.novelty is None else {"novelty": args.novelty}
         if args.novelty_measure is not None:
             settings["novelty_measure"] = args.novelty_measure
+        if args.novelty_reference is not None:
+            settings["novelty_reference"] = args.novelty_reference
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None

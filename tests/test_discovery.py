@@ -359,3 +359,40 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     with pytest.raises(ValueError, match="novelty_measure"):
         discover(pop, levels=2, novelty_measure="knn", progress=False)
     pop.close()
+
+
+def test_rest_novelty_compares_children_with_the_population_left_still() -> None:
+    import gymnasium as gym
+
+    from cc_agents.discovery import novelty_score
+    from cc_envs.curiosity import CausalCuriosity
+    from cc_envs.curiosity.distances import pairwise_distances
+
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    env = gym.make("CausalSizeMass-v0")
+    env.reset()
+    np.testing.assert_array_equal(pop.rest_action, env.unwrapped.hold_action())
+    env.close()
+    settings = {**SMALL, "novelty_reference": "rest", "novelty_measure": "neighbours"}
+    tree = discover(pop, levels=2, seed=1, progress=False, **settings)
+    curiosity = CausalCuriosity()
+    plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
+    still = pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0]
+    # Left still, the blocks stay where they were put (settling < 0.5 mm): the heights show size.
+    np.testing.assert_allclose(still, np.broadcast_to(still[:, :1], still.shape), atol=5e-4)
+    rest = pairwise_distances(still)
+    split = [tree.nodes[b] for b in "01" if tree.nodes[b].is_split]
+    assert split, "a child of 4 envs is split"
+    for child in split:
+        own = pop.rollout(child.plan, child.action_repeat, indices=child.env_indices)
+        outcome = curiosity.evaluate(own.features(child.features)[0])
+        reference = rest[np.ix_(child.env_indices, child.env_indices)]
+        size = curiosity.min_size(len(child.env_indices))
+        assert child.score == pytest.approx(novelty_score(outcome, [reference], 1.0, size, "neighbours"))
+    with pytest.raises(ValueError, match="novelty_reference"):
+        discover(pop, levels=2, novelty_reference="parents", progress=False)
+    pop.close()
+    hopper = make_population("CausalHopper-v0", factors=[{"mass_scale": 0.5}, {"mass_scale": 1.5}])
+    np.testing.assert_array_equal(hopper.rest_action, np.zeros(3, dtype=np.float32))
+    hopper.close()
