@@ -133,6 +133,8 @@ def _infer(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``causal-curiosity`` command."""
+    from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
+
     parser = argparse.ArgumentParser(
         prog="causal-curiosity",
         description="Causal Curiosity (Sontakke et al., ICML 2021): environments with hidden causal "
@@ -186,13 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     disc.add_argument(
         "--novelty-measure",
-        choices=("silhouette", "neighbours"),
+        choices=NOVELTY_MEASURES,
         default=None,
         help="how much an ancestor's experiment already shows a split (default: silhouette)",
     )
     disc.add_argument(
         "--novelty-reference",
-        choices=("ancestors", "rest"),
+        choices=NOVELTY_REFERENCES,
         default=None,
         help="compare a split with the ancestors' experiments or with the population at rest (ancestors)",
     )

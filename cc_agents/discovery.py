@@ -78,14 +78,10 @@ class DiscoverySettings:
         defaults = population.experiment_defaults
         if not (isinstance(self.novelty, (int, float)) and math.isfinite(self.novelty) and self.novelty >= 0):
             raise ValueError(f"novelty must be a finite number >= 0, got {self.novelty!r}")
-        if self.novelty_reference not in NOVELTY_REFERENCES:
-            raise ValueError(
-                f"unknown novelty_reference {self.novelty_reference!r}; choose one of {NOVELTY_REFERENCES}"
-            )
-        if self.novelty_measure not in NOVELTY_MEASURES:
-            raise ValueError(
-                f"unknown novelty_measure {self.novelty_measure!r}; choose one of {NOVELTY_MEASURES}"
-            )
+        choices = {"novelty_reference": NOVELTY_REFERENCES, "novelty_measure": NOVELTY_MEASURES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; choose one of {allowed}")
         filled = {}
         for name, cast in _ENV_DEFAULTED.items():
             value = getattr(self, name)
@@ -475,12 +471,11 @@ def discover(
         _check_resumable(resume, population, levels, seed, config, curiosity)
         nodes, experiments, frontier = _resumed(resume, population, curiosity, features)
         start = resume.levels
-    rest = None
+    rest = None  # (N, N) distances of the population left still, when the novelty term uses them
     if config.novelty_reference == "rest" and config.novelty > 0 and levels > 1:
         plan = np.broadcast_to(population.rest_action, (1, config.horizon, action_space.shape[0]))
         still = population.rollout(plan, config.action_repeat).features(features)[0]
-        rest_distances = pairwise_distances(still, curiosity.metric, curiosity.gamma)
-        rest = (list(range(population.num_envs)), rest_distances)
+        rest = pairwise_distances(still, curiosity.metric, curiosity.gamma)
     for _ in range(start, levels):
         next_frontier = []
         for node in frontier:
@@ -488,7 +483,7 @@ def discover(
             if len(node.env_indices) < config.min_split_size:
                 continue
             if rest is not None:
-                ancestors = [_restrict(*rest, node.env_indices)] if node.path else []
+                ancestors = [rest[np.ix_(node.env_indices, node.env_indices)]] if node.path else []
             else:
                 ancestors = [
                     _restrict(*experiments[node.path[:k]], node.env_indices) for k in range(len(node.path))
@@ -497,9 +492,7 @@ def discover(
                 population, node, config, curiosity, features, action_space, seed, progress, ancestors
             )
             experiments[node.path] = (node.env_indices, distances)
-            for bit in (0, 1):
-                members = [i for i, b in zip(node.env_indices, node.bits) if b == bit]
-                next_frontier.append(ExperimentNode(path=node.path + str(bit), env_indices=members))
+            next_frontier.extend(_children(node))
         frontier = next_frontier
     return ExperimentTree(
         env_id=population.env_id,
@@ -560,10 +553,19 @@ def _resumed(
             raise ValueError(f"cannot resume: node {path or 'root'!r} no longer reproduces its bits")
         experiments[path] = (node.env_indices, outcome.distances)
         if node.level == tree.levels - 1:
-            for bit in (0, 1):
-                members = [i for i, b in zip(node.env_indices, node.bits) if b == bit]
-                frontier.append(ExperimentNode(path=path + str(bit), env_indices=members))
+            frontier.extend(_children(node))
     return nodes, experiments, frontier
+
+
+def _children(node: ExperimentNode) -> list[ExperimentNode]:
+    """The two (not yet searched) nodes below a split node: its envs of bit 0 and of bit 1."""
+    return [
+        ExperimentNode(
+            path=node.path + str(bit),
+            env_indices=[i for i, b in zip(node.env_indices, node.bits) if b == bit],
+        )
+        for bit in (0, 1)
+    ]
 
 
 def _restrict(indices: list[int], distances: np.ndarray, members: list[int]) -> np.ndarray:

@@ -332,6 +332,10 @@ def test_cli_resume_deepens_a_saved_tree(tmp_path, capsys) -> None:
     deep, scratch = (ExperimentTree.load(tmp_path / d / "tree.json") for d in ("two", "scratch"))
     assert deep.levels == 2 and deep.to_dict() == scratch.to_dict()
     capsys.readouterr()
+    # The saved tree reaches discover: one of another seed is refused.
+    with pytest.raises(SystemExit) as info:
+        main([*resumed, "--seed", "3", "--out", str(tmp_path / "other")])
+    assert info.value.code == 2 and "seed" in capsys.readouterr().err
     with pytest.raises(SystemExit) as info:
         main([*resumed[:-1], str(tmp_path / "missing.json"), "--out", str(tmp_path / "bad")])
     assert info.value.code == 2 and "missing.json" in capsys.readouterr().err
