@@ -23,7 +23,7 @@ from cc_agents.cem import CEM
 from cc_envs.curiosity import CausalCuriosity, ClusterModel
 from cc_envs.curiosity.curiosity import CuriosityResult, curiosity_features
 from cc_envs.curiosity.distances import pairwise_distances
-from cc_envs.curiosity.scores import neighbour_agreement, silhouette_score
+from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence, silhouette_score
 from cc_envs.factors import FactorValue
 from cc_envs.features import validate_features
 from cc_envs.population import Population
@@ -71,7 +71,11 @@ class DiscoverySettings:
     ``min_size`` nearest neighbours' - 1, clipped at 0; see ``neighbour_agreement``). The
     silhouette only sees a split that forms two clusters in the ancestor's outcome; the neighbour
     measure also sees one the ancestor determines without clustering it, e.g. the middle of three
-    sizes against the other two."""
+    sizes against the other two. ``"dependence"`` (the correlation ratio of the split with the
+    ancestor's ``min_size``-neighbourhoods, see ``neighbourhood_dependence``) charges any change
+    of the split's proportion from one neighbourhood to another, so also a mass split whose
+    threshold moves with the size the ancestor shows; it is 0 only for a split independent of
+    what the ancestor shows, hence meant for ``novelty_reference="rest"``."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
         """Fill the None fields from the env's experiment defaults, else the paper's."""
@@ -91,7 +95,7 @@ class DiscoverySettings:
         return replace(self, **filled)
 
 
-NOVELTY_MEASURES = ("silhouette", "neighbours")
+NOVELTY_MEASURES = ("silhouette", "neighbours", "dependence")
 NOVELTY_REFERENCES = ("ancestors", "rest")
 
 _PAPER_DEFAULTS: dict[str, Any] = {
@@ -603,6 +607,8 @@ def novelty_score(
         return own
     if measure == "neighbours":
         seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in ancestors)
+    elif measure == "dependence":
+        seen = max(neighbourhood_dependence(d, outcome.labels, min_size) for d in ancestors)
     else:
         seen = max(silhouette_score(d, outcome.labels, 1) for d in ancestors)
     return own - weight * max(seen, 0.0)

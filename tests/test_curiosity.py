@@ -168,3 +168,31 @@ def test_neighbour_agreement_measures_how_well_distances_predict_labels() -> Non
         neighbour_agreement(d, middle, 15)
     with pytest.raises(ValueError, match="both labels"):
         neighbour_agreement(d, np.zeros(15, dtype=np.int64), 4)
+
+
+def test_neighbourhood_dependence_charges_a_threshold_that_moves_with_what_distances_show() -> None:
+    from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence
+
+    # Three sizes (rows, identical distances within a size) x five masses, as in a level-2 node.
+    position = np.repeat([0.0, 1.0, 2.0], 5)
+    d = np.abs(position[:, None] - position[None, :])
+    mass = np.tile([0, 1, 2, 3, 4], 3)
+    exact = (mass >= 2).astype(np.int64)  # the same two masses light at every size
+    assert neighbourhood_dependence(d, exact, 4) == 0.0
+    # The threshold moves by one mass at the biggest size (14 of 15 still agree with mass): the
+    # neighbour agreement sees no more than chance in either split, the dependence sees the row
+    # proportions 0.6, 0.6, 0.4 of ones around 8/15: R^2 = 1/28.
+    moved = exact.copy()
+    moved[position == 2.0] = (mass[position == 2.0] >= 3).astype(np.int64)
+    assert max(neighbour_agreement(d, moved, 4), neighbour_agreement(d, exact, 4)) < 0.5
+    assert neighbourhood_dependence(d, moved, 4) == pytest.approx(np.sqrt(1 / 28))
+    # A split the distances determine (the middle size) is fully dependent; the measure is scale-free.
+    middle = (position == 1.0).astype(np.int64)
+    assert neighbourhood_dependence(d, middle, 4) == pytest.approx(1.0)
+    assert neighbourhood_dependence(1e-6 * d, moved, 4) == neighbourhood_dependence(d, moved, 4)
+    # Ties at the k-th distance all count: with k = 1 every row-mate is still in the neighbourhood.
+    assert neighbourhood_dependence(d, moved, 1) == neighbourhood_dependence(d, moved, 4)
+    with pytest.raises(ValueError, match="k must be"):
+        neighbourhood_dependence(d, exact, 0)
+    with pytest.raises(ValueError, match="both labels"):
+        neighbourhood_dependence(d, np.ones(15, dtype=np.int64), 4)

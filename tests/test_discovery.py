@@ -359,6 +359,14 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     outcome = CausalCuriosity().evaluate(across[:, None, None] * np.ones((15, 4, 1)))
     own = silhouette_score(outcome.distances, outcome.labels, 4)
     assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == own
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "dependence") == own
+    # The "dependence" measure also charges that split when its threshold moves with the size.
+    moved = across.copy()
+    moved[size == 2.0] = [0.0, 0.0, 0.0, 1.0, 1.0]
+    outcome = CausalCuriosity().evaluate(moved[:, None, None] * np.ones((15, 4, 1)))
+    own = silhouette_score(outcome.distances, outcome.labels, 4)
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == own
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "dependence") == pytest.approx(own - np.sqrt(1 / 28))
     pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
     with pytest.raises(ValueError, match="novelty_measure"):
         discover(pop, levels=2, novelty_measure="knn", progress=False)

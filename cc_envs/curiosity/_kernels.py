@@ -18,6 +18,11 @@ numba has no SVML here, so ``math.exp`` / ``math.log`` would be scalar libm call
 vectorisation; the soft-min uses its own branch-free ``2**u`` and ``log`` built from float arithmetic,
 with near-minimax polynomial coefficients (Chebyshev fits, computed once with mpmath at 60 digits).
 
+LLVM's default tuning for Intel cores with AVX-512 prefers 256-bit vectors (4 doubles), to spare
+older parts the clock penalty of 512-bit instructions; the DP steps ask for 512-bit vectors per function
+(``_prefer_512_bit_vectors``), which makes the soft-DTW matrix about a quarter faster here and changes no
+bit of the result (no reassociation is allowed). Where AVX-512 is absent the request has no effect.
+
 All kernels are compiled for float64 C-contiguous arrays only; ``error_model="numpy"`` removes the
 zero-division checks that would otherwise block vectorisation, and ``fastmath={"contract"}`` only
 allows fused multiply-adds (no reassociation, so infinities and rounding stay IEEE).
@@ -75,6 +80,26 @@ _ROUND_MAGIC = 6755399441055744.0
 _EXPONENT_ONE = 1023 << 52
 # 2**-1000 is still a normal double; below it the term is far under the rounding of the 1 it is added to.
 EXP2_FLOOR = -1000.0
+
+
+@intrinsic
+def _prefer_512_bit_vectors(typingctx):
+    """Mark the calling kernel with LLVM's ``"prefer-vector-width"="512"`` function attribute.
+
+    llvmlite validates function attributes against a list of flag attributes that has no key-value
+    ones, so the string attribute goes into its attribute set directly; should a future llvmlite
+    refuse that, the kernel keeps LLVM's default width (same results, slower).
+    """
+    sig = types.void()
+
+    def codegen(context, builder, signature, args):
+        try:
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except (AttributeError, TypeError):
+            pass
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @njit(**_OPTS)
@@ -141,6 +166,7 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     distance of the first three features plus ``extra[t]`` (the other features). Infinite arguments
     (DP borders) give exponent -inf, clamped inside ``_exp2_nonpos``.
     """
+    _prefer_512_bit_vectors()
     for t in range(n):
         d0 = x0[t] - y0[t]
         d1 = x1[t] - y1[t]
@@ -161,6 +187,7 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
 @njit(**_OPTS)
 def _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """One anti-diagonal of DTW (squared costs): ``out = cost + min(diag, up, left)``."""
+    _prefer_512_bit_vectors()
     for t in range(n):
         d0 = x0[t] - y0[t]
         d1 = x1[t] - y1[t]
@@ -171,6 +198,7 @@ def _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
 @njit(**_OPTS)
 def _extra_cost(xs, yr, extra, n, xo, yo):
     """``extra[t] = sum_{d >= FUSED_DIMS} (xs[d, xo + t] - yr[d, yo + t])**2`` for ``t < n``."""
+    _prefer_512_bit_vectors()
     for t in range(n):
         extra[t] = 0.0
     for d in range(FUSED_DIMS, xs.shape[0]):

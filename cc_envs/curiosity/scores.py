@@ -107,3 +107,48 @@ def neighbour_agreement(distances: np.ndarray, labels: np.ndarray, k: int) -> fl
     same = labels[:, None] == labels[None, :]
     fraction = (near & same).sum(axis=1) / near.sum(axis=1)
     return float(np.mean([fraction[labels == c].mean() for c in (0, 1)]))
+
+
+def neighbourhood_dependence(distances: np.ndarray, labels: np.ndarray, k: int) -> float:
+    """How strongly a labelling depends on what ``distances`` show: the correlation ratio of the
+    labels with their neighbourhoods.
+
+    Each trajectory's label is averaged over its neighbourhood (itself and its ``k`` nearest
+    neighbours, ties at the k-th distance all included), ``f = W x``, and the result is
+    ``sqrt(sum((f - mean(x))**2) / sum((x - mean(x))**2))`` in [0, 1]: 1 when every neighbourhood
+    is pure (the distances determine the labels), 0 when every neighbourhood holds the labels in
+    the population's proportion (the labels are independent of what the distances show, e.g. a
+    mass split that takes the same masses at every size when the distances show only size).
+
+    Unlike :func:`neighbour_agreement`, which asks whether neighbours share labels, this asks
+    whether the label *proportion* changes from one neighbourhood to another, so it also charges a
+    split whose threshold on another factor moves with what the distances show (two of five
+    masses light among small blocks, three among big ones: 0.2 on a 3 x 5 grid). Only ranks of
+    distances matter (scale-free).
+
+    Parameters
+    ----------
+    distances
+        (N, N) symmetric distances.
+    labels
+        (N,) 0/1 labels with both labels present.
+    k
+        Neighbours per trajectory besides itself, 1 <= k < N.
+    """
+    d, labels = _check(distances, labels)
+    n = len(labels)
+    if not 1 <= k < n:
+        raise ValueError(f"k must be in [1, {n - 1}], got {k}")
+    if is_degenerate(labels, 1):
+        raise ValueError("neighbourhood_dependence needs both labels present")
+    d = d.copy()
+    np.fill_diagonal(d, np.inf)
+    kth = np.partition(d, k - 1, axis=1)[:, k - 1 : k]
+    near = d <= kth
+    np.fill_diagonal(near, True)
+    # In integer counts, so that a neighbourhood in the population's proportion gives exactly 0:
+    # N (f_i - mean) m_i = N ones_i - N_ones m_i, and sum((x - mean)^2) = N_ones (N - N_ones) / N.
+    ones = int(labels.sum())
+    size = near.sum(axis=1)
+    excess = (n * (near @ labels.astype(np.int64)) - ones * size) / size
+    return float(np.sqrt(np.sum(excess**2) / (n * ones * (n - ones))))
