@@ -184,19 +184,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--novelty",
         type=float,
         default=None,
-        help="below the root, penalise splits the ancestors' experiments already show (weight, 1; 0 off)",
+        help="below the root, penalise splits the novelty reference already shows (weight, 1; 0 off)",
     )
     disc.add_argument(
         "--novelty-measure",
         choices=NOVELTY_MEASURES,
         default=None,
-        help="how much an ancestor's experiment already shows a split (default: silhouette)",
+        help="how much the reference already shows a split (default: dependence)",
     )
     disc.add_argument(
         "--novelty-reference",
         choices=NOVELTY_REFERENCES,
         default=None,
-        help="compare a split with the ancestors' experiments or with the population at rest (ancestors)",
+        help="compare a split with the population at rest or with the ancestors' experiments (rest)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")

@@ -51,31 +51,30 @@ class DiscoverySettings:
     """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
     novelty: float = 1.0
     """Weight of the novelty term below the root (0: off, every node scored like the root). A node
-    below the root scores a plan by the silhouette of its split minus ``novelty`` x the best
-    silhouette the *same* split has on the distances of any ancestor's experiment (clipped at 0):
-    a split the experiments above already show -- the factor they isolated, still varying inside
-    the node -- is worth little, one they cannot show is worth its full silhouette. Both terms are
+    below the root scores a plan by the silhouette of its split minus ``novelty`` x how much the
+    ``novelty_reference`` already shows the *same* split (``novelty_measure``, clipped at 0): a
+    split along a factor that is already known -- isolated above and still varying inside the
+    node -- is worth little, one along a new factor is worth its full silhouette. Both terms are
     scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
     curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
-    height at rest (size / 2) makes most children split by size again; with it no child does."""
-    novelty_reference: str = "ancestors"
-    """What the novelty term compares a split with: ``"ancestors"`` (each ancestor's experiment) or
-    ``"rest"`` (the population left still for as long as an experiment lasts, i.e. what passive
-    observation shows: the robot holds ``population.rest_action``). An ancestor's experiment may
-    show more than the factor it isolated (ShapeSizeMass: the rolling that isolates shape also
-    shows mass), and ``"ancestors"`` then discounts that factor below it too."""
-    novelty_measure: str = "silhouette"
-    """How much an ancestor's experiment already shows a split: ``"silhouette"`` (the split's
-    silhouette on the ancestor's distances, clipped at 0) or ``"neighbours"`` (how well the
-    ancestor's distances predict the split: 2 x the balanced agreement of each env's bit with its
-    ``min_size`` nearest neighbours' - 1, clipped at 0; see ``neighbour_agreement``). The
-    silhouette only sees a split that forms two clusters in the ancestor's outcome; the neighbour
-    measure also sees one the ancestor determines without clustering it, e.g. the middle of three
-    sizes against the other two. ``"dependence"`` (the correlation ratio of the split with the
-    ancestor's ``min_size``-neighbourhoods, see ``neighbourhood_dependence``) charges any change
-    of the split's proportion from one neighbourhood to another, so also a mass split whose
-    threshold moves with the size the ancestor shows; it is 0 only for a split independent of
-    what the ancestor shows, hence meant for ``novelty_reference="rest"``."""
+    height at rest (size / 2) makes most children split by size again."""
+    novelty_reference: str = "rest"
+    """What the novelty term compares a split with: ``"rest"`` (the population left still for as
+    long as an experiment lasts, i.e. what passive observation shows: the robot holds
+    ``population.rest_action``) or ``"ancestors"`` (each ancestor's experiment). An ancestor's
+    experiment may show more than the factor it isolated (ShapeSizeMass: the rolling that isolates
+    shape also shows mass), and ``"ancestors"`` then discounts that factor below it too; on
+    ShapeSizeMass (5 seeds, README) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes."""
+    novelty_measure: str = "dependence"
+    """How much the reference already shows a split. ``"dependence"``: the correlation ratio of the
+    split with the reference's ``min_size``-neighbourhoods (see ``neighbourhood_dependence``); it
+    charges any change of the split's proportion from one neighbourhood to another, so also a mass
+    split whose threshold moves with the size the reference shows, and is 0 only for a split
+    independent of what the reference shows. ``"neighbours"``: 2 x the balanced agreement of each
+    env's bit with its ``min_size`` nearest neighbours' - 1 (see ``neighbour_agreement``), which
+    sees splits the reference determines but not a moving threshold. ``"silhouette"``: the split's
+    silhouette on the reference's distances, which only sees a split that forms two clusters there
+    (not e.g. the middle of three sizes against the other two)."""
 
     def resolved(self, population: Population) -> DiscoverySettings:
         """Fill the None fields from the env's experiment defaults, else the paper's."""
@@ -95,8 +94,8 @@ class DiscoverySettings:
         return replace(self, **filled)
 
 
-NOVELTY_MEASURES = ("silhouette", "neighbours", "dependence")
-NOVELTY_REFERENCES = ("ancestors", "rest")
+NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette")
+NOVELTY_REFERENCES = ("rest", "ancestors")
 
 _PAPER_DEFAULTS: dict[str, Any] = {
     "horizon": 6,
@@ -583,7 +582,7 @@ def novelty_score(
     ancestors: list[np.ndarray],
     weight: float,
     min_size: int,
-    measure: str = "silhouette",
+    measure: str = "dependence",
 ) -> float:
     """The score of a split below the root with the novelty term (see ``DiscoverySettings.novelty``).
 
@@ -592,13 +591,20 @@ def novelty_score(
     outcome
         The curiosity's result for one plan at the node (its labels and (n, n) distances).
     ancestors
-        (n, n) distances of each ancestor's experiment among the node's n envs.
+        (n, n) distances of each reference among the node's n envs (the rest rollout, or each
+        ancestor's experiment); the one that shows the split most counts.
     weight
         ``novelty``; 0 returns ``outcome.score`` unchanged.
     min_size
-        The node's smallest non-degenerate cluster (also the neighbours of ``"neighbours"``).
+        The node's smallest non-degenerate cluster (also the neighbourhood size of
+        ``"dependence"`` and ``"neighbours"``).
     measure
-        ``novelty_measure``: how much an ancestor already shows the split.
+        ``novelty_measure``: how much a reference already shows the split.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``measure``.
     """
     if weight == 0 or not ancestors:
         return outcome.score
@@ -609,8 +615,10 @@ def novelty_score(
         seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in ancestors)
     elif measure == "dependence":
         seen = max(neighbourhood_dependence(d, outcome.labels, min_size) for d in ancestors)
-    else:
+    elif measure == "silhouette":
         seen = max(silhouette_score(d, outcome.labels, 1) for d in ancestors)
+    else:
+        raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
     return own - weight * max(seen, 0.0)
 
 

@@ -27,6 +27,9 @@ from cc_agents.metrics import disentanglement
 from cc_agents.report import node_report
 from cc_envs import make_population
 
+NOVELTY_SETTINGS = ("novelty", "novelty_measure", "novelty_reference")
+"""The settings every table states (resolved, so that a table keeps its meaning when defaults change)."""
+
 
 def run(
     env_id: str,
@@ -70,6 +73,7 @@ def run(
                     "nodes": nodes,
                     "summary": summary,
                     "codes": tree.codes.tolist(),
+                    "novelty_settings": {k: tree.settings[k] for k in NOVELTY_SETTINGS},
                 }
             )
             print(f"seed {seed}: {summary} ({seconds:.0f} s)", flush=True)
@@ -92,7 +96,9 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
         "level-consistent",
         "wall time",
     ]
-    given = ", ".join(f"{k}={v}" for k, v in (settings or {}).items())
+    # Rows record the resolved novelty settings; older rows only the settings that were given.
+    stated = rows[0].get("novelty_settings", settings or {}) if rows else settings or {}
+    given = ", ".join(f"{k}={v}" for k, v in stated.items())
     lines = [
         f"`{env_id}`, {levels} level(s){', ' + given if given else ''}:",
         "",

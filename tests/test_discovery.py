@@ -263,12 +263,13 @@ def test_novelty_score_discounts_splits_the_ancestors_already_show() -> None:
     assert novelty_score(outcome, [_block_distances(labels)], 0.0, 2) == outcome.score
     # An ancestor that shows the same split takes its silhouette off; one that shows another does not.
     seen = silhouette_score(_block_distances(labels), labels, 1)
-    assert novelty_score(outcome, [_block_distances(labels)], 1.0, 2) == pytest.approx(own - seen)
+    same = [_block_distances(labels)]
+    assert novelty_score(outcome, same, 1.0, 2, "silhouette") == pytest.approx(own - seen)
     assert silhouette_score(_block_distances(other), labels, 1) <= 0
-    assert novelty_score(outcome, [_block_distances(other)], 1.0, 2) == pytest.approx(own)
+    assert novelty_score(outcome, [_block_distances(other)], 1.0, 2, "silhouette") == pytest.approx(own)
     # The worst ancestor counts.
     both = [_block_distances(other), _block_distances(labels)]
-    assert novelty_score(outcome, both, 0.5, 2) == pytest.approx(own - 0.5 * seen)
+    assert novelty_score(outcome, both, 0.5, 2, "silhouette") == pytest.approx(own - 0.5 * seen)
 
 
 def test_novelty_scores_children_against_the_root_experiment() -> None:
@@ -277,7 +278,8 @@ def test_novelty_scores_children_against_the_root_experiment() -> None:
 
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
     pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
-    tree = discover(pop, levels=2, seed=1, progress=False, novelty=1.0, **SMALL)
+    ancestors = {"novelty_reference": "ancestors", "novelty_measure": "silhouette"}
+    tree = discover(pop, levels=2, seed=1, progress=False, novelty=1.0, **ancestors, **SMALL)
     assert tree.settings["novelty"] == 1.0
     curiosity = CausalCuriosity()
     root = tree.root
@@ -290,7 +292,8 @@ def test_novelty_scores_children_against_the_root_experiment() -> None:
         own = pop.rollout(child.plan, child.action_repeat, indices=child.env_indices)
         ancestor = curiosity.evaluate(parent.features(root.features)[0]).distances
         outcome = curiosity.evaluate(own.features(child.features)[0])
-        expected = novelty_score(outcome, [ancestor], 1.0, curiosity.min_size(len(child.env_indices)))
+        size = curiosity.min_size(len(child.env_indices))
+        expected = novelty_score(outcome, [ancestor], 1.0, size, "silhouette")
         assert child.score == pytest.approx(expected, rel=1e-12)
         assert child.score <= 1.0
     pop.close()
@@ -367,6 +370,8 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     own = silhouette_score(outcome.distances, outcome.labels, 4)
     assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == own
     assert novelty_score(outcome, [ancestor], 1.0, 4, "dependence") == pytest.approx(own - np.sqrt(1 / 28))
+    with pytest.raises(ValueError, match="unknown novelty_measure 'knn'"):
+        novelty_score(outcome, [ancestor], 1.0, 4, "knn")
     pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
     with pytest.raises(ValueError, match="novelty_measure"):
         discover(pop, levels=2, novelty_measure="knn", progress=False)
@@ -386,8 +391,8 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
     env.reset()
     np.testing.assert_array_equal(pop.rest_action, env.unwrapped.hold_action())
     env.close()
-    settings = {**SMALL, "novelty_reference": "rest", "novelty_measure": "neighbours"}
-    tree = discover(pop, levels=2, seed=1, progress=False, **settings)
+    tree = discover(pop, levels=2, seed=1, progress=False, **SMALL)  # the default novelty: rest, dependence
+    assert (tree.settings["novelty_reference"], tree.settings["novelty_measure"]) == ("rest", "dependence")
     curiosity = CausalCuriosity()
     plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
     still = pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0]
@@ -401,7 +406,7 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
         outcome = curiosity.evaluate(own.features(child.features)[0])
         reference = rest[np.ix_(child.env_indices, child.env_indices)]
         size = curiosity.min_size(len(child.env_indices))
-        assert child.score == pytest.approx(novelty_score(outcome, [reference], 1.0, size, "neighbours"))
+        assert child.score == pytest.approx(novelty_score(outcome, [reference], 1.0, size, "dependence"))
     with pytest.raises(ValueError, match="novelty_reference"):
         discover(pop, levels=2, novelty_reference="parents", progress=False)
     pop.close()
