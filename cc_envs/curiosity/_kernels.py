@@ -20,7 +20,7 @@ with near-minimax polynomial coefficients (Chebyshev fits, computed once with mp
 
 LLVM's default tuning for Intel cores with AVX-512 prefers 256-bit vectors (4 doubles), to spare
 older parts the clock penalty of 512-bit instructions; the DP steps ask for 512-bit vectors per function
-(``_prefer_512_bit_vectors``), which makes the soft-DTW matrix about a quarter faster here and changes no
+(``_prefer_512_bit_vectors``), which makes the soft-DTW matrix about 1.2x faster here and changes no
 bit of the result (no reassociation is allowed). Where AVX-512 is absent the request has no effect.
 
 All kernels are compiled for float64 C-contiguous arrays only; ``error_model="numpy"`` removes the

@@ -136,10 +136,14 @@ def pairwise_distances(X: np.ndarray, metric: str = "softdtw_divergence", gamma:
     # Bitwise-identical trajectories (blocks a plan never touched, of one size and shape) have
     # identical rows: solve the distinct ones only. Every pair's arithmetic is independent of the
     # others', so the result is bit-for-bit the full computation's.
-    distinct, inverse = np.unique(x.reshape(x.shape[0], -1), axis=0, return_inverse=True)
-    if len(distinct) < x.shape[0]:
-        inverse = inverse.reshape(-1)
-        out = _pairwise(np.ascontiguousarray(distinct.reshape(-1, *x.shape[1:])), metric, gamma)
+    # Keyed by the rows' bytes: ``np.unique(axis=0)`` compares through a structured dtype with one
+    # field per value, which alone cost more than the (10, 50, 11) matrix.
+    rows = x.reshape(x.shape[0], -1)
+    first: dict[bytes, int] = {}
+    inverse = np.array([first.setdefault(row.tobytes(), len(first)) for row in rows], dtype=np.intp)
+    if len(first) < x.shape[0]:
+        keep = np.unique(inverse, return_index=True)[1]
+        out = _pairwise(np.ascontiguousarray(x[keep]), metric, gamma)
         return out[np.ix_(inverse, inverse)]
     return _pairwise(x, metric, gamma)
 
