@@ -3,9 +3,11 @@
 For every node at ``--level`` of a saved ShapeSizeMass tree (``results_tables.py --trees`` or
 ``discover --out``), reruns each ancestor's experiment on the node's envs and prints how much that
 ancestor already "shows" two ground-truth labellings of the node: mass (>= 0.25 kg) and the middle
-size against the other two. Both novelty measures are printed: ``silhouette`` (the labelling's
-silhouette on the ancestor's distances) and ``neighbours`` (2 x balanced k-NN agreement - 1); the
-novelty term subtracts the largest over the ancestors from the split's own silhouette.
+size against the other two. All three novelty measures are printed: ``silhouette`` (the labelling's
+silhouette on the ancestor's distances), ``neighbours`` (2 x balanced k-NN agreement - 1) and
+``dependence`` (the correlation ratio with the k-neighbourhoods); with
+``novelty_reference="ancestors"`` the novelty term subtracts the largest over the ancestors from
+the split's own silhouette (the default reference, the population at rest, is not an ancestor).
 
 Usage::
 
@@ -21,7 +23,7 @@ import numpy as np
 from cc_agents import ExperimentTree
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
-from cc_envs.curiosity.scores import neighbour_agreement, silhouette_score
+from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence, silhouette_score
 
 
 def main() -> None:
@@ -33,8 +35,9 @@ def main() -> None:
     tree = ExperimentTree.load(args.tree)
     population = make_population(tree.env_id, factors=tree.factors, workers=args.workers)
     curiosity = CausalCuriosity(**tree.curiosity)
-    print("| node | ancestor | labels | silhouette | neighbours | block travel under the ancestor (m) |")
-    print("|---|---|---|---|---|---|")
+    columns = ["node", "ancestor", "labels", "silhouette", "neighbours", "dependence", "block travel (m)"]
+    print("| " + " | ".join(columns) + " |")
+    print("|---|---|---|---|---|---|---|")
     for path, node in sorted(tree.nodes.items()):
         if node.level != args.level:
             continue
@@ -55,8 +58,9 @@ def main() -> None:
             for label, bits in labels.items():
                 sil = silhouette_score(d, bits, 1)
                 nb = 2 * neighbour_agreement(d, bits, k) - 1
+                dep = neighbourhood_dependence(d, bits, k)
                 print(
-                    f"| {name} | {path[:depth] or 'root'} | {label} | {sil:.2f} | {nb:.2f} "
+                    f"| {name} | {path[:depth] or 'root'} | {label} | {sil:.2f} | {nb:.2f} | {dep:.2f} "
                     f"| {travel.min():.3f}-{travel.max():.3f} |"
                 )
     population.close()
