@@ -94,6 +94,12 @@ class DiscoverySettings:
         return replace(self, **filled)
 
 
+NOVELTY_RESOLUTION = 1e-5
+"""Reference distances up to this fraction of the scored experiment's mean distance count as equal
+(0): the neighbourhood measures only rank distances, and a residue far below anything the
+experiment does is not something the reference shows. At rest a cube and a sphere of one size
+settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart in height
+(8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
 NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette")
 NOVELTY_REFERENCES = ("rest", "ancestors")
 
@@ -592,7 +598,8 @@ def novelty_score(
         The curiosity's result for one plan at the node (its labels and (n, n) distances).
     ancestors
         (n, n) distances of each reference among the node's n envs (the rest rollout, or each
-        ancestor's experiment); the one that shows the split most counts.
+        ancestor's experiment); the one that shows the split most counts. Distances up to
+        ``NOVELTY_RESOLUTION`` x the mean of ``outcome.distances`` count as 0.
     weight
         ``novelty``; 0 returns ``outcome.score`` unchanged.
     min_size
@@ -611,6 +618,9 @@ def novelty_score(
     own = silhouette_score(outcome.distances, outcome.labels, min_size)
     if not math.isfinite(own):
         return own
+    n = len(outcome.labels)
+    resolution = NOVELTY_RESOLUTION * outcome.distances[np.triu_indices(n, 1)].mean()
+    ancestors = [np.where(d <= resolution, 0.0, d) for d in ancestors]
     if measure == "neighbours":
         seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in ancestors)
     elif measure == "dependence":

@@ -372,6 +372,15 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     assert novelty_score(outcome, [ancestor], 1.0, 4, "dependence") == pytest.approx(own - np.sqrt(1 / 28))
     with pytest.raises(ValueError, match="unknown novelty_measure 'knn'"):
         novelty_score(outcome, [ancestor], 1.0, 4, "knn")
+    # A residue far below what the experiment shows (a cube and a sphere of one size settle 0.15 mm
+    # apart at rest) is no reference information: with few envs per shape the nearest neighbours
+    # would otherwise be the same shape, and the exact shape split would be charged in full.
+    shape = np.tile([0.0, 1.0], 3)  # one size, three masses, two shapes
+    residue = 2.4e-7 * np.abs(shape[:, None] - shape[None, :])
+    outcome = CausalCuriosity().evaluate(shape[:, None, None] * np.ones((6, 4, 1)))
+    own = silhouette_score(outcome.distances, outcome.labels, 2)
+    assert novelty_score(outcome, [residue], 1.0, 2, "dependence") == own
+    assert novelty_score(outcome, [residue * 1e5], 1.0, 2, "dependence") == pytest.approx(own - 1.0)
     pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
     with pytest.raises(ValueError, match="novelty_measure"):
         discover(pop, levels=2, novelty_measure="knn", progress=False)
