@@ -171,11 +171,8 @@ def main() -> None:
         )
     else:
         env_id, levels = args.env, args.levels
-        settings = {} if args.novelty is None else {"novelty": args.novelty}
-        if args.novelty_measure is not None:
-            settings["novelty_measure"] = args.novelty_measure
-        if args.novelty_reference is not None:
-            settings["novelty_reference"] = args.novelty_reference
+        given = {name: getattr(args, name) for name in NOVELTY_SETTINGS}
+        settings = {name: value for name, value in given.items() if value is not None}
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None

@@ -75,6 +75,21 @@ def score_split(distances: np.ndarray, labels: np.ndarray, score: str = "paper",
     raise ValueError(f"unknown score {score!r}; choose one of {SCORES}")
 
 
+def _nearest(distances: np.ndarray, labels: np.ndarray, k: int, caller: str) -> tuple[np.ndarray, np.ndarray]:
+    """Checked labels (N,) and the (N, N) boolean matrix of each trajectory's ``k`` nearest others
+    (ties at the k-th distance all included, itself excluded)."""
+    d, labels = _check(distances, labels)
+    n = len(labels)
+    if not 1 <= k < n:
+        raise ValueError(f"k must be in [1, {n - 1}], got {k}")
+    if is_degenerate(labels, 1):
+        raise ValueError(f"{caller} needs both labels present")
+    d = d.copy()
+    np.fill_diagonal(d, np.inf)
+    kth = np.partition(d, k - 1, axis=1)[:, k - 1 : k]
+    return labels, d <= kth
+
+
 def neighbour_agreement(distances: np.ndarray, labels: np.ndarray, k: int) -> float:
     """How well ``distances`` predict ``labels``: the balanced leave-one-out agreement of each
     trajectory's label with its ``k`` nearest neighbours' (ties at the k-th distance all count).
@@ -94,16 +109,7 @@ def neighbour_agreement(distances: np.ndarray, labels: np.ndarray, k: int) -> fl
     k
         Neighbours per trajectory, 1 <= k < N.
     """
-    d, labels = _check(distances, labels)
-    n = len(labels)
-    if not 1 <= k < n:
-        raise ValueError(f"k must be in [1, {n - 1}], got {k}")
-    if is_degenerate(labels, 1):
-        raise ValueError("neighbour_agreement needs both labels present")
-    d = d.copy()
-    np.fill_diagonal(d, np.inf)
-    kth = np.partition(d, k - 1, axis=1)[:, k - 1 : k]
-    near = d <= kth
+    labels, near = _nearest(distances, labels, k, "neighbour_agreement")
     same = labels[:, None] == labels[None, :]
     fraction = (near & same).sum(axis=1) / near.sum(axis=1)
     return float(np.mean([fraction[labels == c].mean() for c in (0, 1)]))
@@ -123,7 +129,7 @@ def neighbourhood_dependence(distances: np.ndarray, labels: np.ndarray, k: int) 
     Unlike :func:`neighbour_agreement`, which asks whether neighbours share labels, this asks
     whether the label *proportion* changes from one neighbourhood to another, so it also charges a
     split whose threshold on another factor moves with what the distances show (two of five
-    masses light among small blocks, three among big ones: 0.2 on a 3 x 5 grid). Only ranks of
+    masses light among small blocks, three among big ones: 0.19 on a 3 x 5 grid). Only ranks of
     distances matter (scale-free).
 
     Parameters
@@ -135,16 +141,8 @@ def neighbourhood_dependence(distances: np.ndarray, labels: np.ndarray, k: int) 
     k
         Neighbours per trajectory besides itself, 1 <= k < N.
     """
-    d, labels = _check(distances, labels)
+    labels, near = _nearest(distances, labels, k, "neighbourhood_dependence")
     n = len(labels)
-    if not 1 <= k < n:
-        raise ValueError(f"k must be in [1, {n - 1}], got {k}")
-    if is_degenerate(labels, 1):
-        raise ValueError("neighbourhood_dependence needs both labels present")
-    d = d.copy()
-    np.fill_diagonal(d, np.inf)
-    kth = np.partition(d, k - 1, axis=1)[:, k - 1 : k]
-    near = d <= kth
     np.fill_diagonal(near, True)
     # In integer counts, so that a neighbourhood in the population's proportion gives exactly 0:
     # N (f_i - mean) m_i = N ones_i - N_ones m_i, and sum((x - mean)^2) = N_ones (N - N_ones) / N.
