@@ -10,7 +10,21 @@ from numba import njit
 from tslearn.metrics import dtw as ts_dtw
 from tslearn.metrics import soft_dtw as ts_soft_dtw
 
-from cc_envs.curiosity._kernels import EXP2_FLOOR, LANES, _exp2_nonpos, _log2_1_3
+from cc_envs.curiosity._kernels import (
+    EXP2_FLOOR,
+    LANES,
+    LOG2_DELANNOY,
+    SOFT_EXP,
+    SOFT_LOG,
+    SOFT_WIDE,
+    WIDE_COST_LIMIT,
+    _exp2_nonpos,
+    _exp2_reduced,
+    _log2_1_3,
+    _pack_batch,
+    _solve_batch,
+    exp_domain_fits,
+)
 from cc_envs.curiosity.distances import METRICS, cross_distances, pairwise_distances
 
 GAMMAS = (0.01, 0.5, 1.0, 10.0)
@@ -168,10 +182,16 @@ def test_exp2_matches_math_exp():
     assert np.max(np.abs(got - ref) / ref) <= 1e-13
     # The whole accepted range in base 2 (exact arguments, so only the approximation error counts).
     u = np.concatenate([np.linspace(EXP2_FLOOR, 0.0, 2_000_001), -np.logspace(-300, 0, 1001)])
-    got = _apply(_exp2_nonpos, u)
     ref = np.array([math.pow(2.0, v) for v in u])
-    assert np.max(np.abs(got - ref) / ref) <= 1e-13
+    assert np.max(np.abs(_apply(_exp2_nonpos, u) - ref) / ref) <= 1e-13
+    # The exponential domain's degree-10 version, on its whole range (the scaled factors
+    # 2**(alpha - cost) can be positive).
+    assert np.max(np.abs(_apply(_exp2_reduced, u) - ref) / ref) <= 1e-15
+    u = np.concatenate([np.linspace(0.0, 1000.0, 1_000_001), np.logspace(-300, 0, 1001)])
+    ref = np.array([math.pow(2.0, v) for v in u])
+    assert np.max(np.abs(_apply(_exp2_reduced, u) - ref) / ref) <= 1e-15
     assert abs(_exp2_nonpos(0.0) - 1.0) <= 1e-13
+    assert _exp2_reduced(0.0) == 1.0
     # Below the floor the value is clamped, never 0/NaN (border cells pass -inf).
     clamped = _apply(_exp2_nonpos, np.array([EXP2_FLOOR - 1.0, -1e300, -np.inf]))
     np.testing.assert_array_equal(clamped, _exp2_nonpos(EXP2_FLOOR))
@@ -192,6 +212,89 @@ def test_log2_matches_math_log():
     ref_ln = np.array([math.log(v) for v in s[pos]])
     assert np.max(np.abs(got[pos] * math.log(2.0) - ref_ln) / ref_ln) <= 1e-13
     assert _log2_1_3(1.0) == 0.0
+
+
+# --- exponential and log domains ------------------------------------------------------------------
+
+
+def _delannoy(m: int, n: int) -> int:
+    """Number of monotone lattice paths (steps (1, 0), (0, 1), (1, 1)) from (0, 0) to (m, n)."""
+    return sum(math.comb(m, d) * math.comb(n, d) * 2**d for d in range(min(m, n) + 1))
+
+
+def _constant_pair_softdtw(t1: int, t2: int, cost: float, gamma: float) -> float:
+    """Exact soft-DTW of two constant series whose every local cost is ``cost``.
+
+    Paths run from cell (1, 1) to (t1, t2); with ``a, b = t1 - 1, t2 - 1``, one with ``d`` diagonal
+    steps visits ``a + b - d + 1`` cells, and there are ``(a + b - d)! / ((a - d)! (b - d)! d!)`` of
+    them, so ``R = -gamma log sum_d N_d exp(-cost (a + b - d + 1) / gamma)``.
+    """
+    a, b = t1 - 1, t2 - 1
+    logs = [
+        math.lgamma(a + b - d + 1) - math.lgamma(a - d + 1) - math.lgamma(b - d + 1) - math.lgamma(d + 1)
+        - cost * (a + b - d + 1) / gamma
+        for d in range(min(a, b) + 1)
+    ]  # fmt: skip
+    top = max(logs)
+    return -gamma * (top + math.log(sum(math.exp(v - top) for v in logs)))
+
+
+def test_exp_domain_at_its_budget_matches_path_counts():
+    # Equal constant series: every path from cell (1, 1) to (T1, T2) weighs 1, so soft-DTW =
+    # -gamma log(Delannoy(T1 - 1, T2 - 1)); the largest cells reach about (1 + sqrt 2)**(T1 + T2),
+    # the top of the exponential domain's range.
+    gamma = 0.5
+    for t1, t2 in ((700, 780), (790, 800)):
+        fits = exp_domain_fits(0.0, t1, t2)
+        assert fits == (t1 + t2 < 2000.0 / LOG2_DELANNOY)
+        x = np.zeros((1, t1, 1))
+        y = np.zeros((1, t2, 1))
+        ref = -gamma * math.log(_delannoy(t1 - 1, t2 - 1))
+        got = cross_distances(x, y, "softdtw", gamma)[0, 0]
+        assert abs(got - ref) <= 1e-12 * abs(ref), (t1, t2, fits)
+    # A constant offset: every cell costs the bound, so one-path weights reach the bottom of the range.
+    t1 = t2 = 100
+    for scaled_cost in (2000.0 / (t1 + t2) - LOG2_DELANNOY - 0.01, 2000.0 / (t1 + t2) - LOG2_DELANNOY + 0.01):
+        offset = math.sqrt(scaled_cost * gamma * math.log(2.0))  # scaled cost = offset**2 log2(e) / gamma
+        assert exp_domain_fits(offset**2 / (gamma * math.log(2.0)), t1, t2) == (scaled_cost < 8.73)
+        x = np.zeros((1, t1, 1))
+        y = np.full((1, t2, 1), offset)
+        ref = _constant_pair_softdtw(t1, t2, offset**2, gamma)
+        got = cross_distances(x, y, "softdtw", gamma)[0, 0]
+        assert abs(got - ref) <= 1e-12 * abs(ref), scaled_cost
+
+
+def test_wide_and_log_domains_beyond_the_exp_budget_match_path_sums():
+    # Costs past the exponential domain's budget go to the wide domain (per-cell exponents), and past
+    # WIDE_COST_LIMIT to the log domain; all against the closed form of constant series.
+    gamma = 0.5
+    for t1, t2, scaled_cost in ((100, 100, 50.0), (30, 70, 3.0e5), (40, 40, 4.0 * WIDE_COST_LIMIT)):
+        offset = math.sqrt(scaled_cost * gamma * math.log(2.0))
+        x = np.zeros((1, t1, 1))
+        y = np.full((1, t2, 1), offset)
+        ref = _constant_pair_softdtw(t1, t2, offset**2, gamma)
+        got = cross_distances(x, y, "softdtw", gamma)[0, 0]
+        assert abs(got - ref) <= 1e-12 * abs(ref), scaled_cost
+    # The log-domain fallback against tslearn on data that large.
+    big = 1e9 * _data(22, (3, 15, 2))
+    _assert_rel(pairwise_distances(big, "softdtw", 0.1), _ref_soft(big, big, 0.1), 1e-8)
+
+
+def test_exp_wide_and_log_domains_agree():
+    # The same batch through the three recursions: random walks of block-like scale (metres), gamma 0.5.
+    rng = np.random.default_rng(21)
+    a = np.cumsum(0.01 * rng.standard_normal((2 * LANES, 40, 3)), axis=1)
+    ia = np.arange(LANES, dtype=np.int64)
+    ib = np.arange(LANES, 2 * LANES, dtype=np.int64)
+    scale = math.sqrt(1.0 / (0.5 * math.log(2.0)))
+    xs, yr = _pack_batch(a, a, ia, ib, 3, scale)
+    bound = float(np.max(np.sum((a.max(axis=1) - a.min(axis=1)) ** 2, axis=1))) * 4 * scale**2
+    assert exp_domain_fits(bound, 40, 40)
+    via_log = _solve_batch(xs, yr, LANES, SOFT_LOG, bound)
+    for mode in (SOFT_EXP, SOFT_WIDE):
+        np.testing.assert_allclose(_solve_batch(xs, yr, LANES, mode, bound), via_log, rtol=1e-13, atol=0.0)
+    ref = np.array([ts_soft_dtw(a[i], a[j], gamma=0.5) for i, j in zip(ia, ib)])
+    np.testing.assert_allclose(via_log * 0.5 * math.log(2.0), ref, rtol=1e-13, atol=0.0)
 
 
 # --- input validation ---------------------------------------------------------------------------

@@ -14,6 +14,15 @@ The series of a batch are packed feature-major, ``xs[d, t * nb + b]``; the secon
 is stored time-reversed so that, along an anti-diagonal, both ``x[i - 1]`` and ``y[j - 1]`` are read
 at increasing, contiguous addresses.
 
+Two soft-DTW recursions compute the same value. The log domain (``_soft_step``) holds ``R`` and pays
+two exponentials and a logarithm per cell; the exponential domain (``_exp_step``) holds
+``E = exp(-R / gamma)``, for which the soft-min is a plain sum: one exponential per cell, no logarithm,
+all terms positive (rounding errors stay relative: no cancellation). It is used for every batch
+whose values provably stay normal doubles (``exp_domain_fits``: a bound on the local costs from
+the series' bounding boxes, against the length); others, e.g. large features with a small
+``gamma``, take the log domain. On the block trajectories of the discovery (60 x 198 x 3, gamma
+0.5) every batch fits and the matrix costs half the time of the log domain.
+
 numba has no SVML here, so ``math.exp`` / ``math.log`` would be scalar libm calls and stop
 vectorisation; the soft-min uses its own branch-free ``2**u`` and ``log`` built from float arithmetic,
 with near-minimax polynomial coefficients (Chebyshev fits, computed once with mpmath at 60 digits).
@@ -48,17 +57,29 @@ LANES = 16
 # Features folded into the soft-min loop itself; further features are summed in a separate pass.
 FUSED_DIMS = 3
 
-# 2**r on [-1/2, 1/2], degree 9: max relative error 2e-14 (degree 10 would give 3e-16 for ~7% more time).
-_P0 = 1.0000000000000135
-_P1 = 0.6931471805599462
-_P2 = 0.2402265069564034
-_P3 = 0.05550410866465167
-_P4 = 0.009618129193934313
-_P5 = 0.0013333558200794592
-_P6 = 0.0001540343375125101
-_P7 = 1.5252672924850737e-05
-_P8 = 1.325964524488711e-06
-_P9 = 1.0205905413765595e-07
+# 2**r on [-1/2, 1/2], degree 10: max relative error 3.1e-16 (Chebyshev interpolation); for ``_exp2_reduced``.
+_P0 = 1.0
+_P1 = 0.69314718055995
+_P2 = 0.24022650695910097
+_P3 = 0.05550410866444772
+_P4 = 0.009618129107606888
+_P5 = 0.0013333558230164974
+_P6 = 0.0001540353044173605
+_P7 = 1.5252657260200837e-05
+_P8 = 1.321544258792169e-06
+_P9 = 1.0208690299958306e-07
+_P10 = 7.072585949269223e-09
+# The same, degree 9: max relative error 2e-14; for the log domain's ``_exp2_nonpos``.
+_Q0 = 1.0000000000000135
+_Q1 = 0.6931471805599462
+_Q2 = 0.2402265069564034
+_Q3 = 0.05550410866465167
+_Q4 = 0.009618129193934313
+_Q5 = 0.0013333558200794592
+_Q6 = 0.0001540343375125101
+_Q7 = 1.5252672924850737e-05
+_Q8 = 1.325964524488711e-06
+_Q9 = 1.0205905413765595e-07
 # 2 * atanh(sqrt(w)) / sqrt(w) on [0, 0.04], degree 7: max relative error 1.5e-17.
 _LN_COEFS = (
     2.0,
@@ -80,6 +101,19 @@ _ROUND_MAGIC = 6755399441055744.0
 _EXPONENT_ONE = 1023 << 52
 # 2**-1000 is still a normal double; below it the term is far under the rounding of the 1 it is added to.
 EXP2_FLOOR = -1000.0
+# DP modes of ``_solve_batch``.
+DTW, SOFT_LOG, SOFT_EXP, SOFT_WIDE = 0, 1, 2, 3
+# ``SOFT_WIDE`` splits each local cost into integer and fraction with the magic-number rounding,
+# exact below 2**51; its int64 exponents sum at most T1 + T2 such integers.
+WIDE_COST_LIMIT = 2.0**50
+_MAGIC_BITS = np.float64(_ROUND_MAGIC).view(np.int64).item()
+_MANTISSA_MASK = (1 << 52) - 1
+# Exponent of the border cells (E = 0): far below any reachable one, yet free of int64 overflow.
+_BORDER_EXPONENT = -(1 << 62)
+# log2(1 + sqrt 2): Delannoy numbers (path counts) grow by at most 1 + sqrt 2 per anti-diagonal.
+LOG2_DELANNOY = math.log2(1.0 + math.sqrt(2.0))
+# Budget of ``exp_domain_fits``: (T1 + T2) (cost bound + LOG2_DELANNOY), i.e. 1000 octaves each side of 1.
+EXP_DOMAIN_OCTAVES = 2000.0
 
 
 @intrinsic
@@ -103,19 +137,27 @@ def _prefer_512_bit_vectors(typingctx):
 
 
 @njit(**_OPTS)
-def _exp2_nonpos(u):
-    """``2**u`` for ``u <= 0``, branch-free; ``u`` below ``EXP2_FLOOR`` is clamped to it.
+def _exp2_split(u):
+    """Range reduction for ``2**u``, ``-1000 <= u <= 1000``: ``(r, 2**k)`` with ``u = k + r``.
 
-    ``u = k + r`` with ``k`` the nearest integer (rounded by the magic-number addition) and
-    ``|r| <= 1/2``; ``2**r`` is an even/odd split polynomial (two short dependency chains instead of
-    one long one), ``2**k`` is built directly in the exponent bits. Relative error <= 2e-14 on
-    ``[EXP2_FLOOR, 0]``. NaN is not supported (inputs are validated upstream).
+    ``k`` is the nearest integer (rounded by the magic-number addition), so ``|r| <= 1/2``; ``2**k``
+    is built directly in the exponent bits.
     """
-    u = max(u, EXP2_FLOOR)
     t = u + _ROUND_MAGIC
     r = u - (t - _ROUND_MAGIC)
+    # The low bits of t hold k (two's complement); shifting them into the exponent field and adding
+    # the bias gives the double 2**k exactly for -1022 <= k <= 1023.
+    scale = np.int64((np.float64(t).view(np.int64) << 52) + _EXPONENT_ONE).view(np.float64)
+    return r, scale
+
+
+@njit(**_OPTS)
+def _exp2_poly(r):
+    """``2**r`` for ``|r| <= 1/2``: the degree-10 polynomial, split into even and odd parts (two short
+    dependency chains instead of one long one). Relative error <= 5e-16."""
     r2 = r * r
-    even = _P8
+    even = _P10
+    even = even * r2 + _P8
     even = even * r2 + _P6
     even = even * r2 + _P4
     even = even * r2 + _P2
@@ -125,9 +167,40 @@ def _exp2_nonpos(u):
     odd = odd * r2 + _P5
     odd = odd * r2 + _P3
     odd = odd * r2 + _P1
-    # The low bits of t hold k (two's complement); shifting them into the exponent field and adding
-    # the bias gives the double 2**k exactly for -1022 <= k <= 0.
-    scale = np.int64((np.float64(t).view(np.int64) << 52) + _EXPONENT_ONE).view(np.float64)
+    return even + odd * r
+
+
+@njit(**_OPTS)
+def _exp2_reduced(u):
+    """``2**u`` for ``-1000 <= u <= 1000``, branch-free, no clamp (the caller guarantees the range).
+
+    Relative error <= 5e-16: the exponential-domain DP multiplies one such factor per cell along
+    every path, so the error adds up over ``T1 + T2`` cells.
+    """
+    r, scale = _exp2_split(u)
+    return _exp2_poly(r) * scale
+
+
+@njit(**_OPTS)
+def _exp2_nonpos(u):
+    """``2**u`` for ``u <= 0``; ``u`` below ``EXP2_FLOOR`` (and ``-inf``) is clamped to it.
+
+    The log-domain soft-min's terms: each is added to 1 inside a logarithm, which damps its error, so
+    the degree-9 polynomial (two fewer multiply-adds than ``_exp2_reduced``) is enough. Relative error
+    <= 2e-14 on ``[EXP2_FLOOR, 0]``. NaN is not supported (inputs are validated upstream).
+    """
+    r, scale = _exp2_split(max(u, EXP2_FLOOR))
+    r2 = r * r
+    even = _Q8
+    even = even * r2 + _Q6
+    even = even * r2 + _Q4
+    even = even * r2 + _Q2
+    even = even * r2 + _Q0
+    odd = _Q9
+    odd = odd * r2 + _Q7
+    odd = odd * r2 + _Q5
+    odd = odd * r2 + _Q3
+    odd = odd * r2 + _Q1
     return (even + odd * r) * scale
 
 
@@ -160,11 +233,12 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """One anti-diagonal of soft-DTW in base-2 units, ``n`` flat cells.
 
     Everything is scaled by ``kf = log2(e) / gamma`` (the features by ``sqrt(kf)`` when packed), which
-    turns ``softmin_gamma`` into ``m - log2(1 + 2**(m - med) + 2**(m - M))`` with ``m <= med <= M`` the
-    sorted arguments and saves two multiplies per cell: exponents are <= 0 and the log argument is in
-    ``[1, 3]``. ``out[t] = cost[t] + softmin(diag[t], up[t], left[t])`` with ``cost`` the squared
-    distance of the first three features plus ``extra[t]`` (the other features). Infinite arguments
-    (DP borders) give exponent -inf, clamped inside ``_exp2_nonpos``.
+    turns ``softmin_gamma`` into ``m - log2(1 + 2**(m - u) + 2**(m - v))`` with ``m`` the least
+    argument and ``u``, ``v`` the other two (in either order: four min/max, not a full sort), and
+    saves two multiplies per cell: exponents are <= 0 and the log argument is in ``[1, 3]``.
+    ``out[t] = cost[t] + softmin(diag[t], up[t], left[t])`` with ``cost`` the squared distance of the
+    first three features plus ``extra[t]`` (the other features). Infinite arguments (DP borders) give
+    exponent -inf, clamped inside ``_exp2_nonpos``.
     """
     _prefer_512_bit_vectors()
     for t in range(n):
@@ -176,12 +250,75 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
         b = up[t]
         e = left[t]
         lo = min(a, b)
-        hi = max(a, b)
         m = min(lo, e)
-        med = max(lo, min(hi, e))
-        big = max(hi, e)
-        s = 1.0 + _exp2_nonpos(m - med) + _exp2_nonpos(m - big)
+        # If e < lo the others are lo and hi = max(a, b); otherwise e and hi.
+        u = max(a, b)
+        v = max(lo, e)
+        s = 1.0 + _exp2_nonpos(m - u) + _exp2_nonpos(m - v)
         out[t] = cost + m - _log2_1_3(s)
+
+
+@njit(**_OPTS)
+def _exp_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n, alpha, grow):
+    """One anti-diagonal of soft-DTW in the exponential domain, ``n`` flat cells.
+
+    Holds ``E = 2**-R`` (base-2 units as in ``_soft_step``), for which the soft-min recursion is
+    linear: ``E(i, j) = 2**-cost(i, j) * (E(i-1, j-1) + E(i-1, j) + E(i, j-1))``. One ``2**u`` per
+    cell instead of two and a ``log``; every term is positive, so rounding errors stay relative and
+    do not grow by cancellation. Borders are ``E = 0``.
+
+    To keep the values in range each cell is stored as ``E(i, j) * 2**(alpha (i + j))``; with
+    ``grow = 2**alpha`` the recursion becomes ``2**(alpha - cost) * (grow * diag + up + left)``, so
+    the scaling costs nothing per cell. ``_solve_batch`` picks ``alpha`` and uses this step only
+    where ``_exp_domain_fits``.
+    """
+    _prefer_512_bit_vectors()
+    for t in range(n):
+        d0 = x0[t] - y0[t]
+        d1 = x1[t] - y1[t]
+        d2 = x2[t] - y2[t]
+        cost = extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+        out[t] = _exp2_reduced(alpha - cost) * (grow * diag[t] + (up[t] + left[t]))
+
+
+@njit(**_OPTS)
+def _pow2_int(d):
+    """``2**d`` for an int64 ``d <= 0``, as a double; below -1000 it is clamped (a vanishing term)."""
+    return np.int64((max(d, -1000) + 1023) << 52).view(np.float64)
+
+
+@njit(**_OPTS)
+def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y2, extra, out_e, out_m, n):
+    """One anti-diagonal of soft-DTW in the exponential domain with a separate exponent per cell.
+
+    Each cell holds ``E = 2**-R = m * 2**e`` as a mantissa ``m`` in ``[1, 2)`` and an int64 exponent
+    ``e``, so no value can leave the range of the doubles whatever the costs. The three neighbours
+    are aligned to the largest exponent (exact power-of-two scalings; terms more than 1000 octaves
+    below vanish), summed, multiplied by ``2**-cost`` (the fraction of ``cost`` through the degree-10
+    polynomial, its integer part straight into the exponent) and renormalised through the bits.
+    Borders have ``m = 0`` and a far-negative exponent. Costs must stay below ``WIDE_COST_LIMIT``.
+    Most of the exponent work is integer arithmetic, which runs beside the floating-point pipe.
+    """
+    _prefer_512_bit_vectors()
+    for t in range(n):
+        d0 = x0[t] - y0[t]
+        d1 = x1[t] - y1[t]
+        d2 = x2[t] - y2[t]
+        cost = extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+        ea = e_diag[t]
+        eb = e_up[t]
+        ec = e_left[t]
+        top = max(ea, max(eb, ec))
+        total = (
+            m_diag[t] * _pow2_int(ea - top) + m_up[t] * _pow2_int(eb - top) + m_left[t] * _pow2_int(ec - top)
+        )
+        u = -cost
+        rounded = u + _ROUND_MAGIC
+        r = u - (rounded - _ROUND_MAGIC)
+        whole = np.float64(rounded).view(np.int64) - _MAGIC_BITS  # the integer part, exactly
+        bits = np.float64(total * _exp2_poly(r)).view(np.int64)
+        out_e[t] = top + whole + ((bits >> 52) - 1023)
+        out_m[t] = np.int64((bits & _MANTISSA_MASK) | _EXPONENT_ONE).view(np.float64)
 
 
 @njit(**_OPTS)
@@ -232,28 +369,46 @@ def _pack_batch(a, b, ia, ib, n_feat, scale):
 
 
 @njit(**_OPTS)
-def _solve_batch(xs, yr, nb, soft):
+def _solve_batch(xs, yr, nb, mode, cost_bound):
     """Final DP value ``R[T1, T2]`` of the ``nb`` pairs packed by ``_pack_batch``; returns ``(nb,)``.
 
-    ``soft`` selects the soft-DTW step (costs in the base-2 units of ``_soft_step``) or the DTW step
-    (plain squared costs). Memory: 4 buffers of ``(T1 + 1) * nb`` doubles.
+    ``mode`` is ``DTW`` (plain squared costs) or one of three soft-DTW recursions, all in the base-2
+    units of ``_soft_step``: ``SOFT_LOG``, ``SOFT_EXP`` (allowed only where
+    ``exp_domain_fits(cost_bound, T1, T2)``) or ``SOFT_WIDE`` (costs below ``WIDE_COST_LIMIT``).
+    ``cost_bound`` bounds every scaled local cost of the batch; only ``SOFT_EXP`` uses it.
+    Memory: 7 buffers of ``(T1 + 1) * nb`` doubles.
     """
     n_feat = xs.shape[0]
     t1 = xs.shape[1] // nb
     t2 = yr.shape[1] // nb
     size = (t1 + 1) * nb
+    # Centres the exponents of the scaled cells on 0 (see ``exp_domain_fits``).
+    alpha = 0.5 * (cost_bound - LOG2_DELANNOY)
+    grow = 2.0**alpha
+    # Borders: R = +inf, i.e. E = 2**-R = 0 in the exponential domains.
+    border = np.inf if mode == SOFT_LOG or mode == DTW else 0.0
     # Anti-diagonals k-2, k-1 and k, each indexed by i (row) then pair; rotated after each step.
+    # SOFT_WIDE keeps the mantissas here and the exponents in the e* buffers.
     prev2 = np.empty(size)
     prev1 = np.empty(size)
     cur = np.empty(size)
+    e_prev2 = np.empty(size if mode == SOFT_WIDE else 0, dtype=np.int64)
+    e_prev1 = np.empty(size if mode == SOFT_WIDE else 0, dtype=np.int64)
+    e_cur = np.empty(size if mode == SOFT_WIDE else 0, dtype=np.int64)
     extra = np.zeros(size)
-    prev1[:nb] = 0.0  # R[0, 0]
+    prev1[:nb] = 0.0 if mode == SOFT_LOG or mode == DTW else 1.0  # R[0, 0] = 0
+    if mode == SOFT_WIDE:
+        e_prev1[:nb] = 0
     for k in range(1, t1 + t2 + 1):
-        # Borders R[0, k] and R[k, 0] are +inf; only cells that later steps read are written.
+        # Borders R[0, k] and R[k, 0]; only cells that later steps read are written.
         if k <= t2:
-            cur[:nb] = np.inf
+            cur[:nb] = border
+            if mode == SOFT_WIDE:
+                e_cur[:nb] = _BORDER_EXPONENT
         if k <= t1:
-            cur[k * nb : (k + 1) * nb] = np.inf
+            cur[k * nb : (k + 1) * nb] = border
+            if mode == SOFT_WIDE:
+                e_cur[k * nb : (k + 1) * nb] = _BORDER_EXPONENT
         i_lo = max(1, k - t2)
         i_hi = min(t1, k - 1)
         if i_lo <= i_hi:
@@ -263,7 +418,19 @@ def _solve_batch(xs, yr, nb, soft):
             yo = f0 + (t2 - k) * nb  # y[j - 1] = reversed y[t2 - k + i]
             if n_feat > FUSED_DIMS:
                 _extra_cost(xs, yr, extra, n, xo, yo)
-            if soft:
+            if mode == SOFT_WIDE:
+                _wide_step(
+                    e_prev2[xo:], prev2[xo:], e_prev1[xo:], prev1[xo:], e_prev1[f0:], prev1[f0:],
+                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
+                    extra, e_cur[f0:], cur[f0:], n,
+                )  # fmt: skip
+            elif mode == SOFT_EXP:
+                _exp_step(
+                    prev2[xo:], prev1[xo:], prev1[f0:],
+                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
+                    extra, cur[f0:], n, alpha, grow,
+                )  # fmt: skip
+            elif mode == SOFT_LOG:
                 _soft_step(
                     prev2[xo:], prev1[xo:], prev1[f0:],
                     xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
@@ -276,7 +443,49 @@ def _solve_batch(xs, yr, nb, soft):
                     extra, cur[f0:], n,
                 )  # fmt: skip
         prev2, prev1, cur = prev1, cur, prev2
-    return prev1[t1 * nb : (t1 + 1) * nb].copy()
+        e_prev2, e_prev1, e_cur = e_prev1, e_cur, e_prev2
+    last = t1 * nb
+    final = prev1[last : last + nb].copy()
+    if mode == SOFT_EXP:
+        # The final cell was stored times 2**(alpha (T1 + T2)).
+        for p in range(nb):
+            final[p] = alpha * (t1 + t2) - math.log2(final[p])
+    elif mode == SOFT_WIDE:
+        for p in range(nb):
+            final[p] = -(e_prev1[last + p] + math.log2(final[p]))
+    return final
+
+
+@njit(**_OPTS)
+def exp_domain_fits(cost_bound, t1, t2):
+    """Whether the ``SOFT_EXP`` DP of (T1, T2) series keeps every value a normal double.
+
+    ``cost_bound`` bounds every local cost in base-2 units (``c``). A cell on anti-diagonal
+    ``k = i + j`` holds ``E`` between one path's weight, ``>= 2**(-c k)``, and its number of paths
+    (a Delannoy number, ``<= (1 + sqrt 2)**k = 2**(L k)``) times the largest weight, 1. Stored times
+    ``2**(alpha k)`` with ``alpha = (c - L) / 2``, both ends are ``2**(+-k (c + L) / 2)``, and so are
+    the partial sums and the factors ``2**(alpha - cost)``; ``EXP_DOMAIN_OCTAVES`` keeps
+    ``k (c + L) / 2`` at most 1000 for ``k <= T1 + T2``, inside the normal doubles' exponents
+    (-1022 to 1023) with a margin.
+    """
+    return (t1 + t2) * (cost_bound + LOG2_DELANNOY) <= EXP_DOMAIN_OCTAVES
+
+
+@njit(**_OPTS)
+def _cost_bound(a_lo, a_hi, b_lo, b_hi, ia, ib, scale):
+    """Bound on every local cost of the pairs ``(a[ia[p]], b[ib[p]])``, times ``scale**2``.
+
+    The squared diagonal of the bounding box of both series (``a_lo``, ``a_hi``: (NA, D) per-series
+    minima and maxima from ``_bounds``; ``b_lo``, ``b_hi`` likewise), maximised over the pairs.
+    """
+    worst = 0.0
+    for p in range(ia.shape[0]):
+        c = 0.0
+        for d in range(a_lo.shape[1]):
+            extent = max(a_hi[ia[p], d], b_hi[ib[p], d]) - min(a_lo[ia[p], d], b_lo[ib[p], d])
+            c += extent * extent
+        worst = max(worst, c)
+    return worst * scale * scale
 
 
 @intrinsic
@@ -290,6 +499,22 @@ def _fetch_add(typingctx, counter, delta):
         return builder.atomic_rmw("add", ptr, args[1], "monotonic")
 
     return sig, codegen
+
+
+@njit(**_OPTS)
+def _bounds(x):
+    """Per-series minima and maxima of ``x`` (N, T, D): two (N, D) arrays."""
+    lo = np.empty((x.shape[0], x.shape[2]))
+    hi = np.empty((x.shape[0], x.shape[2]))
+    for n in range(x.shape[0]):
+        for d in range(x.shape[2]):
+            lo[n, d] = x[n, 0, d]
+            hi[n, d] = x[n, 0, d]
+        for t in range(1, x.shape[1]):
+            for d in range(x.shape[2]):
+                lo[n, d] = min(lo[n, d], x[n, t, d])
+                hi[n, d] = max(hi[n, d], x[n, t, d])
+    return lo, hi
 
 
 @njit(parallel=True, **_OPTS)
@@ -320,13 +545,16 @@ def pair_values(a, b, ia, ib, gamma, soft, n_threads):
     possible. numba's ``prange`` hands out iterations statically, so one slow (shared) core would
     hold up the whole call; instead each thread takes the next batch from an atomic counter until
     none are left. Memory per thread: one batch, at most ``LANES * (max(D, 3) * (T1 + T2) + 4 * (T1 + 1))``
-    doubles.
+    doubles. A soft-DTW batch runs in the exponential domain if ``exp_domain_fits`` its cost bound
+    (the worst pair's), else in the log domain; the two agree to rounding (relative 1e-13).
     """
     n_pairs = ia.shape[0]
     n_feat = max(a.shape[2], FUSED_DIMS)
     out = np.empty(n_pairs)
     # soft-DTW runs in units of gamma / log2(e) (see ``_soft_step``): costs scale by kf, features by sqrt(kf).
     scale = math.sqrt(_LOG2E / gamma) if soft else 1.0
+    a_lo, a_hi = _bounds(a)
+    b_lo, b_hi = _bounds(b)
     per_thread = (n_pairs + n_threads * LANES - 1) // (n_threads * LANES)
     n_batches = max(1, per_thread * n_threads)
     width = (n_pairs + n_batches - 1) // n_batches
@@ -337,8 +565,19 @@ def pair_values(a, b, ia, ib, gamma, soft, n_threads):
             if p0 >= n_pairs:
                 break
             nb = min(width, n_pairs - p0)
-            xs, yr = _pack_batch(a, b, ia[p0 : p0 + nb], ib[p0 : p0 + nb], n_feat, scale)
-            out[p0 : p0 + nb] = _solve_batch(xs, yr, nb, soft)
+            pa, pb = ia[p0 : p0 + nb], ib[p0 : p0 + nb]
+            mode = DTW
+            bound = 0.0
+            if soft:
+                bound = _cost_bound(a_lo, a_hi, b_lo, b_hi, pa, pb, scale)
+                if exp_domain_fits(bound, a.shape[1], b.shape[1]):
+                    mode = SOFT_EXP
+                elif bound < WIDE_COST_LIMIT:
+                    mode = SOFT_WIDE
+                else:
+                    mode = SOFT_LOG
+            xs, yr = _pack_batch(a, b, pa, pb, n_feat, scale)
+            out[p0 : p0 + nb] = _solve_batch(xs, yr, nb, mode, bound)
     if soft:
         return out * (gamma * _LN2)  # back from base-2 units: R = R2 / kf
     return np.sqrt(out)

@@ -16,7 +16,9 @@ Units are those of the trajectories: ``dtw`` and ``euclidean`` in the units of `
 and ``softdtw_divergence`` in squared units (``gamma`` too).
 
 The DPs run in numba kernels (``_kernels``) that solve many pairs at once in SIMD lanes, with
-their own vectorisable ``exp``/``log``, on numba's threads (all cores unless ``numba.set_num_threads``
+their own vectorisable ``exp``/``log`` (soft-DTW in the exponential domain, one ``exp`` per cell,
+wherever its values provably stay in range: series whose spread is small against ``sqrt(gamma)``
+and their length), on numba's threads (all cores unless ``numba.set_num_threads``
 says otherwise; small jobs use fewer). The first call in a new process loads the compiled kernels
 from numba's on-disk cache (or compiles them once, a few seconds).
 """
@@ -33,7 +35,7 @@ __all__ = ["METRICS", "cross_distances", "pairwise_distances"]
 METRICS = ("softdtw_divergence", "softdtw", "dtw", "euclidean")
 
 _EPS = np.finfo(np.float64).eps
-# About 2.5 ms of soft-DTW on one core (~2.5 ns per DP cell).
+# 1-2 ms of soft-DTW on one core (about 1 ns per DP cell in the exponential domain, 2 in the log domain).
 _MIN_CELLS_PER_THREAD = 1_000_000
 
 
