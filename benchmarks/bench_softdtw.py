@@ -1,6 +1,6 @@
 """Soft-DTW divergence matrix: ``pairwise_distances`` against tslearn's ``cdist_soft_dtw``, same run.
 
-For each shape (N, T, D) the script times, on the same random-walk trajectories:
+For each case (N, T, D and a kind of data) the script times, on the same random-walk trajectories:
 
 - ``tslearn``: ``cdist_soft_dtw(X, gamma=g)`` with ``n_jobs=None`` and with ``n_jobs=2``. It already
   computes the diagonal self terms, so the divergence needs nothing else; only the cdist is timed.
@@ -10,13 +10,22 @@ For each shape (N, T, D) the script times, on the same random-walk trajectories:
 Both sides solve N(N+1)/2 DPs of T*T cells; the table reports median wall times over ``--repeats``,
 the speed-up of ours against each tslearn setting, and DP cells per second. Everything is warmed up
 first (numba compilation, joblib workers), so only steady-state calls are timed. The maximum relative
-difference between our divergence and the one built from tslearn's matrix is printed per shape. The
+difference between our divergence and the one built from tslearn's matrix is printed per case. The
 second core of a shared machine is noisy: compare the ratios, not absolute times.
+
+Our speed depends on the values, tslearn's does not: the kinds of data are
+
+- ``walk``: random walks with steps of 0.1 (features of unit scale): every pair has local costs too
+  spread for plain doubles, so our kernels run the wide exponential domain (mantissa + exponent);
+- ``block``: random walks with steps of 0.005, the scale of the block positions in metres (blocks
+  move up to about 0.2 m): every pair fits the plain exponential domain.
+
+The ``domain`` column gives the share of pairs whose own cost bound fits the plain exponential domain.
 
 Usage::
 
-    python benchmarks/bench_softdtw.py [--shapes 60x198x3,10x50x11] [--repeats 3] [--gamma 0.5]
-                                       [--quick] [--out results.json]
+    python benchmarks/bench_softdtw.py [--cases 60x198x3:walk,60x198x3:block] [--repeats 3]
+                                       [--gamma 0.5] [--quick] [--out results.json]
 """
 
 from __future__ import annotations
@@ -33,22 +42,32 @@ import tslearn
 from tslearn.metrics import cdist_soft_dtw
 
 from cc_agents.discovery import write_json_atomic
+from cc_envs.curiosity._kernels import exp_domain_fits
 from cc_envs.curiosity.distances import pairwise_distances
 
-DEFAULT_SHAPES = ((60, 198, 3), (10, 50, 11), (200, 198, 3))
-# --quick drops shapes above this many DP cells (the 200 x 198 case: ~7.9e8 cells, tens of seconds
+# Random-walk step per kind of data (see the module docstring).
+STEPS = {"walk": 0.1, "block": 0.005}
+DEFAULT_CASES = (
+    ((60, 198, 3), "walk"),
+    ((10, 50, 11), "walk"),
+    ((200, 198, 3), "walk"),
+    ((60, 198, 3), "block"),
+)
+# --quick drops cases above this many DP cells (the 200 x 198 case: ~7.9e8 cells, tens of seconds
 # per tslearn call).
 QUICK_MAX_CELLS = 1e8
 
 
-def _parse_shapes(text: str) -> list[tuple[int, int, int]]:
-    shapes = []
+def _parse_cases(text: str) -> list[tuple[tuple[int, int, int], str]]:
+    cases = []
     for item in text.split(","):
-        parts = item.lower().split("x")
-        if len(parts) != 3:
-            raise argparse.ArgumentTypeError(f"shape {item!r} is not NxTxD")
-        shapes.append(tuple(int(p) for p in parts))
-    return shapes
+        shape_text, _, kind = item.partition(":")
+        kind = kind or "walk"
+        parts = shape_text.lower().split("x")
+        if len(parts) != 3 or kind not in STEPS:
+            raise argparse.ArgumentTypeError(f"case {item!r} is not NxTxD[:{'|'.join(STEPS)}]")
+        cases.append((tuple(int(p) for p in parts), kind))
+    return cases
 
 
 def _cells(shape: tuple[int, int, int]) -> float:
@@ -66,9 +85,18 @@ def _median_time(repeats: int, fn, *args, **kwargs) -> tuple[float, object]:
     return statistics.median(times), result
 
 
-def _trajectories(shape: tuple[int, int, int], seed: int) -> np.ndarray:
-    # Random walks: smooth like recorded trajectories (speed does not depend on the values).
-    return np.cumsum(np.random.default_rng(seed).normal(scale=0.1, size=shape), axis=1)
+def _trajectories(shape: tuple[int, int, int], kind: str, seed: int) -> np.ndarray:
+    # Random walks: smooth like recorded trajectories.
+    return np.cumsum(np.random.default_rng(seed).normal(scale=STEPS[kind], size=shape), axis=1)
+
+
+def _exp_domain_share(x: np.ndarray, gamma: float) -> float:
+    """Share of the N(N+1)/2 pairs whose cost bound (bounding-box diagonal squared) fits plain doubles."""
+    lo, hi = x.min(axis=1), x.max(axis=1)
+    extent = np.maximum(hi[:, None], hi[None, :]) - np.minimum(lo[:, None], lo[None, :])
+    bound = np.sum(extent**2, axis=2) / (gamma * np.log(2.0))  # base-2 units of the kernels
+    iu = np.triu_indices(len(x))
+    return float(np.mean([exp_domain_fits(b, x.shape[1], x.shape[1]) for b in bound[iu]]))
 
 
 def _max_rel_diff(ours: np.ndarray, cdist: np.ndarray) -> float:
@@ -80,10 +108,10 @@ def _max_rel_diff(ours: np.ndarray, cdist: np.ndarray) -> float:
     return float(np.max(np.abs(ours[off] - ref[off]) / np.abs(ref[off])))
 
 
-def run(shapes, repeats: int, gamma: float, seed: int) -> list[dict]:
+def run(cases, repeats: int, gamma: float, seed: int) -> list[dict]:
     rows = []
-    for shape in shapes:
-        x = _trajectories(shape, seed)
+    for shape, kind in cases:
+        x = _trajectories(shape, kind, seed)
         cells = _cells(shape)
         # Warm-up: numba compilation / cache load of both sides, joblib worker start-up.
         pairwise_distances(x, "softdtw_divergence", gamma=gamma)
@@ -95,6 +123,8 @@ def run(shapes, repeats: int, gamma: float, seed: int) -> list[dict]:
         rows.append(
             {
                 "shape": list(shape),
+                "data": kind,
+                "exp_domain_share": _exp_domain_share(x, gamma),
                 "dp_cells": cells,
                 "tslearn_njobs_none_s": t_ts1,
                 "tslearn_njobs_2_s": t_ts2,
@@ -112,7 +142,8 @@ def run(shapes, repeats: int, gamma: float, seed: int) -> list[dict]:
 
 def _print_table(rows: list[dict]) -> None:
     head = (
-        f"{'shape (N,T,D)':>15} {'tslearn 1 [s]':>13} {'tslearn 2 [s]':>13} {'ours [s]':>10} "
+        f"{'shape (N,T,D)':>15} {'data':>5} {'domain':>8} "
+        f"{'tslearn 1 [s]':>13} {'tslearn 2 [s]':>13} {'ours [s]':>10} "
         f"{'x vs 1':>7} {'x vs 2':>7} {'Mcell/s ts1':>11} {'Mcell/s ts2':>11} {'Mcell/s ours':>12} "
         f"{'max rel diff':>12}"
     )
@@ -120,8 +151,10 @@ def _print_table(rows: list[dict]) -> None:
     print("-" * len(head))
     for r in rows:
         shape = "x".join(str(v) for v in r["shape"])
+        domain = f"exp {100 * r['exp_domain_share']:.0f}%"
         print(
-            f"{shape:>15} {r['tslearn_njobs_none_s']:13.4f} {r['tslearn_njobs_2_s']:13.4f} "
+            f"{shape:>15} {r['data']:>5} {domain:>8} "
+            f"{r['tslearn_njobs_none_s']:13.4f} {r['tslearn_njobs_2_s']:13.4f} "
             f"{r['ours_s']:10.4f} {r['speedup_vs_njobs_none']:7.1f} {r['speedup_vs_njobs_2']:7.1f} "
             f"{r['cells_per_s_tslearn_njobs_none'] / 1e6:11.1f} "
             f"{r['cells_per_s_tslearn_njobs_2'] / 1e6:11.1f} "
@@ -132,19 +165,22 @@ def _print_table(rows: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument(
-        "--shapes", type=_parse_shapes, default=list(DEFAULT_SHAPES), help="e.g. 60x198x3,10x50x11"
+        "--cases",
+        type=_parse_cases,
+        default=list(DEFAULT_CASES),
+        help="e.g. 60x198x3:walk,10x50x11:walk,60x198x3:block (kind defaults to walk)",
     )
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per setting (median reported)")
     parser.add_argument("--gamma", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--quick", action="store_true", help=f"skip shapes above {QUICK_MAX_CELLS:.0e} DP cells"
+        "--quick", action="store_true", help=f"skip cases above {QUICK_MAX_CELLS:.0e} DP cells"
     )
     parser.add_argument("--out", help="write the results as JSON to this file")
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
-    shapes = [s for s in args.shapes if not (args.quick and _cells(s) > QUICK_MAX_CELLS)]
+    cases = [c for c in args.cases if not (args.quick and _cells(c[0]) > QUICK_MAX_CELLS)]
 
     start = time.perf_counter()
     pairwise_distances(np.zeros((2, 3, 1)))
@@ -154,7 +190,7 @@ def main() -> None:
         f"tslearn {tslearn.__version__}, {os.cpu_count()} CPUs; first call (compile or cache load) "
         f"{first_call:.2f} s; gamma {args.gamma}, median of {args.repeats}"
     )
-    rows = run(shapes, args.repeats, args.gamma, args.seed)
+    rows = run(cases, args.repeats, args.gamma, args.seed)
     _print_table(rows)
     if args.out:
         write_json_atomic(

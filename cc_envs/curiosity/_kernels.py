@@ -14,14 +14,22 @@ The series of a batch are packed feature-major, ``xs[d, t * nb + b]``; the secon
 is stored time-reversed so that, along an anti-diagonal, both ``x[i - 1]`` and ``y[j - 1]`` are read
 at increasing, contiguous addresses.
 
-Two soft-DTW recursions compute the same value. The log domain (``_soft_step``) holds ``R`` and pays
-two exponentials and a logarithm per cell; the exponential domain (``_exp_step``) holds
-``E = exp(-R / gamma)``, for which the soft-min is a plain sum: one exponential per cell, no logarithm,
-all terms positive (rounding errors stay relative: no cancellation). It is used for every batch
-whose values provably stay normal doubles (``exp_domain_fits``: a bound on the local costs from
-the series' bounding boxes, against the length); others, e.g. large features with a small
-``gamma``, take the log domain. On the block trajectories of the discovery (60 x 198 x 3, gamma
-0.5) every batch fits and the matrix costs half the time of the log domain.
+Three soft-DTW recursions compute the same value (to rounding, relative 1e-13):
+
+- the log domain (``_soft_step``) holds ``R`` and pays two exponentials and a logarithm per cell;
+- the exponential domain (``_exp_step``) holds ``E = exp(-R / gamma)``, for which the soft-min is a
+  plain sum: one exponential per cell, no logarithm, all terms positive (rounding errors stay
+  relative: no cancellation). Plain doubles hold it wherever a bound on the local costs (from the
+  series' bounding boxes) proves that no value leaves the normal range (``exp_domain_fits``): series
+  whose spread is small against ``sqrt(gamma)`` for their length, like the block trajectories of the
+  discovery (60 x 198 x 3 in metres, gamma 0.5);
+- the wide exponential domain (``_wide_step``) stores each cell as a mantissa and an int64 exponent,
+  so any range fits; its exponent work is integer arithmetic, cheaper than the log domain's
+  transcendental functions. It takes every other batch whose costs stay below ``WIDE_COST_LIMIT``
+  (2**50 in units of gamma / log2(e)); only batches beyond that, far past any real data, take the
+  log domain.
+
+Per DP cell on one core here: about 1.0 ns (exponential), 1.2-1.4 ns (wide), 2.0 ns (log).
 
 numba has no SVML here, so ``math.exp`` / ``math.log`` would be scalar libm calls and stop
 vectorisation; the soft-min uses its own branch-free ``2**u`` and ``log`` built from float arithmetic,

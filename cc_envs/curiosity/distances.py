@@ -16,9 +16,8 @@ Units are those of the trajectories: ``dtw`` and ``euclidean`` in the units of `
 and ``softdtw_divergence`` in squared units (``gamma`` too).
 
 The DPs run in numba kernels (``_kernels``) that solve many pairs at once in SIMD lanes, with
-their own vectorisable ``exp``/``log`` (soft-DTW in the exponential domain, one ``exp`` per cell,
-wherever its values provably stay in range: series whose spread is small against ``sqrt(gamma)``
-and their length), on numba's threads (all cores unless ``numba.set_num_threads``
+their own vectorisable ``exp``/``log`` (soft-DTW in the exponential domain: one ``exp`` per cell
+and no ``log``), on numba's threads (all cores unless ``numba.set_num_threads``
 says otherwise; small jobs use fewer). The first call in a new process loads the compiled kernels
 from numba's on-disk cache (or compiles them once, a few seconds).
 """
