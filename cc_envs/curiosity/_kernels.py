@@ -145,18 +145,24 @@ def _prefer_512_bit_vectors(typingctx):
 
 
 @njit(**_OPTS)
-def _exp2_split(u):
-    """Range reduction for ``2**u``, ``-1000 <= u <= 1000``: ``(r, 2**k)`` with ``u = k + r``.
+def _split_integer(u):
+    """``(r, k)`` with ``u = k + r``, ``k`` the nearest integer (int64) and ``|r| <= 1/2``; ``|u| < 2**51``.
 
-    ``k`` is the nearest integer (rounded by the magic-number addition), so ``|r| <= 1/2``; ``2**k``
-    is built directly in the exponent bits.
+    Adding 1.5 * 2**52 rounds ``u`` to an integer held in the low mantissa bits of the sum.
     """
-    t = u + _ROUND_MAGIC
-    r = u - (t - _ROUND_MAGIC)
-    # The low bits of t hold k (two's complement); shifting them into the exponent field and adding
-    # the bias gives the double 2**k exactly for -1022 <= k <= 1023.
-    scale = np.int64((np.float64(t).view(np.int64) << 52) + _EXPONENT_ONE).view(np.float64)
-    return r, scale
+    rounded = u + _ROUND_MAGIC
+    r = u - (rounded - _ROUND_MAGIC)
+    return r, np.float64(rounded).view(np.int64) - _MAGIC_BITS
+
+
+@njit(**_OPTS)
+def _exp2_split(u):
+    """Range reduction for ``2**u``, ``-1000 <= u <= 1000``: ``(r, 2**k)`` with ``u = k + r``, ``|r| <= 1/2``.
+
+    ``2**k`` is built directly in the exponent bits (exact for -1022 <= k <= 1023).
+    """
+    r, k = _split_integer(u)
+    return r, np.int64((k + 1023) << 52).view(np.float64)
 
 
 @njit(**_OPTS)
@@ -320,10 +326,7 @@ def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y
         total = (
             m_diag[t] * _pow2_int(ea - top) + m_up[t] * _pow2_int(eb - top) + m_left[t] * _pow2_int(ec - top)
         )
-        u = -cost
-        rounded = u + _ROUND_MAGIC
-        r = u - (rounded - _ROUND_MAGIC)
-        whole = np.float64(rounded).view(np.int64) - _MAGIC_BITS  # the integer part, exactly
+        r, whole = _split_integer(-cost)
         bits = np.float64(total * _exp2_poly(r)).view(np.int64)
         out_e[t] = top + whole + ((bits >> 52) - 1023)
         out_m[t] = np.int64((bits & _MANTISSA_MASK) | _EXPONENT_ONE).view(np.float64)
