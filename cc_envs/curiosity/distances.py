@@ -19,7 +19,7 @@ The DPs run in numba kernels (``_kernels``) that solve many pairs at once in SIM
 their own vectorisable ``exp``/``log`` (soft-DTW in the exponential domain: one ``exp`` per cell
 and no ``log``), on numba's threads (all cores unless ``numba.set_num_threads``
 says otherwise; small jobs use fewer). The first call in a new process loads the compiled kernels
-from numba's on-disk cache (or compiles them once, a few seconds).
+from numba's on-disk cache (or compiles them once: about 11 s here).
 """
 
 from __future__ import annotations
