@@ -18,12 +18,14 @@ from cc_envs.curiosity._kernels import (
     SOFT_LOG,
     SOFT_WIDE,
     WIDE_COST_LIMIT,
+    WIDE_PATH_LIMIT,
     _exp2_nonpos,
     _exp2_reduced,
     _log2_1_3,
     _pack_batch,
     _solve_batch,
     exp_domain_fits,
+    wide_domain_fits,
 )
 from cc_envs.curiosity.distances import METRICS, cross_distances, pairwise_distances
 
@@ -268,7 +270,16 @@ def test_wide_and_log_domains_beyond_the_exp_budget_match_path_sums():
     # Costs past the exponential domain's budget go to the wide domain (per-cell exponents), and past
     # WIDE_COST_LIMIT to the log domain; all against the closed form of constant series.
     gamma = 0.5
-    for t1, t2, scaled_cost in ((100, 100, 50.0), (30, 70, 3.0e5), (40, 40, 4.0 * WIDE_COST_LIMIT)):
+    assert wide_domain_fits(50.0, 100, 100) and not wide_domain_fits(WIDE_COST_LIMIT, 1, 1)
+    assert not wide_domain_fits(WIDE_PATH_LIMIT / 2000.0, 1000, 1000)
+    cases = (
+        (100, 100, 50.0),  # wide
+        (30, 70, 3.0e5),  # wide
+        (40, 40, 4.0 * WIDE_COST_LIMIT),  # log: costs past the exact integer split
+        (1000, 1000, WIDE_PATH_LIMIT / 1900.0),  # log: path sums past the borders' exponent margin
+    )
+    assert WIDE_PATH_LIMIT / 1900.0 < WIDE_COST_LIMIT
+    for t1, t2, scaled_cost in cases:
         offset = math.sqrt(scaled_cost * gamma * math.log(2.0))
         x = np.zeros((1, t1, 1))
         y = np.full((1, t2, 1), offset)

@@ -26,8 +26,8 @@ Three soft-DTW recursions compute the same value (to rounding, relative 1e-13):
 - the wide exponential domain (``_wide_step``) stores each cell as a mantissa and an int64 exponent,
   so any range fits; its exponent work is integer arithmetic, cheaper than the log domain's
   transcendental functions. It takes every other batch whose costs stay below ``WIDE_COST_LIMIT``
-  (2**50 in units of gamma / log2(e)); only batches beyond that, far past any real data, take the
-  log domain.
+  (2**50 in units of gamma / log2(e); ``wide_domain_fits``); only batches beyond that, far past any
+  real data, take the log domain.
 
 Per DP cell on one core here: about 1.0 ns (exponential), 1.2-1.4 ns (wide), 2.0 ns (log).
 
@@ -112,11 +112,12 @@ EXP2_FLOOR = -1000.0
 # DP modes of ``_solve_batch``.
 DTW, SOFT_LOG, SOFT_EXP, SOFT_WIDE = 0, 1, 2, 3
 # ``SOFT_WIDE`` splits each local cost into integer and fraction with the magic-number rounding,
-# exact below 2**51; its int64 exponents sum at most T1 + T2 such integers.
+# exact below 2**51, and its int64 exponents sum up to T1 + T2 such integers (see ``wide_domain_fits``).
 WIDE_COST_LIMIT = 2.0**50
+WIDE_PATH_LIMIT = 2.0**60
 _MAGIC_BITS = np.float64(_ROUND_MAGIC).view(np.int64).item()
 _MANTISSA_MASK = (1 << 52) - 1
-# Exponent of the border cells (E = 0): far below any reachable one, yet free of int64 overflow.
+# Exponent of the border cells (E = 0): below any reachable one (> -WIDE_PATH_LIMIT), free of int64 overflow.
 _BORDER_EXPONENT = -(1 << 62)
 # log2(1 + sqrt 2): Delannoy numbers (path counts) grow by at most 1 + sqrt 2 per anti-diagonal.
 LOG2_DELANNOY = math.log2(1.0 + math.sqrt(2.0))
@@ -284,7 +285,7 @@ def _exp_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n, alpha, grow
     To keep the values in range each cell is stored as ``E(i, j) * 2**(alpha (i + j))``; with
     ``grow = 2**alpha`` the recursion becomes ``2**(alpha - cost) * (grow * diag + up + left)``, so
     the scaling costs nothing per cell. ``_solve_batch`` picks ``alpha`` and uses this step only
-    where ``_exp_domain_fits``.
+    where ``exp_domain_fits``.
     """
     _prefer_512_bit_vectors()
     for t in range(n):
@@ -310,7 +311,7 @@ def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y
     are aligned to the largest exponent (exact power-of-two scalings; terms more than 1000 octaves
     below vanish), summed, multiplied by ``2**-cost`` (the fraction of ``cost`` through the degree-10
     polynomial, its integer part straight into the exponent) and renormalised through the bits.
-    Borders have ``m = 0`` and a far-negative exponent. Costs must stay below ``WIDE_COST_LIMIT``.
+    Borders have ``m = 0`` and a far-negative exponent. Only where ``wide_domain_fits``.
     Most of the exponent work is integer arithmetic, which runs beside the floating-point pipe.
     """
     _prefer_512_bit_vectors()
@@ -385,7 +386,7 @@ def _solve_batch(xs, yr, nb, mode, cost_bound):
 
     ``mode`` is ``DTW`` (plain squared costs) or one of three soft-DTW recursions, all in the base-2
     units of ``_soft_step``: ``SOFT_LOG``, ``SOFT_EXP`` (allowed only where
-    ``exp_domain_fits(cost_bound, T1, T2)``) or ``SOFT_WIDE`` (costs below ``WIDE_COST_LIMIT``).
+    ``exp_domain_fits(cost_bound, T1, T2)``) or ``SOFT_WIDE`` (only where ``wide_domain_fits``).
     ``cost_bound`` bounds every scaled local cost of the batch; only ``SOFT_EXP`` uses it.
     Memory: 7 buffers of ``(T1 + 1) * nb`` doubles.
     """
@@ -480,6 +481,17 @@ def exp_domain_fits(cost_bound, t1, t2):
     (-1022 to 1023) with a margin.
     """
     return (t1 + t2) * (cost_bound + LOG2_DELANNOY) <= EXP_DOMAIN_OCTAVES
+
+
+@njit(**_OPTS)
+def wide_domain_fits(cost_bound, t1, t2):
+    """Whether ``SOFT_WIDE`` is exact for (T1, T2) series with local costs below ``cost_bound`` (base 2).
+
+    Each cost must split into integer and fraction exactly (below ``WIDE_COST_LIMIT``), and the
+    exponents, at least ``-(T1 + T2) * cost_bound``, must stay above the borders' (below
+    ``WIDE_PATH_LIMIT`` in magnitude).
+    """
+    return cost_bound < WIDE_COST_LIMIT and cost_bound * (t1 + t2) < WIDE_PATH_LIMIT
 
 
 @njit(**_OPTS)
@@ -583,7 +595,7 @@ def pair_values(a, b, ia, ib, gamma, soft, n_threads):
                 bound = _cost_bound(a_lo, a_hi, b_lo, b_hi, pa, pb, scale)
                 if exp_domain_fits(bound, a.shape[1], b.shape[1]):
                     mode = SOFT_EXP
-                elif bound < WIDE_COST_LIMIT:
+                elif wide_domain_fits(bound, a.shape[1], b.shape[1]):
                     mode = SOFT_WIDE
                 else:
                     mode = SOFT_LOG
