@@ -42,7 +42,7 @@ import tslearn
 from tslearn.metrics import cdist_soft_dtw
 
 from cc_agents.discovery import write_json_atomic
-from cc_envs.curiosity._kernels import exp_domain_fits
+from cc_envs.curiosity._kernels import _bounds, _cost_bound, exp_domain_fits
 from cc_envs.curiosity.distances import pairwise_distances
 
 # Random-walk step per kind of data (see the module docstring).
@@ -91,12 +91,16 @@ def _trajectories(shape: tuple[int, int, int], kind: str, seed: int) -> np.ndarr
 
 
 def _exp_domain_share(x: np.ndarray, gamma: float) -> float:
-    """Share of the N(N+1)/2 pairs whose cost bound (bounding-box diagonal squared) fits plain doubles."""
-    lo, hi = x.min(axis=1), x.max(axis=1)
-    extent = np.maximum(hi[:, None], hi[None, :]) - np.minimum(lo[:, None], lo[None, :])
-    bound = np.sum(extent**2, axis=2) / (gamma * np.log(2.0))  # base-2 units of the kernels
-    iu = np.triu_indices(len(x))
-    return float(np.mean([exp_domain_fits(b, x.shape[1], x.shape[1]) for b in bound[iu]]))
+    """Share of the N(N+1)/2 pairs whose own cost bound fits the plain exponential domain."""
+    lo, hi = _bounds(x)
+    scale = np.sqrt(1.0 / (gamma * np.log(2.0)))  # the kernels' base-2 feature scaling
+    iu, ju = (v.astype(np.int64) for v in np.triu_indices(len(x)))
+    t = x.shape[1]
+    fits = [
+        exp_domain_fits(_cost_bound(lo, hi, lo, hi, iu[p : p + 1], ju[p : p + 1], scale), t, t)
+        for p in range(len(iu))
+    ]
+    return float(np.mean(fits))
 
 
 def _max_rel_diff(ours: np.ndarray, cdist: np.ndarray) -> float:

@@ -19,6 +19,8 @@ from cc_envs.curiosity._kernels import (
     SOFT_WIDE,
     WIDE_COST_LIMIT,
     WIDE_PATH_LIMIT,
+    _bounds,
+    _cost_bound,
     _exp2_nonpos,
     _exp2_reduced,
     _log2_1_3,
@@ -299,7 +301,8 @@ def test_exp_wide_and_log_domains_agree():
     ib = np.arange(LANES, 2 * LANES, dtype=np.int64)
     scale = math.sqrt(1.0 / (0.5 * math.log(2.0)))
     xs, yr = _pack_batch(a, a, ia, ib, 3, scale)
-    bound = float(np.max(np.sum((a.max(axis=1) - a.min(axis=1)) ** 2, axis=1))) * 4 * scale**2
+    lo, hi = _bounds(a)
+    bound = _cost_bound(lo, hi, lo, hi, ia, ib, scale)
     assert exp_domain_fits(bound, 40, 40)
     via_log = _solve_batch(xs, yr, LANES, SOFT_LOG, bound)
     for mode in (SOFT_EXP, SOFT_WIDE):

@@ -65,7 +65,7 @@ LANES = 16
 # Features folded into the soft-min loop itself; further features are summed in a separate pass.
 FUSED_DIMS = 3
 
-# 2**r on [-1/2, 1/2], degree 10: max relative error 3.1e-16 (Chebyshev interpolation); for ``_exp2_reduced``.
+# 2**r on [-1/2, 1/2], degree 10: max relative error 3.1e-16 (Chebyshev interpolation).
 _P0 = 1.0
 _P1 = 0.69314718055995
 _P2 = 0.24022650695910097
@@ -77,17 +77,6 @@ _P7 = 1.5252657260200837e-05
 _P8 = 1.321544258792169e-06
 _P9 = 1.0208690299958306e-07
 _P10 = 7.072585949269223e-09
-# The same, degree 9: max relative error 2e-14; for the log domain's ``_exp2_nonpos``.
-_Q0 = 1.0000000000000135
-_Q1 = 0.6931471805599462
-_Q2 = 0.2402265069564034
-_Q3 = 0.05550410866465167
-_Q4 = 0.009618129193934313
-_Q5 = 0.0013333558200794592
-_Q6 = 0.0001540343375125101
-_Q7 = 1.5252672924850737e-05
-_Q8 = 1.325964524488711e-06
-_Q9 = 1.0205905413765595e-07
 # 2 * atanh(sqrt(w)) / sqrt(w) on [0, 0.04], degree 7: max relative error 1.5e-17.
 _LN_COEFS = (
     2.0,
@@ -157,16 +146,6 @@ def _split_integer(u):
 
 
 @njit(**_OPTS)
-def _exp2_split(u):
-    """Range reduction for ``2**u``, ``-1000 <= u <= 1000``: ``(r, 2**k)`` with ``u = k + r``, ``|r| <= 1/2``.
-
-    ``2**k`` is built directly in the exponent bits (exact for -1022 <= k <= 1023).
-    """
-    r, k = _split_integer(u)
-    return r, np.int64((k + 1023) << 52).view(np.float64)
-
-
-@njit(**_OPTS)
 def _exp2_poly(r):
     """``2**r`` for ``|r| <= 1/2``: the degree-10 polynomial, split into even and odd parts (two short
     dependency chains instead of one long one). Relative error <= 5e-16."""
@@ -189,34 +168,22 @@ def _exp2_poly(r):
 def _exp2_reduced(u):
     """``2**u`` for ``-1000 <= u <= 1000``, branch-free, no clamp (the caller guarantees the range).
 
-    Relative error <= 5e-16: the exponential-domain DP multiplies one such factor per cell along
-    every path, so the error adds up over ``T1 + T2`` cells.
+    ``u = k + r`` with ``|r| <= 1/2``; ``2**k`` is built directly in the exponent bits (exact for
+    -1022 <= k <= 1023). Relative error <= 5e-16: the exponential-domain DP multiplies one such
+    factor per cell along every path, so the error adds up over ``T1 + T2`` cells.
     """
-    r, scale = _exp2_split(u)
-    return _exp2_poly(r) * scale
+    r, k = _split_integer(u)
+    return _exp2_poly(r) * np.int64((k + 1023) << 52).view(np.float64)
 
 
 @njit(**_OPTS)
 def _exp2_nonpos(u):
     """``2**u`` for ``u <= 0``; ``u`` below ``EXP2_FLOOR`` (and ``-inf``) is clamped to it.
 
-    The log-domain soft-min's terms: each is added to 1 inside a logarithm, which damps its error, so
-    the degree-9 polynomial (two fewer multiply-adds than ``_exp2_reduced``) is enough. Relative error
-    <= 2e-14 on ``[EXP2_FLOOR, 0]``. NaN is not supported (inputs are validated upstream).
+    The log domain's soft-min terms (DP borders pass ``-inf``). Relative error <= 5e-16 on
+    ``[EXP2_FLOOR, 0]``. NaN is not supported (inputs are validated upstream).
     """
-    r, scale = _exp2_split(max(u, EXP2_FLOOR))
-    r2 = r * r
-    even = _Q8
-    even = even * r2 + _Q6
-    even = even * r2 + _Q4
-    even = even * r2 + _Q2
-    even = even * r2 + _Q0
-    odd = _Q9
-    odd = odd * r2 + _Q7
-    odd = odd * r2 + _Q5
-    odd = odd * r2 + _Q3
-    odd = odd * r2 + _Q1
-    return (even + odd * r) * scale
+    return _exp2_reduced(max(u, EXP2_FLOOR))
 
 
 @njit(**_OPTS)
@@ -244,6 +211,15 @@ def _log2_1_3(s):
 
 
 @njit(**_OPTS)
+def _local_cost(x0, x1, x2, y0, y1, y2, extra, t):
+    """Cell ``t``'s squared distance: the three fused features plus ``extra[t]`` (the others)."""
+    d0 = x0[t] - y0[t]
+    d1 = x1[t] - y1[t]
+    d2 = x2[t] - y2[t]
+    return extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+
+
+@njit(**_OPTS)
 def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """One anti-diagonal of soft-DTW in base-2 units, ``n`` flat cells.
 
@@ -257,10 +233,7 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """
     _prefer_512_bit_vectors()
     for t in range(n):
-        d0 = x0[t] - y0[t]
-        d1 = x1[t] - y1[t]
-        d2 = x2[t] - y2[t]
-        cost = extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+        cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         a = diag[t]
         b = up[t]
         e = left[t]
@@ -289,10 +262,7 @@ def _exp_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n, alpha, grow
     """
     _prefer_512_bit_vectors()
     for t in range(n):
-        d0 = x0[t] - y0[t]
-        d1 = x1[t] - y1[t]
-        d2 = x2[t] - y2[t]
-        cost = extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+        cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         out[t] = _exp2_reduced(alpha - cost) * (grow * diag[t] + (up[t] + left[t]))
 
 
@@ -316,10 +286,7 @@ def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y
     """
     _prefer_512_bit_vectors()
     for t in range(n):
-        d0 = x0[t] - y0[t]
-        d1 = x1[t] - y1[t]
-        d2 = x2[t] - y2[t]
-        cost = extra[t] + d0 * d0 + d1 * d1 + d2 * d2
+        cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         ea = e_diag[t]
         eb = e_up[t]
         ec = e_left[t]
@@ -338,10 +305,7 @@ def _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """One anti-diagonal of DTW (squared costs): ``out = cost + min(diag, up, left)``."""
     _prefer_512_bit_vectors()
     for t in range(n):
-        d0 = x0[t] - y0[t]
-        d1 = x1[t] - y1[t]
-        d2 = x2[t] - y2[t]
-        out[t] = extra[t] + d0 * d0 + d1 * d1 + d2 * d2 + min(diag[t], min(up[t], left[t]))
+        out[t] = _local_cost(x0, x1, x2, y0, y1, y2, extra, t) + min(diag[t], min(up[t], left[t]))
 
 
 @njit(**_OPTS)
@@ -395,10 +359,11 @@ def _solve_batch(xs, yr, nb, mode, cost_bound):
     t2 = yr.shape[1] // nb
     size = (t1 + 1) * nb
     # Centres the exponents of the scaled cells on 0 (see ``exp_domain_fits``).
-    alpha = 0.5 * (cost_bound - LOG2_DELANNOY)
+    alpha = 0.5 * (cost_bound - LOG2_DELANNOY) if mode == SOFT_EXP else 0.0
     grow = 2.0**alpha
-    # Borders: R = +inf, i.e. E = 2**-R = 0 in the exponential domains.
-    border = np.inf if mode == SOFT_LOG or mode == DTW else 0.0
+    # R itself (SOFT_LOG, DTW) or E = 2**-R: borders R = +inf are E = 0, and R[0, 0] = 0 is E = 1.
+    holds_r = mode == SOFT_LOG or mode == DTW
+    border = np.inf if holds_r else 0.0
     # Anti-diagonals k-2, k-1 and k, each indexed by i (row) then pair; rotated after each step.
     # SOFT_WIDE keeps the mantissas here and the exponents in the e* buffers.
     prev2 = np.empty(size)
@@ -408,7 +373,7 @@ def _solve_batch(xs, yr, nb, mode, cost_bound):
     e_prev1 = np.empty(size if mode == SOFT_WIDE else 0, dtype=np.int64)
     e_cur = np.empty(size if mode == SOFT_WIDE else 0, dtype=np.int64)
     extra = np.zeros(size)
-    prev1[:nb] = 0.0 if mode == SOFT_LOG or mode == DTW else 1.0  # R[0, 0] = 0
+    prev1[:nb] = 0.0 if holds_r else 1.0
     if mode == SOFT_WIDE:
         e_prev1[:nb] = 0
     for k in range(1, t1 + t2 + 1):
@@ -430,30 +395,20 @@ def _solve_batch(xs, yr, nb, mode, cost_bound):
             yo = f0 + (t2 - k) * nb  # y[j - 1] = reversed y[t2 - k + i]
             if n_feat > FUSED_DIMS:
                 _extra_cost(xs, yr, extra, n, xo, yo)
+            # The cells (i - 1, j - 1), (i - 1, j) and (i, j - 1), and the features of x[i - 1], y[j - 1].
+            diag, up, left = prev2[xo:], prev1[xo:], prev1[f0:]
+            x0, x1, x2 = xs[0, xo:], xs[1, xo:], xs[2, xo:]
+            y0, y1, y2 = yr[0, yo:], yr[1, yo:], yr[2, yo:]
+            out = cur[f0:]
             if mode == SOFT_WIDE:
-                _wide_step(
-                    e_prev2[xo:], prev2[xo:], e_prev1[xo:], prev1[xo:], e_prev1[f0:], prev1[f0:],
-                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
-                    extra, e_cur[f0:], cur[f0:], n,
-                )  # fmt: skip
+                e_diag, e_up, e_left, e_out = e_prev2[xo:], e_prev1[xo:], e_prev1[f0:], e_cur[f0:]
+                _wide_step(e_diag, diag, e_up, up, e_left, left, x0, x1, x2, y0, y1, y2, extra, e_out, out, n)
             elif mode == SOFT_EXP:
-                _exp_step(
-                    prev2[xo:], prev1[xo:], prev1[f0:],
-                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
-                    extra, cur[f0:], n, alpha, grow,
-                )  # fmt: skip
+                _exp_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n, alpha, grow)
             elif mode == SOFT_LOG:
-                _soft_step(
-                    prev2[xo:], prev1[xo:], prev1[f0:],
-                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
-                    extra, cur[f0:], n,
-                )  # fmt: skip
+                _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n)
             else:
-                _hard_step(
-                    prev2[xo:], prev1[xo:], prev1[f0:],
-                    xs[0, xo:], xs[1, xo:], xs[2, xo:], yr[0, yo:], yr[1, yo:], yr[2, yo:],
-                    extra, cur[f0:], n,
-                )  # fmt: skip
+                _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n)
         prev2, prev1, cur = prev1, cur, prev2
         e_prev2, e_prev1, e_cur = e_prev1, e_cur, e_prev2
     last = t1 * nb
