@@ -1,0 +1,119 @@
+"""Digests of what every registered env does for fixed plans and seeds.
+
+``tests/data/digests.json`` was written by ``python tests/digests.py --write`` on the code as it
+stood before the causal-env contract, the multi-block scene and the rollout engine were built;
+``test_digests.py`` recomputes the digests and requires them unchanged, so that those changes
+leave every existing ID bit-identical (observations, rewards, episode ends).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import cc_envs
+import registrations
+
+DIGEST_FILE = Path(__file__).parent / "data" / "digests.json"
+
+# Extra kwargs per case beyond the registered defaults: the options that change the block scene.
+BLOCK_VARIANTS: dict[str, list[dict]] = {
+    "CausalMass-v0": [
+        {},
+        {"factors": {"mass": 0.45}, "fixed_factors": {"shape": "sphere", "size": 0.08}},
+        {"action_mode": "joint_torques", "frame_skip": 3},
+    ],
+    "CausalSizeMass-v0": [{"factors": {"size": 0.1, "mass": 0.2}}, {"normalize_observations": True}],
+    "CausalShapeSizeMass-v0": [
+        {"factors": {"size": 0.09, "mass": 0.1, "shape": "sphere"}},
+        {"robot": "pro", "factors": {"size": 0.06, "mass": 0.5, "shape": "cube"}},
+    ],
+}
+SEEDS = (0, 1)
+
+
+def _digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def episode_digest(env_id: str, kwargs: dict, seed: int, steps: int, hold: int) -> str:
+    """Reset with ``seed``, then hold random actions (drawn from ``seed``) ``hold`` steps each."""
+    env = gym.make(env_id, **kwargs)
+    try:
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        space = env.action_space
+        observations, rewards, ends = [obs], [], []
+        action = None
+        for t in range(steps):
+            if t % hold == 0:
+                action = rng.uniform(space.low, space.high).astype(space.dtype)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            observations.append(obs)
+            rewards.append(reward)
+            ends.append((terminated, truncated))
+        return _digest(np.array(observations), np.array(rewards, float), np.array(ends, bool))
+    finally:
+        env.close()
+
+
+def rollout_digest(env_id: str, factors: list[dict], seed: int, horizon: int, repeat: int) -> str:
+    """``Population.rollout`` of 2 random plans (drawn from ``seed``) on ``factors``, in-process."""
+    population = cc_envs.make_population(env_id, factors=factors, workers=1)
+    try:
+        space = population.single_action_space
+        rng = np.random.default_rng(seed)
+        plans = rng.uniform(space.low, space.high, size=(2, horizon, space.shape[0]))
+        return _digest(population.rollout(plans, repeat).observations)
+    finally:
+        population.close()
+
+
+def compute() -> dict[str, str]:
+    """Case name -> digest, for every registered ID."""
+    out: dict[str, str] = {}
+    for env_id in registrations.ENV_TABLE:
+        block = env_id in BLOCK_VARIANTS
+        variants = BLOCK_VARIANTS.get(env_id, [{}])
+        for v, kwargs in enumerate(variants):
+            for seed in SEEDS:
+                steps, hold = (198, 33) if block else (120, 5)
+                out[f"{env_id}/episode/{v}/seed{seed}"] = episode_digest(env_id, kwargs, seed, steps, hold)
+        if block:
+            factors = [{"mass": 0.1}, {"mass": 0.5}]
+            if "size" in cc_envs_factor_names(env_id):
+                factors = [{"mass": 0.1, "size": 0.05}, {"mass": 0.5, "size": 0.1}]
+            out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 6, 33)
+        else:
+            factors = [{"mass_scale": 0.6}, {"mass_scale": 1.3}, {"mass_scale": 1.0}]
+            out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 10, 5)
+    return out
+
+
+def cc_envs_factor_names(env_id: str) -> tuple[str, ...]:
+    env = gym.make(env_id)
+    try:
+        return env.unwrapped.factor_space.names
+    finally:
+        env.close()
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--write", action="store_true", help="record the digests (only on the reference code)")
+    args = parser.parse_args()
+    digests = compute()
+    if args.write:
+        DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
+        DIGEST_FILE.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
+    stored = json.loads(DIGEST_FILE.read_text()) if DIGEST_FILE.exists() else {}
+    changed = sorted(k for k in digests if stored.get(k) != digests[k])
+    print(f"{len(digests)} cases, {len(changed)} differ from {DIGEST_FILE.name}: {changed}")
