@@ -108,7 +108,7 @@ def cc_envs_factor_names(env_id: str) -> tuple[str, ...]:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--write", action="store_true", help="record the digests (only on the reference code)")
+    parser.add_argument("--write", action="store_true", help="record the digests (reference code only)")
     args = parser.parse_args()
     digests = compute()
     if args.write:

@@ -17,6 +17,7 @@ from gymnasium import spaces
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES, build_stage, create_block, set_block_dynamics
 from cc_envs.manipulation.robot import (
+    FINGER_FRICTION,
     INITIAL_JOINT_POSITIONS,
     MAX_TORQUE,
     NUM_JOINTS,
@@ -113,6 +114,10 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         None or ``"rgb_array"`` (pybullet's tiny renderer, fixed camera on the arena).
     render_width, render_height
         Frame size in pixels.
+    fingertip_friction
+        Lateral friction coefficient of the fingertips (the lower finger links). Default 0.1,
+        CausalWorld's; pybullet multiplies it by the block's friction (1 by default). The limits of
+        what the fingers can lift and push at 0.1, 0.5 and 1.0 are in ``docs/robot_limits.md``.
 
     Observation
     -----------
@@ -150,6 +155,7 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 240,
+        fingertip_friction: float = FINGER_FRICTION,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
@@ -163,6 +169,9 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"unsupported render_mode {render_mode!r}; use None or 'rgb_array'")
         self.task: BlockTask = TASKS[task]
         self.robot_name = robot
+        if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
+            raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
+        self.fingertip_friction = float(fingertip_friction)
         self.frame_skip = int(frame_skip)
         self.action_mode = action_mode
         self.normalize_observations = bool(normalize_observations)
@@ -240,7 +249,7 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         pb.setTimeStep(PHYSICS_DT, physicsClientId=c)
         pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
         build_stage(c)
-        self.robot = TriFinger(c, self.robot_name)
+        self.robot = TriFinger(c, self.robot_name, self.fingertip_friction)
         props = self.block_properties
         self._block = create_block(c, props["shape"], props["size"])
         self._built_geometry = (props["shape"], props["size"])

@@ -28,6 +28,10 @@ SAFETY_KD = np.tile([0.08, 0.08, 0.04], 3)
 """Velocity damping subtracted after the first torque clip, in N m s / rad (CausalWorld)."""
 _SAFETY_KD = SAFETY_KD.tolist()
 
+FINGER_FRICTION = 0.1
+"""Lateral friction of the finger links (CausalWorld's and trifinger_simulation's). pybullet multiplies
+the two bodies' coefficients, so a finger on a block of friction 1 slides at 0.1."""
+
 INITIAL_JOINT_POSITIONS = np.tile([0.0, 1.2, -2.4], 3)
 """Reset pose in rad: the tips hang about 0.21 m above the table, clear of a 0.12 m block."""
 
@@ -105,10 +109,14 @@ class TriFinger:
         pybullet physics client id.
     robot
         ``"edu"`` (CausalWorld's robot) or ``"pro"``.
+    fingertip_friction
+        Lateral friction of the lower finger links, whose meshes end in the fingertips (the real
+        robot's tips are rubber-like); the other links keep :data:`FINGER_FRICTION`.
     """
 
-    def __init__(self, client: int, robot: str = "edu") -> None:
+    def __init__(self, client: int, robot: str = "edu", fingertip_friction: float = FINGER_FRICTION) -> None:
         self.client = client
+        self.fingertip_friction = float(fingertip_friction)
         path = urdf_path(robot)
         self.model = ROBOT_MODELS[robot]
         self.body = pb.loadURDF(
@@ -138,6 +146,7 @@ class TriFinger:
         self._kp, self._kd = self.kp.tolist(), self.kd.tolist()
         self.action_low = np.tile(self.model.action_low, 3)
         self.action_high = np.tile(self.model.action_high, 3)
+        self.lower_links = [link_index[f"finger_lower_link_{angle}"] for angle in _FINGER_ANGLES]
         self._configure_dynamics()
         self._filter_self_collisions(link_index)
 
@@ -177,7 +186,7 @@ class TriFinger:
                 maxJointVelocity=1e3,
                 restitution=0.8,
                 jointDamping=0.0,
-                lateralFriction=0.1,
+                lateralFriction=self.fingertip_friction if link in self.lower_links else FINGER_FRICTION,
                 spinningFriction=0.1,
                 rollingFriction=0.1,
                 linearDamping=0.5,

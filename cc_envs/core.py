@@ -1,0 +1,283 @@
+"""The causal-env contract: what every environment of this suite is, and how to add one.
+
+A causal env is a Gymnasium env whose dynamics depend on named, hidden *causal factors* (block
+mass, size and shape; a walker's mass) that a user can read and intervene on. Everything else in
+the suite -- populations, the rollout engine, the curiosity reward, discovery and inference -- is
+written against :class:`CausalEnv` and nothing else.
+
+Adding a causal env
+-------------------
+Subclass :class:`CausalEnv` *before* the Gymnasium class (``class MyEnv(CausalEnv, gym.Env)`` or
+``class MyEnv(CausalEnv, SomeMujocoEnv)``), then:
+
+In ``__init__``
+    set ``self.factor_space`` (a :class:`~cc_envs.factors.FactorSpace`, unless the class has one),
+    ``self.observation_slices`` (name -> slice of every observation part), the usual Gymnasium
+    spaces, and call :meth:`CausalEnv._init_factors` with the ``factors`` kwarg once the simulator
+    exists. Take every argument as a keyword: the constructor's arguments are recorded by
+    :meth:`CausalEnv.__new__` and replayed when the env is pickled or copied.
+
+Override
+    - :meth:`_apply_factors` (required): push changed factor values into the simulator;
+    - :meth:`experiment_grid` (required): the default population, one factor dict per env;
+    - :meth:`_get_sim_state` / :meth:`_set_sim_state` (required for pickling and copying): the
+      simulator's complete state as picklable data, and its exact restoration in a fresh env
+      built with the same arguments and factors (the next steps must be bit-identical);
+    - :attr:`training_space`, :attr:`default_curiosity_features`, :meth:`rest_action`,
+      :attr:`derived_features`, :attr:`experiment_defaults` (optional; defaults below);
+    - :attr:`batched_rollout` (optional): a function that rolls many envs of the class out in one
+      call (MuJoCo's ``mujoco.rollout``); the rollout engine uses it where it is declared.
+
+In ``reset`` and ``step``
+    call :meth:`_reset_options` with ``options`` (it applies ``{"factors": {...}}`` and rejects
+    unknown options) and put :meth:`_factor_info` into every ``info``.
+
+Every experiment starts its envs from one common state: a causal env has no reset noise by
+default, so that the factors are the only difference between the envs of a population.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from cc_envs.factors import FactorSpace, FactorValue
+from cc_envs.features import DerivedFeature
+
+BatchedRollout = Callable[[Sequence[gym.Env], np.ndarray, int, int], "np.ndarray | None"]
+"""``f(envs, plans (P, H, act_dim), action_repeat, threads) -> (P, N, H x repeat, obs_dim)`` or None
+where the fast path does not apply to these envs (the generic path is used then)."""
+
+
+@dataclass(frozen=True)
+class CEMSettings:
+    """The shape of an experiment and the CEM budget that searches for it.
+
+    The defaults are the paper's (appendix: horizon 6, 30 plans per iteration, the top 10 % refit,
+    10 iterations); envs declare their own in :attr:`CausalEnv.experiment_defaults` (TriFinger:
+    the paper's code, 6 actions held 33 steps; MuJoCo walkers: the paper's MuJoCo code, 10 actions
+    held 5 steps, 10 plans, one iteration).
+
+    Attributes
+    ----------
+    horizon
+        Actions per plan.
+    action_repeat
+        Env steps each action is held.
+    num_plans
+        Plans sampled per CEM iteration.
+    elite_fraction
+        Fraction of the plans the distribution is refit to (at least 2 are kept).
+    iterations
+        CEM iterations.
+    refit
+        ``"uniform"`` (bounds around the elites) or ``"gaussian"`` (their mean and spread).
+    widening
+        Uniform refit: new bounds ``[max - w r, min + w r]`` around the elites' range r; ``"paper"``
+        for the paper's code, w = (n + 2) / n. 1.35 keeps exploring over 10 iterations and converges
+        (see :mod:`cc_agents.cem`).
+    """
+
+    horizon: int = 6
+    action_repeat: int = 1
+    num_plans: int = 30
+    elite_fraction: float = 0.1
+    iterations: int = 10
+    refit: str = "uniform"
+    widening: float | str = 1.35
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "action_repeat", "num_plans", "iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        fraction = self.elite_fraction
+        if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
+            raise ValueError(f"elite_fraction must be a number in (0, 1], got {fraction!r}")
+        if self.refit not in ("uniform", "gaussian"):
+            raise ValueError(f"unknown refit {self.refit!r}; choose 'uniform' or 'gaussian'")
+        w = self.widening
+        if w != "paper" and not (
+            isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 1
+        ):
+            raise ValueError(f"widening must be a number >= 1 or 'paper', got {w!r}")
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """The names of the settings, in order."""
+        return tuple(f.name for f in fields(cls))
+
+    def updated(self, **values: Any) -> CEMSettings:
+        """A copy with ``values`` (None values are ignored); ``ValueError`` for unknown names."""
+        unknown = sorted(set(values) - set(self.field_names()))
+        if unknown:
+            raise ValueError(f"unknown CEM setting(s) {unknown}; known: {list(self.field_names())}")
+        return replace(self, **{k: v for k, v in values.items() if v is not None})
+
+
+class CausalEnv:
+    """Mixin that makes a Gymnasium env a causal env (see the module docstring for the recipe).
+
+    Public API (what populations, wrappers, discovery and users rely on)
+    --------------------------------------------------------------------
+    factor_space
+        :class:`~cc_envs.factors.FactorSpace` of the causal factors and the values the simulator
+        accepts.
+    factors
+        Current factor values (a copy).
+    set_factors(**values)
+        A do()-intervention that lasts across resets until changed; ``ValueError`` names a bad
+        factor or value and changes nothing.
+    reset(options={"factors": {...}})
+        Intervenes, then resets; ``info["factors"]`` (reset and step) carries the ground truth.
+    training_space
+        The factor space restricted to the range the paper trained on.
+    experiment_grid()
+        The default population (the paper's grid), one factor dict per env.
+    observation_slices
+        Name -> slice of every part of the observation vector.
+    derived_features
+        Name -> ``f(observations, observation_slices)`` for features computed from observations.
+    default_curiosity_features
+        Observation parts (or derived features) the curiosity reward compares by default.
+    rest_action()
+        The action that leaves the env still after a reset (a no-op for experiments and tests).
+    experiment_defaults
+        :class:`CEMSettings` of this env's experiments.
+    batched_rollout
+        None, or a :data:`BatchedRollout` (a static function) for the rollout engine.
+
+    Pickling and copying
+    --------------------
+    ``pickle`` and ``copy.deepcopy`` give an independent env with its own simulator: it is rebuilt
+    from the recorded constructor arguments, given the same factors, random generator, spec and
+    simulator state, so it continues the episode bit-identically, and closing either leaves the
+    other working.
+    """
+
+    factor_space: FactorSpace
+    observation_slices: dict[str, slice]
+    derived_features: ClassVar[Mapping[str, DerivedFeature]] = {}
+    experiment_defaults: ClassVar[CEMSettings] = CEMSettings()
+    batched_rollout: ClassVar[BatchedRollout | None] = None
+    _factors: dict[str, FactorValue]
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> CausalEnv:
+        self = super().__new__(cls)
+        # The constructor's arguments, replayed by __setstate__ (Gymnasium's EzPickle records the
+        # Gymnasium parent's arguments instead, which a subclass's __init__ does not take).
+        self._init_arguments = (args, dict(kwargs))
+        return self
+
+    # -- factors -----------------------------------------------------------------------------------
+    @property
+    def factors(self) -> dict[str, FactorValue]:
+        """Current values of the causal factors (a copy)."""
+        return dict(self._factors)
+
+    def set_factors(self, **values: FactorValue) -> None:
+        """Intervene on causal factors: ``do(factor = value)``, lasting across resets until changed.
+
+        Raises
+        ------
+        ValueError
+            Naming the factor and its allowed range, for an unknown factor, a wrong type, NaN or an
+            out-of-range value. Nothing is changed then.
+        """
+        new = self.factor_space.validate(values, partial=True)
+        self._factors.update(new)
+        self._apply_factors(new)
+
+    def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> dict[str, FactorValue]:
+        """Set every factor to its default, overridden by ``factors`` (validated); returns them.
+
+        Does not call :meth:`_apply_factors`: the env builds its simulator from :attr:`factors`.
+        """
+        given = self.factor_space.validate(factors or {}, partial=True)
+        self._factors = {**self.factor_space.default, **given}
+        return self.factors
+
+    def _apply_factors(self, changed: Mapping[str, FactorValue]) -> None:
+        """Push the ``changed`` factor values (already in :attr:`factors`) into the simulator."""
+        raise NotImplementedError
+
+    def _reset_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """Apply ``options["factors"]``; returns the other options the env declares it takes.
+
+        Raises
+        ------
+        ValueError
+            For an option that is neither ``"factors"`` nor in :attr:`reset_option_names`.
+        """
+        options = dict(options or {})
+        factors = options.pop("factors", None)
+        unknown = sorted(set(options) - set(self.reset_option_names))
+        if unknown:
+            supported = ["factors", *self.reset_option_names]
+            raise ValueError(f"unknown reset option(s) {unknown}; supported: {supported}")
+        if factors is not None:
+            if not isinstance(factors, Mapping):
+                raise ValueError(f"reset option 'factors' must be a dict, got {factors!r}")
+            self.set_factors(**factors)
+        return options
+
+    reset_option_names: ClassVar[tuple[str, ...]] = ()
+    """Reset options besides ``"factors"`` that the env takes."""
+
+    def _factor_info(self) -> dict[str, Any]:
+        """The ``info`` entries every reset and step carry."""
+        return {"factors": dict(self._factors)}
+
+    @property
+    def training_space(self) -> FactorSpace:
+        """The causal factors restricted to the paper's training range (default: all of them)."""
+        return self.factor_space
+
+    def experiment_grid(self) -> list[dict[str, FactorValue]]:
+        """The default population of experiments, one factor dict per env."""
+        raise NotImplementedError
+
+    @property
+    def default_curiosity_features(self) -> tuple[str, ...]:
+        """Features the curiosity reward compares by default (default: the whole observation)."""
+        return tuple(self.observation_slices)
+
+    def rest_action(self) -> np.ndarray:
+        """The action that leaves the env still after a reset (default: the middle of the action
+        space, zero torque for torque-controlled bodies)."""
+        space = self.action_space  # type: ignore[attr-defined]
+        return ((space.low + space.high) / 2).astype(space.dtype)
+
+    # -- pickling and copying ------------------------------------------------------------------------
+    def _get_sim_state(self) -> Any:
+        """The simulator's complete state as picklable data."""
+        raise NotImplementedError(f"{type(self).__name__} does not support pickling or copying")
+
+    def _set_sim_state(self, state: Any) -> None:
+        """Restore a state from :meth:`_get_sim_state` (the env has the same arguments and factors)."""
+        raise NotImplementedError(f"{type(self).__name__} does not support pickling or copying")
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {
+            "init_arguments": self._init_arguments,
+            "factors": self.factors,
+            "np_random": getattr(self, "_np_random", None),
+            "np_random_seed": getattr(self, "_np_random_seed", None),
+            "spec": getattr(self, "spec", None),
+            "sim": self._get_sim_state(),
+        }
+
+    def __setstate__(self, state: Mapping[str, Any]) -> None:
+        args, kwargs = state["init_arguments"]
+        self._init_arguments = (args, dict(kwargs))
+        self.__init__(*args, **kwargs)  # type: ignore[misc]
+        self.set_factors(**state["factors"])
+        self._np_random = state["np_random"]
+        self._np_random_seed = state["np_random_seed"]
+        self.spec = state["spec"]
+        self._set_sim_state(state["sim"])
