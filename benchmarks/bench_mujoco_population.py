@@ -76,8 +76,8 @@ def main() -> None:
     args = parser.parse_args()
 
     population = make_population(args.env, num_envs=args.envs, seed=args.seed, workers=args.threads)
-    horizon = int(population.experiment_defaults["horizon"])
-    repeat = int(population.experiment_defaults["action_repeat"])
+    horizon = population.experiment_defaults.horizon
+    repeat = population.experiment_defaults.action_repeat
     act_dim = population.single_action_space.shape[0]
     plans = np.random.default_rng(args.seed).uniform(-1.0, 1.0, size=(args.plans, horizon, act_dim))
     envs = [gym.make(args.env, factors=f) for f in population.factors]

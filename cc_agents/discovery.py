@@ -89,7 +89,7 @@ class DiscoverySettings:
         for name, cast in _ENV_DEFAULTED.items():
             value = getattr(self, name)
             if value is None:
-                value = defaults.get(name, _PAPER_DEFAULTS[name])
+                value = getattr(defaults, name)
             filled[name] = cast(value)
         return replace(self, **filled)
 

@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from cc_envs.core import CEMSettings
 from cc_envs.factors import FactorValue
 from cc_envs.features import DerivedFeature, select_features
 
@@ -182,7 +183,7 @@ class Population(VectorEnv):
             self.default_curiosity_features: tuple[str, ...] = tuple(
                 getattr(base, "default_curiosity_features", tuple(self.observation_slices))
             )
-            self.experiment_defaults: dict[str, Any] = dict(getattr(base, "experiment_defaults", {}))
+            self.experiment_defaults: CEMSettings = getattr(base, "experiment_defaults", CEMSettings())
             self.frame_skip = getattr(base, "frame_skip", None)
             self.dt: float | None = getattr(base, "dt", None)
             """Duration of one env step in seconds (if the env says)."""

@@ -141,8 +141,8 @@ def test_default_population_and_experiment_defaults() -> None:
     pop = make_population("CausalHopper-v0")
     assert [f["mass_scale"] for f in pop.factors] == list(MASS_GRID)
     assert MASS_GRID[0] == 0.5 and MASS_GRID[-1] == 1.5 and len(MASS_GRID) == 10
-    assert pop.experiment_defaults["horizon"] == 10 and pop.experiment_defaults["action_repeat"] == 5
-    assert pop.experiment_defaults["num_plans"] == 10 and pop.experiment_defaults["iterations"] == 1
+    assert pop.experiment_defaults.horizon == 10 and pop.experiment_defaults.action_repeat == 5
+    assert pop.experiment_defaults.num_plans == 10 and pop.experiment_defaults.iterations == 1
     pop.close()
 
 
@@ -203,7 +203,7 @@ def test_discovery_splits_light_from_heavy_with_the_paper_code_settings(env_id: 
     pop = make_population(env_id)
     tree = discover(pop, seed=0, progress=False)
     assert tree.settings["num_plans"] == 10 and tree.settings["iterations"] == 1
-    assert tree.settings["horizon"] == pop.experiment_defaults["horizon"]
+    assert tree.settings["horizon"] == pop.experiment_defaults.horizon
     alignment = factor_alignment(tree.root.bits, tree.factors)["mass_scale"]
     assert alignment >= 0.9
     pop.close()

@@ -26,7 +26,7 @@ def test_default_population_is_the_paper_grid() -> None:
     assert pop.single_action_space.shape == (9,) and pop.action_space.shape == (60, 9)
     assert pop.observation_space.shape == (60, 45)
     assert pop.default_curiosity_features == ("block_position",)
-    assert pop.experiment_defaults == {"horizon": 6, "action_repeat": 33}
+    assert (pop.experiment_defaults.horizon, pop.experiment_defaults.action_repeat) == (6, 33)
     pop.close()
 
 

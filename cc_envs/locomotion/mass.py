@@ -16,6 +16,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from cc_envs.core import CEMSettings
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
 MASS_FACTORS = FactorSpace(
@@ -81,15 +82,8 @@ class MassFactorMixin:
     """
 
     factor_space: FactorSpace = MASS_FACTORS
-    experiment_defaults: dict[str, Any] = {
-        # The paper's code for MuJoCo (DESIGN.md section 7): 10 actions held 5 steps, 10 random
-        # plans, one CEM iteration, one elite.
-        "horizon": 10,
-        "action_repeat": 5,
-        "num_plans": 10,
-        "iterations": 1,
-        "elite_fraction": 0.1,
-    }
+    # The paper's code for MuJoCo: 10 actions held 5 steps, 10 random plans, one CEM iteration.
+    experiment_defaults = CEMSettings(horizon=10, action_repeat=5, num_plans=10, iterations=1)
     _scaler: MassScaler
 
     def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> None:

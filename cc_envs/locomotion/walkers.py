@@ -174,7 +174,7 @@ class CausalAntEnv(CausalMujocoMixin, AntEnv):
     # following its mass. Measured (clean mass splits, 10 seeds per population): 10 x 5 gave 2 of
     # 10 on the grid; 3 x 5 gave 25 of 30 on sampled masses; 3 x 2 gave 69 of 70 on the grid and
     # sampled masses.
-    experiment_defaults = {**MassFactorMixin.experiment_defaults, "horizon": 3, "action_repeat": 2}
+    experiment_defaults = MassFactorMixin.experiment_defaults.updated(horizon=3, action_repeat=2)
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
         defaults = {

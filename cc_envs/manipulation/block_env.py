@@ -14,6 +14,7 @@ import numpy as np
 import pybullet as pb
 from gymnasium import spaces
 
+from cc_envs.core import CEMSettings
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES, build_stage, create_block, set_block_dynamics
 from cc_envs.manipulation.robot import (
@@ -139,7 +140,7 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
     """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
     derived_features = {"block_pose": block_pose, "block_displacement": block_displacement}
     """Features computed from observations: name -> ``f(observations, observation_slices)``."""
-    experiment_defaults = {"horizon": 6, "action_repeat": 33}
+    experiment_defaults = CEMSettings(horizon=6, action_repeat=33)
     """The paper's experiment shape: 6 actions, each held 33 steps of 4 ms (198 steps)."""
 
     def __init__(
