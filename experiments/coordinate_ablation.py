@@ -6,7 +6,7 @@ and y and the largest rise in z (m). In the paper, x alone gave a push along x a
 
 Usage::
 
-    python examples/coordinate_ablation.py [--env CausalMass-v0] [--seed 0] [--workers 1]
+    python experiments/coordinate_ablation.py [--env CausalMass-v0] [--seed 0] [--workers 1]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ This is the measurement behind the default configuration (README, "Choosing the 
 
 Usage::
 
-    python examples/compare_curiosity.py --env CausalMass-v0 --seeds 0 1 2 3 4 --out runs/compare.json
+    python experiments/compare_curiosity.py --env CausalMass-v0 --seeds 0 1 2 3 4 --out runs/compare.json
 """
 
 from __future__ import annotations

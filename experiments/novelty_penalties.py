@@ -11,7 +11,7 @@ the split's own silhouette (the default reference, the population at rest, is no
 
 Usage::
 
-    python examples/novelty_penalties.py runs/ssm/tree.json [--level 2]
+    python experiments/novelty_penalties.py runs/ssm/tree.json [--level 2]
 """
 
 from __future__ import annotations

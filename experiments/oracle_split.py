@@ -10,7 +10,7 @@ objective is what misses it.
 
 Usage::
 
-    python examples/oracle_split.py [--seed 0] [--nodes cube:small cube:big sphere:small sphere:big]
+    python experiments/oracle_split.py [--seed 0] [--nodes cube:small cube:big sphere:small sphere:big]
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ with ``--readme``, replaces the block between ``<!-- results:NAME -->`` and ``<!
 
 Usage::
 
-    python examples/results_tables.py --env CausalShapeSizeMass-v0 --levels 3 --seeds 0 1 2 3 4 \\
+    python experiments/results_tables.py --env CausalShapeSizeMass-v0 --levels 3 --seeds 0 1 2 3 4 \\
         --out runs/results_shape_size_mass.json --readme README.md
 """
 
