@@ -50,7 +50,7 @@ def _time_env(env: gym.Env, plan: np.ndarray, episodes: int) -> tuple[float, np.
 
 
 def _time_raw_pd(env, plan: np.ndarray, episodes: int) -> tuple[float, list[list[float]], tuple]:
-    robot, client = env.robot, env._client
+    robot, client = env.robot, env.client
     targets = [(env._act_center + env._act_half * a).tolist() for a in plan]
     torques: list[list[float]] = []
     start = time.perf_counter()
@@ -66,12 +66,12 @@ def _time_raw_pd(env, plan: np.ndarray, episodes: int) -> tuple[float, list[list
             if episode == 0:
                 torques.append(tau)
     elapsed = (time.perf_counter() - start) / (episodes * len(plan))
-    final = pb.getBasePositionAndOrientation(env._block, physicsClientId=client)[0]
+    final = pb.getBasePositionAndOrientation(env.blocks[0], physicsClientId=client)[0]
     return elapsed, torques, final
 
 
 def _time_physics(env, torques: list[list[float]], episodes: int) -> float:
-    robot, client = env.robot, env._client
+    robot, client = env.robot, env.client
     start = time.perf_counter()
     for _ in range(episodes):
         pb.restoreState(env._start_state, physicsClientId=client)

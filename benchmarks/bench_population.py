@@ -45,7 +45,7 @@ def plain_loop(envs: list[gym.Env], plans: np.ndarray) -> float:
 def raw_engine(env: gym.Env, plans: np.ndarray) -> float:
     """Seconds for the same plans in one env with only the pybullet calls of a PD loop."""
     base = env.unwrapped
-    robot, client = base.robot, base._client
+    robot, client = base.robot, base.client
     center, half = np.asarray(base._act_center), np.asarray(base._act_half)
     start = time.perf_counter()
     for plan in plans:

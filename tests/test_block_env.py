@@ -143,12 +143,12 @@ def test_set_factors_persists_and_changes_the_simulator() -> None:
         assert base.factors == {"mass": 0.45, "size": 0.09}
         np.testing.assert_allclose(obs[base.observation_slices["block_size"]], 0.09)
         assert obs[base.observation_slices["block_position"]][2] == pytest.approx(0.045)
-    assert pb.getDynamicsInfo(base._block, -1, physicsClientId=base._client)[0] == pytest.approx(0.45)
+    assert pb.getDynamicsInfo(base.blocks[0], -1, physicsClientId=base.client)[0] == pytest.approx(0.45)
     _, _, _, _, info = env.step(base.hold_action())
     assert info["factors"] == {"mass": 0.45, "size": 0.09}
     obs, info = env.reset(options={"factors": {"mass": 0.15}})
     assert info["factors"] == {"mass": 0.15, "size": 0.09}
-    assert pb.getDynamicsInfo(base._block, -1, physicsClientId=base._client)[0] == pytest.approx(0.15)
+    assert pb.getDynamicsInfo(base.blocks[0], -1, physicsClientId=base.client)[0] == pytest.approx(0.15)
     env.close()
 
 

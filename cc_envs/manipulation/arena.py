@@ -1,4 +1,4 @@
-"""The TriFinger stage built from primitives: a table, a circular wall and one block.
+"""The TriFinger stage built from primitives: a table, a circular wall, blocks and goal markers.
 
 Primitive shapes instead of CausalWorld's table mesh and concave wall mesh roughly double the
 physics rate (DESIGN.md §4). The table top is the plane z = 0, so every height in observations is
@@ -28,6 +28,7 @@ BLOCK_SHAPES = ("cube", "sphere")
 _TABLE_RGBA = (0.31, 0.27, 0.25, 1.0)
 _WALL_RGBA = (0.95, 0.95, 0.95, 1.0)
 _BLOCK_RGBA = (0.85, 0.15, 0.15, 1.0)
+_GOAL_RGBA = (0.15, 0.75, 0.25, 0.4)
 
 
 def build_stage(client: int) -> tuple[int, list[int]]:
@@ -72,8 +73,16 @@ def build_stage(client: int) -> tuple[int, list[int]]:
     return table, wall
 
 
-def create_block(client: int, shape: str, size: float) -> int:
-    """Create the block resting on the table at the centre of the arena.
+def _geometry(shape: str, size: float) -> dict:
+    if shape == "cube":
+        return {"shapeType": pb.GEOM_BOX, "halfExtents": [0.5 * size] * 3}
+    if shape == "sphere":
+        return {"shapeType": pb.GEOM_SPHERE, "radius": 0.5 * size}
+    raise ValueError(f"unknown block shape {shape!r}; choose one of {BLOCK_SHAPES}")
+
+
+def create_block(client: int, shape: str, size: float, xy: tuple[float, float] = (0.0, 0.0)) -> int:
+    """Create a block resting on the table at ``xy`` (default: the centre of the arena).
 
     Parameters
     ----------
@@ -82,22 +91,32 @@ def create_block(client: int, shape: str, size: float) -> int:
     size
         Cube edge or sphere diameter in m. The block's centre is placed at z = size / 2, so it
         touches the table without penetration and does not pop up.
+    xy
+        Position on the table in m.
 
     Returns
     -------
     int
         The pybullet body id. Mass and friction are set by :func:`set_block_dynamics`.
     """
-    if shape == "cube":
-        geometry = {"shapeType": pb.GEOM_BOX, "halfExtents": [0.5 * size] * 3}
-    elif shape == "sphere":
-        geometry = {"shapeType": pb.GEOM_SPHERE, "radius": 0.5 * size}
-    else:
-        raise ValueError(f"unknown block shape {shape!r}; choose one of {BLOCK_SHAPES}")
+    geometry = _geometry(shape, size)
     return pb.createMultiBody(
         baseMass=1.0,
         baseCollisionShapeIndex=pb.createCollisionShape(**geometry, physicsClientId=client),
         baseVisualShapeIndex=pb.createVisualShape(**geometry, rgbaColor=_BLOCK_RGBA, physicsClientId=client),
+        basePosition=(float(xy[0]), float(xy[1]), 0.5 * size),
+        physicsClientId=client,
+    )
+
+
+def create_goal_marker(client: int, shape: str, size: float) -> int:
+    """Create a translucent, visual-only copy of a block (no collision shape, no mass): a goal."""
+    return pb.createMultiBody(
+        baseMass=0.0,
+        baseCollisionShapeIndex=-1,
+        baseVisualShapeIndex=pb.createVisualShape(
+            **_geometry(shape, size), rgbaColor=_GOAL_RGBA, physicsClientId=client
+        ),
         basePosition=(0.0, 0.0, 0.5 * size),
         physicsClientId=client,
     )

@@ -1,7 +1,9 @@
-"""TriFinger + block environment with causal factors (pybullet).
+"""TriFinger + blocks environment with causal factors (pybullet).
 
-One class serves CausalMass-v0, CausalSizeMass-v0 and CausalShapeSizeMass-v0; they share the scene
-and differ only in ``task`` (which factors are causal, and the paper's experiment grid).
+One class serves every TriFinger ID (CausalMass-v0, CausalSizeMass-v0, CausalShapeSizeMass-v0 and
+the tasks that follow); they share the scene and differ only in ``task``, a
+:class:`~cc_envs.manipulation.tasks.BlockTask` (blocks, causal factors, grid, goals, reward,
+success, termination).
 """
 
 from __future__ import annotations
@@ -14,81 +16,40 @@ import numpy as np
 import pybullet as pb
 from gymnasium import spaces
 
-from cc_envs.core import CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import FactorSpace, FactorValue
-from cc_envs.manipulation.arena import BLOCK_SHAPES, build_stage, create_block, set_block_dynamics
-from cc_envs.manipulation.robot import (
-    FINGER_FRICTION,
-    INITIAL_JOINT_POSITIONS,
-    MAX_TORQUE,
-    NUM_JOINTS,
-    PHYSICS_DT,
-    TriFinger,
+from cc_envs.manipulation.arena import BLOCK_SHAPES
+from cc_envs.manipulation.observation import (
+    BOUNDED_KINDS,
+    derived_features,
+    normalization_ranges,
+    observation_parts,
+    observation_slices,
 )
-from cc_envs.manipulation.tasks import BLOCK_FACTORS, TASKS, BlockTask
+from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT
+from cc_envs.manipulation.scene import TriFingerScene
+from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
 
 ACTION_MODES = ("joint_positions", "joint_torques")
-
-# (name, size) of every observation part, in order (CausalWorld's structured layout, no goal).
-_OBSERVATION_PARTS = (
-    ("time_left", 1),
-    ("joint_positions", 9),
-    ("joint_velocities", 9),
-    ("fingertip_positions", 9),
-    ("block_type", 1),
-    ("block_size", 3),
-    ("block_position", 3),
-    ("block_orientation", 4),
-    ("block_linear_velocity", 3),
-    ("block_angular_velocity", 3),
-)
-_GEOMETRY_FACTORS = ("shape", "size")
+_BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 
 
-def block_pose(observations: np.ndarray, slices: Mapping[str, slice]) -> np.ndarray:
-    """Block position and sign-canonical quaternion, (..., 7).
-
-    ``q`` and ``-q`` are the same rotation; flipping every quaternion to ``w >= 0`` keeps a
-    trajectory comparison from seeing a jump where the rotation is continuous.
-    """
-    position = observations[..., slices["block_position"]]
-    quaternion = observations[..., slices["block_orientation"]]
-    sign = np.where(quaternion[..., 3:4] < 0.0, -1.0, 1.0)
-    return np.concatenate([position, sign * quaternion], axis=-1)
-
-
-def block_displacement(observations: np.ndarray, slices: Mapping[str, slice]) -> np.ndarray:
-    """Block position relative to its first recorded step, (..., T, 3); time is axis -2.
-
-    The raw position carries the block's size in its height (z = size / 2 at rest), which any
-    plan, even one that never touches the block, reveals; the displacement only shows what the
-    experiment did to the block.
-    """
-    position = observations[..., slices["block_position"]]
-    return position - position[..., :1, :]
-
-
-def _observation_slices() -> dict[str, slice]:
-    slices, start = {}, 0
-    for name, size in _OBSERVATION_PARTS:
-        slices[name] = slice(start, start + size)
-        start += size
-    return slices
-
-
-class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
-    """A TriFinger robot and one block (cube or rigid sphere) whose physics are causal factors.
+class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
+    """A TriFinger robot and one or more blocks (cubes or rigid spheres) whose physics are causal factors.
 
     Physics runs at 250 Hz (4 ms); each env step holds the action for ``frame_skip`` physics steps.
-    Every episode starts from the same state: the fingers raised clear of the block, the block
-    resting at the centre of the arena at z = height / 2. Experiments apply open-loop action plans
-    to many such envs that differ only in their factors.
+    Experiment tasks start every episode from the same state: the fingers raised clear of the
+    blocks, each block resting on the table at z = height / 2 (a lone block at the arena centre).
+    Experiments apply open-loop action plans to many such envs that differ only in their factors.
+    Tasks with a ``start_sampler`` draw the blocks' start positions, and tasks with goals the goal
+    poses, from ``np_random`` at every reset.
 
     Parameters
     ----------
     task
-        ``"mass"``, ``"size_mass"`` or ``"shape_size_mass"``: which block properties are causal
-        factors (``factor_space``) and the paper's experiment grid.
+        A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``) or a
+        :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks, which of their properties are
+        causal factors (``factor_space``), the paper's grid, and any goal, reward and success test.
     robot
         ``"edu"`` (CausalWorld's TriFingerEdu, default) or ``"pro"``.
     frame_skip
@@ -109,43 +70,45 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         Initial values of the causal factors (validated; defaults fill the rest).
     fixed_factors
         Values of block properties that are not causal factors of the task (e.g. ``{"friction":
-        0.5}`` or, for ``task="mass"``, ``{"shape": "sphere"}``). Validated against the block's
-        validity bounds.
+        0.5}`` or, for ``task="mass"``, ``{"shape": "sphere"}``), named like factors. Validated
+        against the block's validity bounds.
     render_mode
         None or ``"rgb_array"`` (pybullet's tiny renderer, fixed camera on the arena).
     render_width, render_height
         Frame size in pixels.
     fingertip_friction
-        Lateral friction coefficient of the fingertips (the lower finger links). Default 0.1,
-        CausalWorld's; pybullet multiplies it by the block's friction (1 by default). The limits of
-        what the fingers can lift and push at 0.1, 0.5 and 1.0 are in ``docs/robot_limits.md``.
+        Lateral friction coefficient of the fingertips (the lower finger links). Default: the
+        task's, 0.1 (CausalWorld's) for the experiment tasks; pybullet multiplies it by the block's
+        friction (1 by default). What the fingers can lift and push at 0.1, 0.5 and 1.0 is measured
+        in ``docs/robot_limits.md``.
 
     Observation
     -----------
-    A float64 vector of 45 values (``observation_slices`` names each part): time left (1, s), joint
-    positions (9, rad), joint velocities (9, rad/s), fingertip positions (9 = 3 tips x xyz, m),
-    block type (1: index into ("cube", "sphere")), block size (3, m: edge or diameter on each
-    axis), block position (3, m, the table top is z = 0), block orientation (4, quaternion x, y, z,
-    w), block linear velocity (3, m/s), block angular velocity (3, rad/s).
+    A float64 vector, CausalWorld's structured layout (``observation_slices`` names each part):
+    time left (1, s), joint positions (9, rad), joint velocities (9, rad/s), fingertip positions
+    (9 = 3 tips x xyz, m); per block: type (1: index into ("cube", "sphere")), size (3, m: edge or
+    diameter on each axis), position (3, m, the table top is z = 0), orientation (4, quaternion
+    x, y, z, w), linear velocity (3, m/s), angular velocity (3, rad/s); per goal (tasks with
+    goals): type (1), size (3), position (3), orientation (4). One block: 45 values; one block
+    and its goal: 56.
 
     Reward and episode end
     ----------------------
-    The reward is 0: these are experiment environments, rewarded by the causal-curiosity score of
-    a whole population. ``terminated`` is always False; ``truncated`` is True on step
-    ``episode_steps``.
+    The task's reward, else 0: experiment envs are rewarded by the causal-curiosity score of a
+    whole population. ``terminated`` is the task's termination rule, else always False;
+    ``truncated`` is True on step ``episode_steps``. ``info["factors"]`` always, and
+    ``info["is_success"]`` for tasks with a success test.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
     default_curiosity_features: tuple[str, ...] = ("block_position",)
     """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
-    derived_features = {"block_pose": block_pose, "block_displacement": block_displacement}
-    """Features computed from observations: name -> ``f(observations, observation_slices)``."""
     experiment_defaults = CEMSettings(horizon=6, action_repeat=33)
     """The paper's experiment shape: 6 actions, each held 33 steps of 4 ms (198 steps)."""
 
     def __init__(
         self,
-        task: str = "mass",
+        task: str | BlockTask = "mass",
         robot: str = "edu",
         frame_skip: int = 1,
         action_mode: str = "joint_positions",
@@ -156,10 +119,14 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 240,
-        fingertip_friction: float = FINGER_FRICTION,
+        fingertip_friction: float | None = None,
     ) -> None:
-        if task not in TASKS:
-            raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+        if isinstance(task, str):
+            if task not in TASKS:
+                raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+            task = TASKS[task]
+        if not isinstance(task, BlockTask):
+            raise ValueError(f"task must be a task name or a BlockTask, got {task!r}")
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; choose one of {ACTION_MODES}")
         if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
@@ -168,10 +135,12 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}; use None or 'rgb_array'")
-        self.task: BlockTask = TASKS[task]
-        self.robot_name = robot
+        if fingertip_friction is None:
+            fingertip_friction = task.fingertip_friction
         if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
             raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
+        self.task: BlockTask = task
+        self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
         self.frame_skip = int(frame_skip)
         self.action_mode = action_mode
@@ -181,40 +150,66 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_width, self.render_height = int(render_width), int(render_height)
         self._dt = self.frame_skip * PHYSICS_DT
         self.metadata = {**self.metadata, "render_fps": 1.0 / self._dt}
+        self.num_blocks = task.num_blocks
 
-        self.factor_space: FactorSpace = self.task.factor_space
+        self.factor_space: FactorSpace = task.factor_space
         """The causal factors of this task with the values the simulator accepts."""
-        fixed = BLOCK_FACTORS.validate(fixed_factors or {}, partial=True)
+        scene_factors = task.scene_factors
+        fixed = scene_factors.validate(fixed_factors or {}, partial=True)
         clash = sorted(set(fixed) & set(self.factor_space.names))
         if clash:
             raise ValueError(
-                f"fixed_factors {clash} are causal factors of task {task!r}; pass them in factors"
+                f"fixed_factors {clash} are causal factors of task {task.name!r}; pass them in factors"
             )
-        self._fixed: dict[str, FactorValue] = {**BLOCK_FACTORS.default, **fixed}
-        self._factors: dict[str, FactorValue] = {
-            **self.factor_space.default,
-            **self.factor_space.validate(factors or {}, partial=True),
+        self._fixed: dict[str, FactorValue] = {
+            name: value for name, value in {**scene_factors.default, **fixed}.items()
+            if name not in self.factor_space.names
         }
+        self._init_factors(factors)
 
-        self.observation_slices: dict[str, slice] = _observation_slices()
+        parts = observation_parts(self.num_blocks, goals=task.goal_sampler is not None)
+        self.observation_slices: dict[str, slice] = observation_slices(parts)
         """Name -> slice of every part of the observation vector."""
+        self.derived_features = derived_features(self.num_blocks)
+        """Name -> function: ``block_pose`` and ``block_displacement`` of each block."""
+        if self.num_blocks > 1:
+            self.default_curiosity_features = tuple(
+                part_prefix("block", i, self.num_blocks) + "position" for i in range(self.num_blocks)
+            )
+        self._layout()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(NUM_JOINTS,), dtype=np.float32)
-        self._client = pb.connect(pb.DIRECT)
-        self._built_geometry: tuple[FactorValue, FactorValue] | None = None
+        has_goals = task.goal_sampler is not None
+        self.scene = TriFingerScene(robot, self.fingertip_friction, task.start_xy, has_goals)
+        """The pybullet world: ``scene.client``, ``scene.robot``, ``scene.blocks`` (body ids)."""
         self._build_world()
-        low, high = self._normalization_ranges()
+        low, high = normalization_ranges(
+            parts, (self.robot.joint_lower, self.robot.joint_upper), self.episode_steps * self.dt
+        )
         self._obs_center, self._obs_half = 0.5 * (high + low), 0.5 * (high - low)
         if self.normalize_observations:
             self.observation_space = spaces.Box(-1.0, 1.0, shape=low.shape, dtype=np.float64)
         else:
             # Infinite bounds for quantities with no hard limit (velocities, positions), so that
             # every observation lies inside the space.
-            bounded = ("time_left", "block_type", "block_size", "block_orientation")
-            for name, part in self.observation_slices.items():
-                if name not in bounded:
+            for name, kind, _ in parts:
+                if kind not in BOUNDED_KINDS:
+                    part = self.observation_slices[name]
                     low[part], high[part] = -np.inf, np.inf
             self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._elapsed_steps = 0
+        self._goals: np.ndarray | None = None
+        self._last_state: SceneState | None = None
+
+    def _layout(self) -> None:
+        """Slices the observation writer fills, derived once from the layout."""
+        s = self.observation_slices
+        self._time_index = s["time_left"].start
+        self._joint_span = slice(s["joint_positions"].start, s["joint_velocities"].stop)
+        self._tip_span = s["fingertip_positions"]
+        self._block_spans = []
+        for i in range(self.num_blocks):
+            prefix = part_prefix("block", i, self.num_blocks)
+            self._block_spans.append(slice(s[prefix + "position"].start, s[prefix + "angular_velocity"].stop))
 
     # -- properties ----------------------------------------------------------------------------
     @property
@@ -223,14 +218,31 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._dt
 
     @property
-    def factors(self) -> dict[str, FactorValue]:
-        """Current values of the causal factors (a copy)."""
-        return dict(self._factors)
+    def robot(self):  # noqa: ANN201  (TriFinger; the scene rebuilds it with the world)
+        """The :class:`~cc_envs.manipulation.robot.TriFinger` of the current world."""
+        return self.scene.robot
+
+    @property
+    def client(self) -> int | None:
+        """The pybullet client id of this env's own simulator (None once closed)."""
+        return self.scene.client
+
+    @property
+    def blocks(self) -> list[int]:
+        """pybullet body ids of the blocks, in block order."""
+        return self.scene.blocks
 
     @property
     def block_properties(self) -> dict[str, FactorValue]:
-        """Every simulated block property: the causal factors and the fixed ones."""
+        """Every simulated block property, named like factors: the causal factors and the fixed ones."""
         return {**self._fixed, **self._factors}
+
+    def _properties_per_block(self) -> list[dict[str, FactorValue]]:
+        props = self.block_properties
+        return [
+            {p: props[factor_prefix(i, self.num_blocks) + p] for p in _BLOCK_PROPERTIES}
+            for i in range(self.num_blocks)
+        ]
 
     @property
     def training_space(self) -> FactorSpace:
@@ -244,60 +256,32 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
     # -- scene ---------------------------------------------------------------------------------
     def _build_world(self) -> None:
         """(Re)build the whole scene for the current factors and save its start state."""
-        c = self._client
-        pb.resetSimulation(physicsClientId=c)
-        pb.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
-        pb.setTimeStep(PHYSICS_DT, physicsClientId=c)
-        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
-        build_stage(c)
-        self.robot = TriFinger(c, self.robot_name, self.fingertip_friction)
-        props = self.block_properties
-        self._block = create_block(c, props["shape"], props["size"])
-        self._built_geometry = (props["shape"], props["size"])
-        self._act_center = (0.5 * (self.robot.action_high + self.robot.action_low)).tolist()
-        self._act_half = (0.5 * (self.robot.action_high - self.robot.action_low)).tolist()
-        self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
-        set_block_dynamics(c, self._block, props["mass"], props["friction"])
-        self._start_state = pb.saveState(physicsClientId=c)
-        self._obs = np.zeros(sum(size for _, size in _OBSERVATION_PARTS))
+        blocks = self._properties_per_block()
+        self.scene.build(blocks)
+        robot = self.scene.robot
+        self._act_center = (0.5 * (robot.action_high + robot.action_low)).tolist()
+        self._act_half = (0.5 * (robot.action_high - robot.action_low)).tolist()
+        self._obs = np.zeros(max(part.stop for part in self.observation_slices.values()))
         s = self.observation_slices
-        self._obs[s["block_type"]] = BLOCK_SHAPES.index(props["shape"])
-        self._obs[s["block_size"]] = props["size"]
+        for i, p in enumerate(blocks):
+            for kind in ("block", "goal") if self.scene.has_goals else ("block",):
+                prefix = part_prefix(kind, i, self.num_blocks)
+                self._obs[s[prefix + "type"]] = BLOCK_SHAPES.index(p["shape"])
+                self._obs[s[prefix + "size"]] = p["size"]
         self._restore_start()
 
     def _restore_start(self) -> None:
-        c = self._client
-        # restoreState does not drop contact manifolds that the saved state lacks, so contacts left
-        # by the previous episode would warm-start the solver and make the episode depend on
-        # history (measured: block trajectories 0.5 m apart). Parking the block far away and the
-        # fingers in their start pose makes the broad phase drop every pair first, as in a fresh world.
-        pb.resetBasePositionAndOrientation(
-            self._block, (0.0, 0.0, 10.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=c
-        )
-        self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
-        pb.performCollisionDetection(physicsClientId=c)
-        pb.restoreState(self._start_state, physicsClientId=c)
-        self._q, self._dq = self.robot.read_joints()
+        self.scene.restore_start()
+        self._q, self._dq = self.scene.robot.read_joints()
 
-    def set_factors(self, **values: FactorValue) -> None:
-        """Intervene on causal factors: ``do(factor = value)``, lasting across resets until changed.
-
-        Mass and friction change the running simulation at once. A change of shape or size
-        rebuilds the scene, which also puts the robot and block back in the start state.
-
-        Raises
-        ------
-        ValueError
-            Naming the factor and its allowed range, for an unknown factor, a wrong type, NaN or an
-            out-of-range value. Nothing is changed then.
-        """
-        new = self.factor_space.validate(values, partial=True)
-        self._factors.update(new)
-        props = self.block_properties
-        if (props["shape"], props["size"]) != self._built_geometry:
+    def _apply_factors(self, changed: Mapping[str, FactorValue]) -> None:
+        """Mass and friction change the running simulation at once; a change of shape or size
+        rebuilds the scene, which also puts the robot and blocks back in the start state."""
+        blocks = self._properties_per_block()
+        if tuple((p["shape"], p["size"]) for p in blocks) != self.scene.geometry:
             self._build_world()
         else:
-            set_block_dynamics(self._client, self._block, props["mass"], props["friction"])
+            self.scene.set_dynamics(blocks)
 
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(
@@ -305,19 +289,45 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Restore the start state; ``options={"factors": {...}}`` intervenes first.
 
-        The start state is deterministic (no reset noise: the factors must be the only difference
-        between envs of a population), so ``seed`` only seeds ``self.np_random``.
+        Experiment tasks have a deterministic start state (no reset noise: the factors must be the
+        only difference between envs of a population), so ``seed`` only seeds ``self.np_random``;
+        tasks with a start or goal sampler draw from ``np_random``.
         """
         super().reset(seed=seed)
-        options = dict(options or {})
-        factors = options.pop("factors", None)
-        if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; supported: ['factors']")
-        if factors is not None:
-            self.set_factors(**factors)
+        self._reset_options(options)
         self._restore_start()
         self._elapsed_steps = 0
-        return self._observation(), {"factors": dict(self._factors)}
+        task = self.task
+        if task.start_sampler is not None:
+            sizes = np.array([p["size"] for p in self._properties_per_block()])
+            for i, (x, y, yaw) in enumerate(np.asarray(task.start_sampler(self.np_random, sizes), float)):
+                self.scene.place_block(i, x, y, yaw, sizes[i])
+        observation = self._observation()
+        if task.goal_sampler is not None:
+            self._set_goals(np.asarray(task.goal_sampler(self.np_random, self._scene_state()), float))
+            observation = self._observation()
+        info = self._factor_info()
+        if self._has_objective:
+            self._last_state = self._scene_state()
+            if task.success is not None:
+                info["is_success"] = bool(task.success(self._last_state))
+        return observation, info
+
+    @property
+    def _has_objective(self) -> bool:
+        task = self.task
+        return task.reward is not None or task.success is not None or task.termination is not None
+
+    def _set_goals(self, goals: np.ndarray) -> None:
+        if goals.shape != (self.num_blocks, 7):
+            raise ValueError(f"task {self.task.name!r}: the goal sampler must return ({self.num_blocks}, 7)")
+        self._goals = goals
+        s = self.observation_slices
+        for i, goal in enumerate(goals):
+            prefix = part_prefix("goal", i, self.num_blocks)
+            self._obs[s[prefix + "position"]] = goal[:3]
+            self._obs[s[prefix + "orientation"]] = goal[3:]
+            self.scene.place_goal(i, goal[:3], goal[3:])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold ``action`` (9,) in [-1, 1] for ``frame_skip`` physics steps.
@@ -338,7 +348,7 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         if total - total != 0.0 and not np.isfinite(a).all():
             raise ValueError(f"action must be finite (no NaN or inf), got {a}")
         a = [1.0 if x > 1.0 else -1.0 if x < -1.0 else x for x in values]
-        robot, c = self.robot, self._client
+        robot, c = self.scene.robot, self.scene.client
         if self.action_mode == "joint_positions":
             target = [m + h * x for m, h, x in zip(self._act_center, self._act_half, a)]
             for _ in range(self.frame_skip):
@@ -353,7 +363,19 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
                 self._q, self._dq = robot.read_joints()
         self._elapsed_steps += 1
         truncated = self._elapsed_steps >= self.episode_steps
-        return self._observation(), 0.0, False, truncated, {"factors": dict(self._factors)}
+        observation = self._observation()
+        info = self._factor_info()
+        reward, terminated = 0.0, False
+        if self._has_objective:
+            task, state = self.task, self._scene_state()
+            if task.reward is not None:
+                reward = float(task.reward(self._last_state, state))
+            if task.termination is not None:
+                terminated = bool(task.termination(state))
+            if task.success is not None:
+                info["is_success"] = bool(task.success(state))
+            self._last_state = state
+        return observation, reward, terminated, truncated, info
 
     def hold_action(self) -> np.ndarray:
         """The action that holds the robot still in its current pose, (9,) float32 in [-1, 1].
@@ -361,9 +383,16 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
         Gravity is balanced exactly (inverse dynamics at the current joint positions), so stepping
         it from rest leaves the robot where it is: a no-op action for users and tests.
         """
-        tau_gravity = self.robot.gravity_torques(self._q)
+        return self._hold_action_at(self._q)
+
+    def rest_action(self) -> np.ndarray:
+        """The action that holds the robot still in its start pose: :meth:`hold_action` after a reset."""
+        return self._hold_action_at(INITIAL_JOINT_POSITIONS.tolist())
+
+    def _hold_action_at(self, q: list[float]) -> np.ndarray:
+        tau_gravity = self.scene.robot.gravity_torques(q)
         if self.action_mode == "joint_positions":
-            return self.joint_position_action(np.asarray(self._q) + tau_gravity / self.robot.kp)
+            return self.joint_position_action(np.asarray(q) + tau_gravity / self.scene.robot.kp)
         return np.clip(tau_gravity / MAX_TORQUE, -1.0, 1.0).astype(np.float32)
 
     def joint_position_action(self, joint_positions: np.ndarray) -> np.ndarray:
@@ -379,46 +408,60 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- observation ---------------------------------------------------------------------------
     def _observation(self) -> np.ndarray:
-        o, c = self._obs, self._client
+        o, scene = self._obs, self.scene
         steps = self._elapsed_steps
-        o[0] = max(self.episode_steps - steps, 0) * self._dt
-        o[1:19] = self._q + self._dq
-        o[19:28] = self.robot.fingertip_positions(forward_kinematics=steps == 0)
-        position, orientation = pb.getBasePositionAndOrientation(self._block, physicsClientId=c)
-        linear, angular = pb.getBaseVelocity(self._block, physicsClientId=c)
-        o[32:45] = position + orientation + linear + angular
+        o[self._time_index] = max(self.episode_steps - steps, 0) * self._dt
+        o[self._joint_span] = self._q + self._dq
+        o[self._tip_span] = scene.robot.fingertip_positions(forward_kinematics=steps == 0)
+        for i, span in enumerate(self._block_spans):
+            position, orientation, linear, angular = scene.block_state(i)
+            o[span] = position + orientation + linear + angular
         if self.normalize_observations:
             return np.clip((o - self._obs_center) / self._obs_half, -1.0, 1.0)
         return o.copy()
 
-    def _normalization_ranges(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-part ranges that ``normalize_observations`` maps onto [-1, 1] (then clips).
+    def _scene_state(self) -> SceneState:
+        """The task's view of the current state, read from the (unnormalised) observation."""
+        o, s, n = self._obs, self.observation_slices, self.num_blocks
 
-        CausalWorld's bounds, except the block velocities (CausalWorld: 0.5 m/s and pi rad/s),
-        widened so that a rolling sphere or a dropped block is not clipped.
-        """
-        size = BLOCK_FACTORS["size"]
-        ranges = {
-            "time_left": ([0.0], [self.episode_steps * self.dt]),
-            "joint_positions": (self.robot.joint_lower, self.robot.joint_upper),
-            "joint_velocities": ([-50.0] * 9, [50.0] * 9),
-            "fingertip_positions": ([-0.5, -0.5, 0.0] * 3, [0.5, 0.5, 0.5] * 3),
-            "block_type": ([0.0], [len(BLOCK_SHAPES) - 1.0]),
-            "block_size": ([size.low] * 3, [size.high] * 3),
-            "block_position": ([-0.5, -0.5, 0.0], [0.5, 0.5, 0.5]),
-            "block_orientation": ([-1.0] * 4, [1.0] * 4),
-            "block_linear_velocity": ([-2.0] * 3, [2.0] * 3),
-            "block_angular_velocity": ([-50.0] * 3, [50.0] * 3),
+        def per_block(kind: str, part: str) -> np.ndarray:
+            return np.array([o[s[part_prefix(kind, i, n) + part]] for i in range(n)])
+
+        return SceneState(
+            time=self._elapsed_steps * self._dt,
+            fingertip_positions=o[s["fingertip_positions"]].reshape(3, 3).copy(),
+            block_positions=per_block("block", "position"),
+            block_orientations=per_block("block", "orientation"),
+            block_linear_velocities=per_block("block", "linear_velocity"),
+            block_angular_velocities=per_block("block", "angular_velocity"),
+            block_sizes=per_block("block", "size")[:, 0],
+            goal_positions=None if self._goals is None else self._goals[:, :3].copy(),
+            goal_orientations=None if self._goals is None else self._goals[:, 3:].copy(),
+        )
+
+    # -- pickling and copying ------------------------------------------------------------------
+    def _get_sim_state(self) -> dict[str, Any]:
+        return {
+            "bullet": self.scene.snapshot(),
+            "elapsed_steps": self._elapsed_steps,
+            "goals": self._goals,
+            "last_state": self._last_state,
         }
-        low = np.concatenate([np.asarray(ranges[name][0], float) for name, _ in _OBSERVATION_PARTS])
-        high = np.concatenate([np.asarray(ranges[name][1], float) for name, _ in _OBSERVATION_PARTS])
-        return low, high
+
+    def _set_sim_state(self, state: Mapping[str, Any]) -> None:
+        self.scene.restore_snapshot(state["bullet"])
+        self._q, self._dq = self.scene.robot.read_joints()
+        self._elapsed_steps = int(state["elapsed_steps"])
+        if state["goals"] is not None:
+            self._set_goals(np.array(state["goals"]))
+        self._last_state = state["last_state"]
 
     # -- rendering and cleanup -----------------------------------------------------------------
     def render(self) -> np.ndarray | None:
         """An RGB frame (render_height, render_width, 3) uint8 from a fixed camera, or None."""
         if self.render_mode != "rgb_array":
             return None
+        c = self.scene.client
         view = pb.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=(0.0, 0.0, 0.05),
             distance=0.65,
@@ -426,24 +469,23 @@ class TriFingerBlockEnv(gym.Env[np.ndarray, np.ndarray]):
             pitch=-45.0,
             roll=0.0,
             upAxisIndex=2,
-            physicsClientId=self._client,
+            physicsClientId=c,
         )
         aspect = self.render_width / self.render_height
-        projection = pb.computeProjectionMatrixFOV(60.0, aspect, 0.01, 5.0, physicsClientId=self._client)
+        projection = pb.computeProjectionMatrixFOV(60.0, aspect, 0.01, 5.0, physicsClientId=c)
         _, _, rgba, _, _ = pb.getCameraImage(
             self.render_width,
             self.render_height,
             view,
             projection,
             renderer=pb.ER_TINY_RENDERER,
-            physicsClientId=self._client,
+            physicsClientId=c,
         )
         frame = np.asarray(rgba, dtype=np.uint8).reshape(self.render_height, self.render_width, 4)
         return frame[:, :, :3].copy()
 
     def close(self) -> None:
         """Disconnect the pybullet client (safe to call twice)."""
-        if getattr(self, "_client", None) is not None:
-            if pb.isConnected(self._client):
-                pb.disconnect(self._client)
-            self._client = None
+        scene = getattr(self, "scene", None)
+        if scene is not None:
+            scene.close()

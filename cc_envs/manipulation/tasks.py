@@ -1,18 +1,35 @@
-"""Block factors and the three experiment tasks of the paper, as data.
+"""Tasks on the TriFinger scene, as specifications: blocks, factors, grids, goals, reward, success.
+
+A :class:`BlockTask` says everything that differs between the scene's tasks: how many blocks
+there are and where they start, which block properties are causal factors, the paper's experiment
+grid and training range, and -- for tasks with an external objective -- a goal sampler, a reward,
+a success test and a termination rule. The scene (:mod:`cc_envs.manipulation.scene`) and the env
+(:mod:`cc_envs.manipulation.block_env`) never change for a new task.
+
+Factor names
+------------
+Every block has the properties of :data:`BLOCK_FACTORS` (``mass``, ``size``, ``shape``,
+``friction``). In a scene with one block the factor is the property's name (``"mass"``); with
+several blocks it is prefixed by the block's index (``"block0_mass"``, ``"block1_mass"``). The same
+scheme names the observation parts (``"block_position"`` or ``"block1_position"``) and the goals
+(``"goal_position"`` or ``"goal1_position"``); :func:`factor_prefix` and :func:`part_prefix` give
+the prefixes.
 
 ``BLOCK_FACTORS`` holds the *validity* bounds: what the simulated scene accepts (wide enough for the
-paper's transfer tests: masses up to 2 kg, sizes down to 0.01 m). Each :class:`BlockTask` names the
-factors it varies (its ``factor_space``), the paper's experiment grid and the training range, which
+paper's transfer tests: masses up to 2 kg, sizes down to 0.01 m). A task's grid and training range
 are narrower and are data, not limits.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES
+from cc_envs.manipulation.robot import FINGER_FRICTION
 
 BLOCK_FACTORS = FactorSpace(
     [
@@ -35,38 +52,157 @@ BLOCK_FACTORS = FactorSpace(
         ),
     ]
 )
-"""Every block property with the bounds the simulator accepts, in factor order."""
+"""Every property of one block with the bounds the simulator accepts, in factor order."""
 
 PAPER_MASSES = (0.1, 0.2, 0.3, 0.4, 0.5)
 PAPER_SIZES = (0.05, 0.06, 0.07, 0.08, 0.09, 0.10)
 PAPER_SHAPES = ("cube", "sphere")
 
 
+def part_prefix(kind: str, index: int, num_blocks: int) -> str:
+    """The observation-part prefix of block or goal ``index``: ``"block_"`` (``"goal_"``) in a scene
+    with one block, else ``"block{index}_"`` (``"goal{index}_"``)."""
+    return f"{kind}{index}_" if num_blocks > 1 else f"{kind}_"
+
+
+def factor_prefix(index: int, num_blocks: int) -> str:
+    """The factor-name prefix of block ``index``: ``""`` for a lone block, else ``"block{index}_"``."""
+    return f"block{index}_" if num_blocks > 1 else ""
+
+
+def scene_factors(num_blocks: int) -> FactorSpace:
+    """Every block property of a scene with ``num_blocks`` blocks, named by the scheme above."""
+    factors = []
+    for i in range(num_blocks):
+        prefix = factor_prefix(i, num_blocks)
+        for f in BLOCK_FACTORS:
+            label = f"block {i} " if num_blocks > 1 else ""
+            factors.append(
+                Factor(
+                    prefix + f.name,
+                    low=f.low,
+                    high=f.high,
+                    unit=f.unit,
+                    choices=f.choices,
+                    default=f.default,
+                    description=label + f.description,
+                )
+            )
+    return FactorSpace(factors)
+
+
+@dataclass(frozen=True)
+class SceneState:
+    """What a task's reward, success test and termination rule see after a reset or a step.
+
+    Attributes (B blocks; SI units, the table top is z = 0)
+    ----------
+    time
+        Seconds since the reset.
+    fingertip_positions
+        (3, 3) one row per fingertip.
+    block_positions, block_orientations
+        (B, 3) and (B, 4) quaternions x, y, z, w.
+    block_linear_velocities, block_angular_velocities
+        (B, 3) each.
+    block_sizes
+        (B,) cube edge or sphere diameter.
+    goal_positions, goal_orientations
+        (B, 3) and (B, 4): the goal of each block, or None for a task without goals.
+    """
+
+    time: float
+    fingertip_positions: np.ndarray
+    block_positions: np.ndarray
+    block_orientations: np.ndarray
+    block_linear_velocities: np.ndarray
+    block_angular_velocities: np.ndarray
+    block_sizes: np.ndarray
+    goal_positions: np.ndarray | None = None
+    goal_orientations: np.ndarray | None = None
+
+
+GoalSampler = Callable[[np.random.Generator, SceneState], np.ndarray]
+"""``f(rng, start) -> (B, 7)``: a goal pose (position, quaternion x, y, z, w) per block, drawn at
+every reset from the env's ``np_random`` after the blocks are placed."""
+StartSampler = Callable[[np.random.Generator, np.ndarray], np.ndarray]
+"""``f(rng, block_sizes (B,)) -> (B, 3)``: start ``(x, y, yaw)`` of each block; the scene puts each
+block on the table (z = size / 2)."""
+Reward = Callable[[SceneState, SceneState], float]
+"""``f(previous, current) -> float``: the reward of one env step."""
+StateTest = Callable[[SceneState], bool]
+"""``f(state) -> bool``: a success test or termination rule."""
+
+
 @dataclass(frozen=True)
 class BlockTask:
-    """One experiment task on the shared TriFinger + block scene.
+    """One task on the shared TriFinger scene.
 
     Attributes
     ----------
     name
         Short task name, the ``task`` kwarg of the env.
     varied
-        The causal factors of the task (the env's ``factor_space``), in grid order.
+        The causal factors of the task (the env's ``factor_space``), in grid order, named by the
+        scheme of this module.
     grid
         Factor -> values of the paper's experiment grid (full factorial over ``varied``).
     training_range
         Factor -> ``(low, high)`` range the paper trained on (continuous factors only).
+    num_blocks
+        Blocks in the scene.
+    start_xy
+        ``(x, y)`` of each block in the common start state (m; the arena centre is the origin).
+    start_sampler
+        None: every episode starts from the common start state (experiments). Else episodes draw
+        the blocks' start positions from the env's ``np_random``.
+    goal_sampler
+        None: no goals. Else every block has a goal: a visual-only marker and an 11-D goal part of
+        the observation (type, size, position, quaternion; CausalWorld's layout).
+    reward
+        None: reward 0 (experiment envs are rewarded by the curiosity of a whole population).
+    success
+        None: no ``info["is_success"]``. Else the test that sets it after every reset and step.
+    termination
+        None: episodes end only by truncation. Else ``terminated`` is this test after every step.
+    fingertip_friction
+        The task's default fingertip friction (the env's ``fingertip_friction`` overrides it).
     """
 
     name: str
     varied: tuple[str, ...]
     grid: Mapping[str, Sequence[FactorValue]] = field(default_factory=dict)
     training_range: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    num_blocks: int = 1
+    start_xy: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+    start_sampler: StartSampler | None = None
+    goal_sampler: GoalSampler | None = None
+    reward: Reward | None = None
+    success: StateTest | None = None
+    termination: StateTest | None = None
+    fingertip_friction: float = FINGER_FRICTION
+
+    def __post_init__(self) -> None:
+        if self.num_blocks < 1 or len(self.start_xy) != self.num_blocks:
+            raise ValueError(
+                f"task {self.name!r}: start_xy needs one (x, y) per block ({self.num_blocks}), "
+                f"got {len(self.start_xy)}"
+            )
+        unknown = sorted(set(self.varied) - set(self.scene_factors.names))
+        if unknown:
+            raise ValueError(
+                f"task {self.name!r}: unknown factor(s) {unknown}; known: {list(self.scene_factors.names)}"
+            )
+
+    @property
+    def scene_factors(self) -> FactorSpace:
+        """Every block property of the task's scene (causal or fixed)."""
+        return scene_factors(self.num_blocks)
 
     @property
     def factor_space(self) -> FactorSpace:
         """The varied factors with their validity bounds."""
-        return BLOCK_FACTORS.subspace(self.varied)
+        return self.scene_factors.subspace(self.varied)
 
     @property
     def training_space(self) -> FactorSpace:
@@ -106,3 +242,4 @@ TASKS: dict[str, BlockTask] = {
         training_range={"mass": (0.1, 0.5), "size": (0.05, 0.10)},
     ),
 }
+"""The registered tasks by name."""
