@@ -3,6 +3,10 @@
 Entry points are strings, resolved lazily by Gymnasium's registry, so this module imports nothing
 of ``cc_envs`` and no import cycle can form. ``import cc_envs`` calls :func:`register_envs`, which is
 also what makes ``gym.make("cc_envs:CausalMass-v0")`` work in a fresh interpreter.
+
+Every ID also has Gymnasium's vector entry point: ``gym.make_vec(ID, num_envs=N,
+vectorization_mode="vector_entry_point", factors=[...])`` returns a
+:class:`~cc_envs.population.Population` (see :func:`cc_envs.population.population_from_registry`).
 """
 
 from __future__ import annotations
@@ -60,6 +64,16 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
 """Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
 
 
+def _vector_entry_point(env_id: str):  # noqa: ANN202  (a Gymnasium VectorEnvCreator)
+    def make_population(num_envs: int, **kwargs: Any):  # noqa: ANN202
+        from cc_envs.population import population_from_registry
+
+        return population_from_registry(env_id, num_envs, **kwargs)
+
+    make_population.__qualname__ = f"make_population[{env_id}]"
+    return make_population
+
+
 def register_envs() -> None:
     """Register every ID of :data:`ENV_TABLE` with Gymnasium (idempotent)."""
     for env_id, entry in ENV_TABLE.items():
@@ -70,4 +84,5 @@ def register_envs() -> None:
             entry_point=entry["entry_point"],
             kwargs=dict(entry["kwargs"]),
             max_episode_steps=entry["max_episode_steps"],
+            vector_entry_point=_vector_entry_point(env_id),
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import time
@@ -105,40 +106,49 @@ def test_results_are_bit_identical_for_any_number_of_workers() -> None:
     two.close()
 
 
+def _kill_children() -> None:
+    """SIGKILL every child process of this one (the population's pool workers) and wait until gone."""
+    children = [p.pid for p in multiprocessing.active_children()]
+    assert children, "the population must have started worker processes"
+    for pid in children:
+        os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while any(_running(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
 def test_crashed_worker_raises_instead_of_hanging() -> None:
     pop = make_population("CausalMass-v0", factors=MASSES, workers=2)
+    assert pop.engine.backend == "processes"
     pop.rollout(_plans(0, 1), action_repeat=1)
-    for pid in list(pop._pool._processes):
-        os.kill(pid, signal.SIGKILL)
+    _kill_children()
     with pytest.raises(RuntimeError, match="worker"):
         pop.rollout(_plans(0, 1), action_repeat=1)
     # A new pool is started on the next call.
     assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
-    # Once the pool has noticed the dead workers, submitting raises at once: the same clear error.
-    for pid in list(pop._pool._processes):
-        os.kill(pid, signal.SIGKILL)
-    deadline = time.monotonic() + 30
-    while not pop._pool._broken and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert pop._pool._broken
+    # Once the pool has noticed the dead workers (after a while), submitting raises: the same error.
+    _kill_children()
+    time.sleep(2.0)
     with pytest.raises(RuntimeError, match="worker"):
         pop.rollout(_plans(0, 1), action_repeat=1)
     assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
     pop.close()
 
 
+@pytest.mark.slow
 def test_workers_exit_when_their_parent_is_killed() -> None:
     import subprocess
     import sys
-    import time
 
     script = (
+        "import multiprocessing\n"
         "import numpy as np\n"
         "from cc_envs import make_population\n"
         "if __name__ == '__main__':\n"
         "    pop = make_population('CausalMass-v0', factors=[{'mass': 0.1}, {'mass': 0.5}], workers=2)\n"
         "    pop.rollout(np.zeros((2, 1, 9)), action_repeat=1)\n"
-        "    print(*pop._pool._processes, flush=True)\n"
+        "    print(*[p.pid for p in multiprocessing.active_children()], flush=True)\n"
         "    time.sleep(60)\n"
     ).replace("import numpy", "import time\nimport numpy")
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)

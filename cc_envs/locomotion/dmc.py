@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
@@ -124,13 +125,13 @@ class DMCMassEnv(MassFactorMixin, gym.Env[np.ndarray, np.ndarray]):
         ``options={"factors": {...}}`` intervenes first; ``info["factors"]`` holds the factors.
         """
         super().reset(seed=seed)
-        self._apply_reset_options(options)
+        self._reset_options(options)
         if seed is not None:
             self.start_seed = int(seed)
         if seed is not None or not self.random_start:
             self._dm.task._random = np.random.RandomState(self.start_seed)
         time_step = self._dm.reset()
-        return self._flat(time_step.observation), {"factors": dict(self._factors)}
+        return self._flat(time_step.observation), self._factor_info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One dm_control step; ``terminated`` when dm_control ends the episode with discount 0.
@@ -151,7 +152,7 @@ class DMCMassEnv(MassFactorMixin, gym.Env[np.ndarray, np.ndarray]):
             reward,
             terminated,
             truncated,
-            {"factors": dict(self._factors)},
+            self._factor_info(),
         )
 
     def render(self) -> np.ndarray | None:
@@ -162,8 +163,28 @@ class DMCMassEnv(MassFactorMixin, gym.Env[np.ndarray, np.ndarray]):
             height=self.render_height, width=self.render_width, camera_id=self.camera_id
         )
 
+    def _get_sim_state(self) -> dict[str, Any]:
+        dm = self._dm
+        return {
+            "data": self.data,
+            "step_count": dm._step_count,
+            "reset_next_step": dm._reset_next_step,
+            "task_random": dm.task._random,
+            "start_seed": self.start_seed,
+        }
+
+    def _set_sim_state(self, state: Mapping[str, Any]) -> None:
+        mujoco.mj_copyData(self.data, self.model, state["data"])
+        dm = self._dm
+        dm._step_count = state["step_count"]
+        dm._reset_next_step = state["reset_next_step"]
+        dm.task._random = state["task_random"]
+        self.start_seed = state["start_seed"]
+
     def close(self) -> None:
-        self.physics.free() if hasattr(self.physics, "free") else None
+        """Free dm_control's physics."""
+        if hasattr(self.physics, "free"):
+            self.physics.free()
 
 
 __all__ = ["DMC_TASKS", "DMCMassEnv", "HEADLESS"]

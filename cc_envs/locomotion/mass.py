@@ -16,7 +16,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cc_envs.core import CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
 MASS_FACTORS = FactorSpace(
@@ -75,10 +75,12 @@ class MassScaler:
         return float(self.model.body_mass.sum())
 
 
-class MassFactorMixin:
-    """The causal-env API of a MuJoCo env whose one factor is ``mass_scale``.
+class MassFactorMixin(CausalEnv):
+    """The causal-env contract for a MuJoCo env whose one factor is ``mass_scale``.
 
-    The env sets ``self._scaler`` (a :class:`MassScaler`) and calls :meth:`_init_factors`.
+    The env sets ``self._scaler`` (a :class:`MassScaler`) and calls :meth:`_init_factors`. A copy
+    gets the whole ``MjData`` (state, warm start and the derived quantities that rewards read, such
+    as body positions), so it continues bit-identically.
     """
 
     factor_space: FactorSpace = MASS_FACTORS
@@ -86,14 +88,10 @@ class MassFactorMixin:
     experiment_defaults = CEMSettings(horizon=10, action_repeat=5, num_plans=10, iterations=1)
     _scaler: MassScaler
 
-    def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> None:
-        self._factors: dict[str, FactorValue] = dict(MASS_FACTORS.default)
-        self.set_factors(**dict(factors or {}))
-
-    @property
-    def factors(self) -> dict[str, FactorValue]:
-        """Current values of the causal factors (a copy)."""
-        return dict(self._factors)
+    def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> dict[str, FactorValue]:
+        values = super()._init_factors(factors)
+        self._scaler.apply(float(self._factors["mass_scale"]))
+        return values
 
     @property
     def training_space(self) -> FactorSpace:
@@ -104,18 +102,9 @@ class MassFactorMixin:
         """The default population: 10 mass scales spanning 0.5x-1.5x."""
         return [{"mass_scale": k} for k in MASS_GRID]
 
-    def set_factors(self, **values: FactorValue) -> None:
-        """Intervene: ``do(mass_scale = k)`` scales every body's mass and inertia by k (lasts across resets).
-
-        Takes effect at once in the running simulation; call ``reset`` for a clean start state.
-
-        Raises
-        ------
-        ValueError
-            For an unknown factor or a value outside [0.5, 1.5] (nothing is changed then).
-        """
-        new = self.factor_space.validate(values, partial=True)
-        self._factors.update(new)
+    def _apply_factors(self, changed: Mapping[str, FactorValue]) -> None:
+        """``do(mass_scale = k)`` scales every body's mass and inertia by k, at once in the running
+        simulation; call ``reset`` for a clean start state."""
         self._scaler.apply(float(self._factors["mass_scale"]))
 
     @property
@@ -123,13 +112,11 @@ class MassFactorMixin:
         """Total body mass (kg) at the current scale."""
         return self._scaler.total_mass
 
-    def _apply_reset_options(self, options: Mapping[str, Any] | None) -> None:
-        options = dict(options or {})
-        factors = options.pop("factors", None)
-        if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; supported: ['factors']")
-        if factors is not None:
-            self.set_factors(**factors)
+    def _get_sim_state(self) -> Any:
+        return {"data": self._scaler.data}  # MjData pickles and deep-copies with its arrays
+
+    def _set_sim_state(self, state: Any) -> None:
+        mujoco.mj_copyData(self._scaler.data, self._scaler.model, state["data"])
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:

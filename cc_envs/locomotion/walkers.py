@@ -34,6 +34,60 @@ VELOCITY_CLIP = {"Hopper": 10.0, "Walker2d": 10.0, "HalfCheetah": None, "Ant": N
 """Gymnasium clips the observed velocities of Hopper and Walker2d to [-10, 10]."""
 
 
+def mujoco_batched_rollout(
+    envs: Sequence[Any], plans: np.ndarray, action_repeat: int, threads: int
+) -> np.ndarray | None:
+    """Every plan in every env in one ``mujoco.rollout`` call; None where the fast path does not apply.
+
+    Parameters
+    ----------
+    envs
+        N envs of one class (same model sizes and ``frame_skip``; masses may differ).
+    plans
+        (P, H, act_dim) actions; each is held ``action_repeat`` env steps of ``frame_skip`` physics steps.
+    threads
+        C threads of the rollout.
+
+    Returns
+    -------
+    np.ndarray or None
+        (P, N, H x action_repeat, obs_dim) observations after every env step, the same as stepping
+        each env from its reset state; None if some env's observation is not a function of
+        ``qpos``/``qvel`` (the Ant's contact forces).
+    """
+    from mujoco import rollout
+
+    if not all(env.observations_from_state_supported for env in envs):
+        return None
+    frame_skip = envs[0].frame_skip
+    if any(env.frame_skip != frame_skip for env in envs):
+        return None
+    num_plans, horizon, _ = plans.shape
+    n = len(envs)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    model0 = envs[0].model
+    size = mujoco.mj_stateSize(model0, spec)
+    starts = np.empty((n, size))
+    for i, env in enumerate(envs):
+        env.reset()
+        mujoco.mj_getState(env.model, env.data, starts[i], spec)
+    # Batch order: plan-major, env-minor.
+    models = [env.model for _ in range(num_plans) for env in envs]
+    initial = np.tile(starts, (num_plans, 1))
+    physics_steps = action_repeat * frame_skip
+    control = np.repeat(plans, physics_steps, axis=1)  # (P, H*repeat*fs, nu)
+    control = np.repeat(control, n, axis=0)  # (P*N, steps, nu), matches `models`
+    datas = [mujoco.MjData(model0) for _ in range(max(1, int(threads)))]
+    state, _ = rollout.rollout(models, datas, initial, control)
+    # The state after every env step: physics steps frame_skip-1, 2*frame_skip-1, ...
+    state = state[:, frame_skip - 1 :: frame_skip]
+    nq, nv = model0.nq, model0.nv
+    qpos, qvel = state[..., 1 : 1 + nq], state[..., 1 + nq : 1 + nq + nv]
+    observations = envs[0].observations_from_qpos_qvel(qpos, qvel)
+    steps = horizon * action_repeat
+    return observations.reshape(num_plans, n, steps, -1)
+
+
 class CausalMujocoMixin(MassFactorMixin):
     """The causal-env API on top of a Gymnasium ``MujocoEnv`` subclass (listed before it).
 
@@ -41,6 +95,8 @@ class CausalMujocoMixin(MassFactorMixin):
     """
 
     body: str = ""
+    batched_rollout = staticmethod(mujoco_batched_rollout)
+    """The rollout engine's fast path: every plan in every env in one ``mujoco.rollout`` call."""
 
     @staticmethod
     def _gymnasium_kwargs(defaults: Mapping[str, Any], kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -73,9 +129,9 @@ class CausalMujocoMixin(MassFactorMixin):
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Gymnasium's reset; ``options={"factors": {...}}`` intervenes first. ``info["factors"]``."""
-        self._apply_reset_options(options)
+        self._reset_options(options)
         observation, info = super().reset(seed=seed)
-        info["factors"] = dict(self._factors)
+        info.update(self._factor_info())
         return observation, info
 
     def step(self, action: np.ndarray):
@@ -88,7 +144,7 @@ class CausalMujocoMixin(MassFactorMixin):
         """
         a = check_action(action, self.action_space.shape)
         observation, reward, terminated, truncated, info = super().step(a)
-        info["factors"] = dict(self._factors)
+        info.update(self._factor_info())
         return observation, reward, terminated, truncated, info
 
     # -- observations --------------------------------------------------------------------------
@@ -184,70 +240,3 @@ class CausalAntEnv(CausalMujocoMixin, AntEnv):
         }
         AntEnv.__init__(self, **self._gymnasium_kwargs(defaults, kwargs))
         self._init_causal(factors)
-
-
-WALKERS: dict[str, type[CausalMujocoMixin]] = {
-    "Hopper": CausalHopperEnv,
-    "HalfCheetah": CausalHalfCheetahEnv,
-    "Walker2d": CausalWalker2dEnv,
-    "Ant": CausalAntEnv,
-}
-"""Body name -> env class."""
-
-
-def batched_rollout(
-    envs: Sequence[CausalMujocoMixin], plans: np.ndarray, action_repeat: int, threads: int
-) -> np.ndarray | None:
-    """Every plan in every env in one ``mujoco.rollout`` call; None where the fast path does not apply.
-
-    Parameters
-    ----------
-    envs
-        N envs of one class (same model sizes and ``frame_skip``; masses may differ).
-    plans
-        (P, H, act_dim) actions; each is held ``action_repeat`` env steps of ``frame_skip`` physics steps.
-    threads
-        C threads of the rollout.
-
-    Returns
-    -------
-    np.ndarray or None
-        (P, N, H x action_repeat, obs_dim) observations after every env step, the same as stepping
-        each env from its reset state; None if some env's observation is not a function of
-        ``qpos``/``qvel`` (the Ant's contact forces).
-    """
-    from mujoco import rollout
-
-    if not all(env.observations_from_state_supported for env in envs):
-        return None
-    frame_skip = envs[0].frame_skip
-    if any(env.frame_skip != frame_skip for env in envs):
-        return None
-    num_plans, horizon, _ = plans.shape
-    n = len(envs)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    model0 = envs[0].model
-    size = mujoco.mj_stateSize(model0, spec)
-    starts = np.empty((n, size))
-    for i, env in enumerate(envs):
-        env.reset()
-        mujoco.mj_getState(env.model, env.data, starts[i], spec)
-    # Batch order: plan-major, env-minor.
-    models = [env.model for _ in range(num_plans) for env in envs]
-    initial = np.tile(starts, (num_plans, 1))
-    physics_steps = action_repeat * frame_skip
-    control = np.repeat(plans, physics_steps, axis=1)  # (P, H*repeat*fs, nu)
-    control = np.repeat(control, n, axis=0)  # (P*N, steps, nu), matches `models`
-    datas = [mujoco.MjData(model0) for _ in range(max(1, int(threads)))]
-    state, _ = rollout.rollout(models, datas, initial, control)
-    # The state after every env step: physics steps frame_skip-1, 2*frame_skip-1, ...
-    state = state[:, frame_skip - 1 :: frame_skip]
-    nq, nv = model0.nq, model0.nv
-    qpos, qvel = state[..., 1 : 1 + nq], state[..., 1 + nq : 1 + nq + nv]
-    observations = envs[0].observations_from_qpos_qvel(qpos, qvel)
-    steps = horizon * action_repeat
-    return observations.reshape(num_plans, n, steps, -1)
-
-
-CausalMujocoMixin.batched_rollout = staticmethod(batched_rollout)  # type: ignore[attr-defined]
-"""The population fast path (see :class:`cc_envs.population.Population`)."""

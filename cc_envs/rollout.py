@@ -1,0 +1,243 @@
+"""The rollout engine: open-loop plans applied to many sub-envs, on a backend chosen explicitly.
+
+Backends (:attr:`RolloutEngine.backend`):
+
+``"local"``
+    Everything in this process (``workers=1`` and no executor).
+``"processes"``
+    A pool of ``workers`` spawned processes that the engine starts on first use and shuts down in
+    :meth:`RolloutEngine.close` (``workers > 1``, the default: one per core).
+``"executor"``
+    Tasks submitted to a caller's :class:`concurrent.futures.Executor` (a thread or process pool,
+    Ray, Dask); its lifetime is the caller's. ``workers`` sets how many tasks a rollout is split
+    into.
+
+An env class that declares a batched rollout (:attr:`cc_envs.core.CausalEnv.batched_rollout`,
+MuJoCo's ``mujoco.rollout`` for the walkers) is run through it on every backend: locally and for
+``"processes"`` in this process with ``workers`` C threads (threads over one call beat processes:
+nothing is pickled), and for ``"executor"`` sharded into tasks that each run the batched call on
+their share with one thread.
+
+Every task is pure, ``(env ID, kwargs, factor dicts, plans) -> observations``, and starts each
+sub-env from its saved start state, so results are bit-identical for every backend and any number
+of workers or tasks.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import threading
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from cc_envs.factors import FactorValue
+
+BACKENDS = ("local", "processes", "executor")
+
+
+def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray:
+    """Apply every plan (P, H, act_dim) open-loop to ``env`` from its start state.
+
+    Returns
+    -------
+    np.ndarray
+        (P, H x action_repeat, obs_dim): the observation after every step.
+    """
+    num_plans, horizon, _ = plans.shape
+    steps = horizon * action_repeat
+    out = np.empty((num_plans, steps) + env.observation_space.shape)
+    for p in range(num_plans):
+        env.reset()
+        t = 0
+        for action in plans[p]:
+            for _ in range(action_repeat):
+                out[p, t] = env.step(action)[0]
+                t += 1
+    return out
+
+
+class EnvCache:
+    """Unwrapped sub-envs by (env ID, kwargs, factors), built on first use and reused (every
+    rollout restores the start state, so reuse changes no result)."""
+
+    def __init__(self) -> None:
+        self._envs: dict[str, gym.Env] = {}
+
+    def get(self, env_id: str, env_kwargs: Mapping[str, Any], factors: Mapping[str, FactorValue]) -> gym.Env:
+        key = json.dumps([env_id, dict(env_kwargs), dict(factors)], sort_keys=True, default=repr)
+        env = self._envs.get(key)
+        if env is None:
+            import cc_envs  # noqa: F401  (registers the IDs in a fresh worker process)
+
+            env = gym.make(env_id, factors=dict(factors), **env_kwargs).unwrapped
+            self._envs[key] = env
+        return env
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+_WORKER = threading.local()
+"""Each worker thread's own :class:`EnvCache`: two threads of one executor never share an env."""
+
+
+def _worker_cache() -> EnvCache:
+    cache = getattr(_WORKER, "cache", None)
+    if cache is None:
+        cache = _WORKER.cache = EnvCache()
+    return cache
+
+
+def rollout_envs(envs: Sequence[gym.Env], plans: np.ndarray, action_repeat: int, threads: int) -> np.ndarray:
+    """(P, N, T, obs_dim) for ``envs``: the class's batched rollout where declared, else step by step."""
+    batched = getattr(type(envs[0]), "batched_rollout", None)
+    if batched is not None:
+        observations = batched(envs, plans, action_repeat, threads)
+        if observations is not None:
+            return observations
+    return np.stack([run_plans(env, plans, action_repeat) for env in envs], axis=1)
+
+
+def rollout_task(
+    env_id: str,
+    env_kwargs: Mapping[str, Any],
+    factors: Sequence[Mapping[str, FactorValue]],
+    plans: np.ndarray,
+    action_repeat: int,
+) -> np.ndarray:
+    """One executor task: roll ``plans`` out in one sub-env per factor dict; (P, n, T, obs_dim)."""
+    cache = _worker_cache()
+    envs = [cache.get(env_id, env_kwargs, f) for f in factors]
+    return rollout_envs(envs, plans, action_repeat, threads=1)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Worker initializer: exit when the process that made the pool is gone.
+
+    A pool's workers block on its task queue; if their parent is killed (SIGTERM, SIGKILL) rather
+    than closed, nothing tells them, and they would linger holding memory and simulators.
+    """
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
+class RolloutEngine:
+    """Runs rollouts of one env ID on one backend (see the module docstring).
+
+    Parameters
+    ----------
+    env_id, env_kwargs
+        What every sub-env is made from (``gym.make(env_id, factors=..., **env_kwargs)``).
+    workers
+        Processes (``"processes"``), C threads of a batched rollout, or tasks per rollout
+        (``"executor"``). Default: one per core. 1 without an executor is ``"local"``.
+    executor
+        A caller's executor: the ``"executor"`` backend.
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        env_kwargs: Mapping[str, Any],
+        workers: int | None = None,
+        executor: Executor | None = None,
+    ) -> None:
+        if workers is None:
+            workers = os.cpu_count() or 1
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+            raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+        if executor is not None and not isinstance(executor, Executor):
+            raise ValueError(f"executor must be a concurrent.futures.Executor, got {executor!r}")
+        self.env_id = env_id
+        self.env_kwargs = dict(env_kwargs)
+        self.workers = int(workers)
+        self.executor = executor
+        self.backend: str = "executor" if executor is not None else "local" if workers == 1 else "processes"
+        """``"local"``, ``"processes"`` or ``"executor"``."""
+        self._local = EnvCache()
+        self._pool: ProcessPoolExecutor | None = None
+        self._batched: bool | None = None
+
+    def run(
+        self, factors: Sequence[Mapping[str, FactorValue]], plans: np.ndarray, action_repeat: int
+    ) -> np.ndarray:
+        """Observations (P, n, H x action_repeat, obs_dim) of every plan in one sub-env per factor dict.
+
+        Raises
+        ------
+        RuntimeError
+            If a task failed or a worker process died (never hangs); the message names the error.
+        """
+        if self.backend == "local" or (self.backend == "processes" and self._has_batched_rollout()):
+            envs = [self._local.get(self.env_id, self.env_kwargs, f) for f in factors]
+            return rollout_envs(envs, plans, action_repeat, threads=self.workers)
+        return self._run_tasks(list(factors), plans, action_repeat)
+
+    def _has_batched_rollout(self) -> bool:
+        if self._batched is None:
+            probe = gym.make(self.env_id, **self.env_kwargs)
+            self._batched = getattr(type(probe.unwrapped), "batched_rollout", None) is not None
+            probe.close()
+        return self._batched
+
+    def _executor(self) -> Executor:
+        if self.executor is not None:
+            return self.executor
+        if self._pool is None:
+            # spawn: a forked child would inherit this process's pybullet clients and threads.
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
+            )
+        return self._pool
+
+    def _run_tasks(
+        self, factors: list[Mapping[str, FactorValue]], plans: np.ndarray, action_repeat: int
+    ) -> np.ndarray:
+        # Split the (plan, sub-env) grid evenly: by plans when there are enough (every task then
+        # simulates all sub-envs, which also balances sub-envs of different cost), else by sub-envs.
+        by_plans = len(plans) >= self.workers
+        count = min(self.workers, len(plans) if by_plans else len(factors))
+        executor = self._executor()
+        futures = []
+        try:
+            # Inside the try: once a pool has noticed a dead worker, submit itself raises.
+            for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
+                task_factors = factors if by_plans else [factors[i] for i in chunk]
+                task_plans = plans[chunk] if by_plans else plans
+                futures.append(
+                    executor.submit(
+                        rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
+                    )
+                )
+            parts = [future.result() for future in futures]
+        except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
+            for future in futures:
+                future.cancel()
+            if self._pool is not None and "BrokenProcessPool" in type(error).__name__:
+                self._pool = None  # a new pool is started on the next call
+            raise RuntimeError(f"population rollout failed in a worker: {error!r}") from error
+        return np.concatenate(parts, axis=0 if by_plans else 1)
+
+    def close(self) -> None:
+        """Close the engine's own sub-envs and process pool (a caller's executor stays open)."""
+        self._local.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
