@@ -7,7 +7,7 @@ For each plan both routes score the same (60, 198, 3) array:
 - ours: ``CausalCuriosity().evaluate`` (soft-DTW divergence matrix, exhaustive 2-medoids, paper score);
 - the paper's code: tslearn ``TimeSeriesKMeans(n_clusters=2, metric="softdtw", gamma=0.5,
   max_iter=100, max_iter_barycenter=5, random_state=0).fit_predict`` then tslearn
-  ``silhouette_score(metric="dtw")`` (DESIGN.md section 6).
+  ``silhouette_score(metric="dtw")`` (the paper's own code; docs/method.md, "The default curiosity").
 
 Prints per-plan times, the median ratio and its spread; ``--out`` writes JSON.
 

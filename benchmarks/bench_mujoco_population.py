@@ -10,7 +10,7 @@ action repeat) in every env of the population, each from the common start state.
 - ``raw mj_step``: one thread, per action ``data.ctrl[:] = a`` and ``mj_step(model, data, nstep)``,
   no env code around it; x ``--threads`` is the machine's limit.
 
-Reports physics steps/s (medians of ``--repeats``, with the spread: the second core here is shared),
+Reports physics steps/s (medians of ``--repeats``, with the spread: a shared core moves them),
 the batched path against the plain loop and against raw x threads.
 
 Usage::

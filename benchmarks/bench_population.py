@@ -8,7 +8,7 @@ the paper's grid, each from the common start state.
 - ``raw engine``: ``getJointStates`` + the PD torque arithmetic + ``setJointMotorControlArray`` +
   ``stepSimulation`` in one env, no env code around it; x ``workers`` is the machine's limit.
 
-Reports env steps/s (medians of ``--repeats``, with the spread: the second core here is shared),
+Reports env steps/s (medians of ``--repeats``, with the spread: a shared core moves them),
 the population's speed-up over the plain loop, and each worker's rate against the raw rate.
 
 Usage::

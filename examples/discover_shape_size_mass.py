@@ -3,7 +3,8 @@
 Each level should isolate one causal factor (mass by lifting, shape by rolling, size). Prints the
 codes, the per-node alignment with every factor and the disentanglement summary, and writes the
 tree, report, plots and GIFs to ``runs/shape_size_mass``. Run:
-``python examples/discover_shape_size_mass.py`` (about 15 minutes on 2 cores).
+``python examples/discover_shape_size_mass.py`` (12.7-14.2 min per tree on a 2-core machine;
+docs/results.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 For every configuration and seed, runs ``discover`` (level 1, the paper's CEM settings) and reports
 how well a threshold on each factor reproduces the discovered bits, the score, and the wall time.
-This is the measurement behind the default configuration (README, "Choosing the default").
+This is the measurement behind the default configuration (docs/method.md, "The default curiosity").
 
 Usage::
 

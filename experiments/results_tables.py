@@ -1,16 +1,18 @@
-"""Results tables for the README: discovery on an env for several seeds, every level scored.
+"""The results tables of docs/results.md: discovery on an env for several seeds, every level scored.
 
 For each seed, runs ``discover`` with the paper's settings (``--novelty`` overrides the novelty
 weight; 0 switches it off), then reports per level which factor
 each experiment isolates (alignment >= 0.9 with 25 % of the node's envs on each side), whether the
 tree is path-disentangled and level-consistent, and the wall time. Prints a Markdown table and,
-with ``--readme``, replaces the block between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``
-(NAME: ``--block``, default the env ID). ``--from-json`` tabulates rows saved by ``--out``.
+with ``--doc`` (default file: docs/results.md), replaces the block between ``<!-- results:NAME -->``
+and ``<!-- /results:NAME -->`` (NAME: ``--block``, default the env ID; a new block is appended).
+``--from-json`` tabulates rows saved by ``--out`` (seconds, no simulation).
 
 Usage::
 
     python experiments/results_tables.py --env CausalShapeSizeMass-v0 --levels 3 --seeds 0 1 2 3 4 \\
-        --out runs/results_shape_size_mass.json --readme README.md
+        --out runs/results_shape_size_mass.json --trees runs/ssm --doc
+    python experiments/results_tables.py --from-json runs/results_shape_size_mass.json --doc
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 from pathlib import Path
 
 from cc_agents import ExperimentTree, discover
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import disentanglement
 from cc_agents.report import node_report
 from cc_envs import make_population
@@ -130,17 +132,21 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
     return "\n".join(lines)
 
 
-def replace_block(readme: Path, block: str, text: str) -> None:
-    """Replace the README block between the results markers named ``block`` (atomically)."""
-    content = readme.read_text()
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results.md"
+"""The document the tables live in."""
+
+
+def replace_block(doc: Path, block: str, text: str) -> None:
+    """Replace the block of ``doc`` between the results markers named ``block`` (atomically); a block
+    the document lacks is appended at its end."""
+    content = doc.read_text() if doc.exists() else ""
     start, end = f"<!-- results:{block} -->", f"<!-- /results:{block} -->"
     pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
-    if not pattern.search(content):
-        raise SystemExit(f"{readme} has no {start} ... {end} block")
-    updated = pattern.sub(lambda _: f"{start}\n{text}\n{end}", content)
-    tmp = readme.with_name(f".{readme.name}.tmp")
-    tmp.write_text(updated)
-    tmp.replace(readme)
+    if pattern.search(content):
+        updated = pattern.sub(lambda _: f"{start}\n{text}\n{end}", content)
+    else:
+        updated = f"{content.rstrip()}\n\n{start}\n{text}\n{end}\n".lstrip()
+    write_atomic(doc, updated)
 
 
 def main() -> None:
@@ -158,8 +164,10 @@ def main() -> None:
         "--resume", default=None, help="--out JSON of a shallower run saved with --trees: deepen its trees"
     )
     parser.add_argument("--from-json", default=None, help="tabulate rows saved by --out instead of running")
-    parser.add_argument("--block", default=None, help="README block name (default: the env ID)")
-    parser.add_argument("--readme", default=None, help="update this README's results block")
+    parser.add_argument("--block", default=None, help="results block name (default: the env ID)")
+    parser.add_argument(
+        "--doc", nargs="?", const=str(RESULTS), default=None, help="update this file (docs/results.md)"
+    )
     args = parser.parse_args()
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
@@ -179,8 +187,8 @@ def main() -> None:
         rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, **settings)
     text = markdown(env_id, levels, rows, settings)
     print(text)
-    if args.readme:
-        replace_block(Path(args.readme), args.block or env_id, text)
+    if args.doc:
+        replace_block(Path(args.doc), args.block or env_id, text)
 
 
 if __name__ == "__main__":
