@@ -68,8 +68,10 @@ def test_wheel_installs_and_runs_discovery(tmp_path):
     assert {"cc_envs", "cc_agents"} <= packages
     missing = sorted(p for p in packages if f"{p}/__init__.py" not in names)
     assert not missing, f"packages left out of the wheel: {missing}"
-    for package in packages:
-        modules = {f"{package}/{m.name}" for m in (REPO / package).glob("*.py")}
+    # Every module below a top-level package, also in a folder that lacks its __init__.py.
+    for top in {p.split("/")[0] for p in packages}:
+        modules = {m.relative_to(REPO).as_posix() for m in (REPO / top).rglob("*.py")}
+        modules = {m for m in modules if "__pycache__" not in m}
         assert modules <= names, f"modules left out of the wheel: {sorted(modules - names)}"
     assert "registrations.py" in names
 
