@@ -24,10 +24,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from cc_envs.core import CEMSettings
+
 REFITS = ("uniform", "gaussian")
+_PAPER = CEMSettings()
 
 
 @dataclass
@@ -51,6 +55,9 @@ class CEMResult:
 
 class CEM:
     """Cross-entropy method over open-loop plans (paper defaults: 6 x 30 plans, top 10 %, 10 iterations).
+
+    The defaults are :class:`~cc_envs.core.CEMSettings`' (the paper's); :meth:`from_settings`
+    builds one from a ``CEMSettings`` and an action space.
 
     Parameters
     ----------
@@ -80,12 +87,12 @@ class CEM:
     def __init__(
         self,
         action_dim: int,
-        horizon: int = 6,
-        num_plans: int = 30,
-        elite_fraction: float = 0.1,
-        iterations: int = 10,
-        refit: str = "uniform",
-        widening: float | str = 1.35,
+        horizon: int = _PAPER.horizon,
+        num_plans: int = _PAPER.num_plans,
+        elite_fraction: float = _PAPER.elite_fraction,
+        iterations: int = _PAPER.iterations,
+        refit: str = _PAPER.refit,
+        widening: float | str = _PAPER.widening,
         min_std: float = 0.0,
         low: float | np.ndarray = -1.0,
         high: float | np.ndarray = 1.0,
@@ -123,6 +130,33 @@ class CEM:
         self.std: np.ndarray | None = None
         self.best_plan: np.ndarray | None = None
         self.best_score = -math.inf
+
+    @classmethod
+    def from_settings(
+        cls,
+        settings: CEMSettings,
+        action_space: Any,
+        seed: int | np.random.Generator | None = None,
+        min_std: float = 0.0,
+    ) -> CEM:
+        """A CEM over plans of ``settings.horizon`` actions of ``action_space`` (a ``Box``: its shape
+        and bounds), with ``settings``' budget and refit (``action_repeat`` is the rollout's, not
+        the planner's)."""
+        if len(action_space.shape) != 1:
+            raise ValueError(f"the action space must be 1-D (a Box of shape (act_dim,)), got {action_space}")
+        return cls(
+            action_dim=action_space.shape[0],
+            horizon=settings.horizon,
+            num_plans=settings.num_plans,
+            elite_fraction=settings.elite_fraction,
+            iterations=settings.iterations,
+            refit=settings.refit,
+            widening=settings.widening,
+            min_std=min_std,
+            low=action_space.low,
+            high=action_space.high,
+            seed=seed,
+        )
 
     def ask(self) -> np.ndarray:
         """Sample ``num_plans`` plans, (num_plans, horizon, action_dim), inside the bounds."""

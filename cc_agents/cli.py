@@ -64,6 +64,7 @@ def _discover(args: argparse.Namespace) -> int:
     from cc_agents.discovery import ExperimentTree, discover
     from cc_agents.report import write_outputs
     from cc_envs import make_population
+    from cc_envs.core import CEMSettings
     from cc_envs.curiosity import CausalCuriosity
 
     curiosity = CausalCuriosity.preset(
@@ -77,13 +78,7 @@ def _discover(args: argparse.Namespace) -> int:
         ),
     )
     settings = _given(
-        horizon=args.horizon,
-        action_repeat=args.action_repeat,
-        num_plans=args.plans,
-        elite_fraction=args.elite_fraction,
-        iterations=args.iterations,
-        refit=args.refit,
-        widening=args.widening,
+        **{name: getattr(args, name) for name in CEMSettings.field_names()},
         novelty=args.novelty,
         novelty_measure=args.novelty_measure,
         novelty_reference=args.novelty_reference,
@@ -133,7 +128,9 @@ def _infer(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``causal-curiosity`` command."""
+    from cc_agents.cem import REFITS
     from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
+    from cc_envs.core import CEMSettings
 
     parser = argparse.ArgumentParser(
         prog="causal-curiosity",
@@ -167,18 +164,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="tree.json of a shallower run with the same env, seed and settings: deepen it to --levels",
     )
-    cem = disc.add_argument_group("CEM (defaults: the paper's, horizon/repeat from the env)")
-    cem.add_argument("--horizon", type=int, default=None, help="actions per plan")
-    cem.add_argument("--action-repeat", type=int, default=None, help="env steps each action is held")
-    cem.add_argument("--plans", type=int, default=None, help="plans per iteration (30)")
-    cem.add_argument("--elite-fraction", type=float, default=None, help="(0.1)")
-    cem.add_argument("--iterations", type=int, default=None, help="(10)")
-    cem.add_argument("--refit", choices=("uniform", "gaussian"), default=None)
+    paper = CEMSettings()
+    cem = disc.add_argument_group("CEM", "defaults: the env's experiment_defaults, else the paper's (shown)")
+    # One flag per CEMSettings field; dest is the field's name.
+    cem.add_argument("--horizon", type=int, help=f"actions per plan ({paper.horizon})")
+    cem.add_argument("--action-repeat", type=int, help=f"env steps per action ({paper.action_repeat})")
+    cem.add_argument("--plans", dest="num_plans", type=int, help=f"plans per iteration ({paper.num_plans})")
+    cem.add_argument("--elite-fraction", type=float, help=f"fraction refit to ({paper.elite_fraction})")
+    cem.add_argument("--iterations", type=int, help=f"CEM iterations ({paper.iterations})")
+    cem.add_argument("--refit", choices=REFITS, help=f"({paper.refit})")
     cem.add_argument(
         "--widening",
         type=lambda v: v if v == "paper" else float(v),
-        default=None,
-        help="uniform refit widening w, or 'paper' for (n+2)/n (1.35)",
+        help=f"uniform refit widening w, or 'paper' for (n+2)/n ({paper.widening})",
     )
     disc.add_argument(
         "--novelty",

@@ -1,27 +1,22 @@
 """Pictures of discovered experiments: clustered trajectories and videos of the behaviour.
 
-Matplotlib runs headless (Agg); every file is written to a temporary name and renamed into place.
+Matplotlib runs headless (Agg); every picture is rendered in memory and written with
+:func:`cc_agents.io.write_atomic`.
 """
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cc_agents.io import write_atomic
+
 CLUSTER_COLOURS = ("tab:blue", "tab:red")
-
-
-def _atomic_target(path: str | os.PathLike) -> tuple[Path, Path]:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    return path, Path(tmp)
 
 
 def plot_clustered_trajectories(
@@ -66,16 +61,16 @@ def plot_clustered_trajectories(
 
 
 def _save(fig: Any, path: str | os.PathLike) -> Path:
+    """Render ``fig`` in the format ``path``'s suffix names (e.g. PNG), write it, close it."""
     import matplotlib.pyplot as plt
 
-    path, tmp = _atomic_target(path)
+    path = Path(path)
+    buffer = io.BytesIO()
     try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        fig.savefig(buffer, format=path.suffix.lstrip(".") or None, dpi=120)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomic(path, buffer.getvalue())
 
 
 def plot_tree(nodes: Sequence[Mapping[str, Any]], path: str | os.PathLike, title: str = "") -> Path:
@@ -191,10 +186,7 @@ def record_behaviour(
     finally:
         env.close()
     fps = max(1, round(1.0 / (every * env.unwrapped.dt))) if hasattr(env.unwrapped, "dt") else 20
-    path, tmp = _atomic_target(path)
-    try:
-        iio.imwrite(tmp, np.stack(frames), duration=1000 / min(fps, 50), loop=0)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    path = Path(path)
+    frames = np.stack(frames)
+    video = iio.imwrite("<bytes>", frames, extension=path.suffix, duration=1000 / min(fps, 50), loop=0)
+    return write_atomic(path, video)

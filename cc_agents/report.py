@@ -14,8 +14,8 @@ from cc_agents.discovery import (
     finite_or_none,
     format_code,
     json_ready_history,
-    write_json_atomic,
 )
+from cc_agents.io import write_json_atomic
 from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor
 from cc_envs.population import Population
 

@@ -98,3 +98,39 @@ def test_tell_rejects_wrong_shapes() -> None:
         cem.tell(np.zeros((4, 3, 5)), np.zeros(4))
     with pytest.raises(ValueError, match="scores"):
         cem.tell(np.zeros((4, 3, 2)), np.zeros(3))
+
+
+def test_from_settings_takes_the_envs_experiment_defaults_and_action_bounds() -> None:
+    import gymnasium as gym
+
+    from cc_envs.core import CEMSettings
+
+    env = gym.make("cc_envs:CausalMass-v0")
+    settings = env.unwrapped.experiment_defaults
+    cem = CEM.from_settings(settings, env.action_space, seed=3)
+    env.close()
+    assert (cem.horizon, cem.num_plans, cem.iterations, cem.num_elites) == (6, 30, 10, 3)
+    assert cem.refit == settings.refit and cem.widening == settings.widening
+    np.testing.assert_array_equal(cem.ask(), CEM(action_dim=9, seed=3).ask())
+    # The bounds come from the space, per dimension; the budget and refit from the settings.
+    box = gym.spaces.Box(np.array([-1.0, -2.0]), np.array([1.0, 0.5]), dtype=np.float64)
+    given = CEMSettings(horizon=4, num_plans=8, elite_fraction=0.5, iterations=3, refit="gaussian")
+    cem = CEM.from_settings(given, box, seed=0)
+    assert (cem.horizon, cem.num_plans, cem.num_elites, cem.refit) == (4, 8, 4, "gaussian")
+    plans = cem.ask()
+    assert plans.shape == (8, 4, 2) and (plans >= box.low).all() and (plans <= box.high).all()
+    assert plans[..., 1].min() < -1.0, "the second dimension's wider bound is used"
+    assert len(cem.optimize(lambda p: -np.abs(p).sum(axis=(1, 2))).history) == 3
+    paper = CEM.from_settings(CEMSettings(widening="paper"), box)
+    assert paper.widening == pytest.approx(5 / 3)
+    with pytest.raises(ValueError, match="1-D"):
+        CEM.from_settings(given, gym.spaces.Box(-1.0, 1.0, shape=(2, 2)))
+
+
+def test_the_defaults_are_the_papers_cem_settings() -> None:
+    from cc_envs.core import CEMSettings
+
+    paper, cem = CEMSettings(), CEM(action_dim=2)
+    assert (cem.horizon, cem.num_plans, cem.iterations) == (paper.horizon, paper.num_plans, paper.iterations)
+    assert (cem.refit, cem.widening) == (paper.refit, paper.widening)
+    assert cem.num_elites == round(paper.elite_fraction * paper.num_plans)

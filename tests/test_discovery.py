@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -13,6 +14,12 @@ from cc_envs import make_population
 
 SMALL = {"horizon": 3, "action_repeat": 20, "num_plans": 6, "iterations": 2}
 MASSES = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +125,14 @@ def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
         "principal_components.png",
     ):
         assert (out / name).stat().st_size > 1000
-    assert "mass=0.1" in printed and "code" in printed
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")], "no temporary files left"
+    signatures = {".png": (b"\x89PNG\r\n\x1a\n",), ".gif": (b"GIF87a", b"GIF89a"), ".json": (b"{",)}
+    for path in out.iterdir():
+        assert path.read_bytes().startswith(signatures[path.suffix]), f"{path.name} is a whole file"
+        assert path.stat().st_mode & 0o777 == 0o666 & ~_umask(), "the umask decides, not tempfile's 0o600"
+    from cc_agents.report import code_table
+
+    assert code_table(tree) in printed and "mass=0.1" in printed
 
 
 def test_the_clustering_model_reproduces_the_bits(paper_run) -> None:
@@ -334,6 +348,9 @@ def test_cli_resume_deepens_a_saved_tree(tmp_path, capsys) -> None:
     assert main([*common, "--levels", "2", "--out", str(tmp_path / "scratch")]) == 0
     deep, scratch = (ExperimentTree.load(tmp_path / d / "tree.json") for d in ("two", "scratch"))
     assert deep.levels == 2 and deep.to_dict() == scratch.to_dict()
+    cem = {k: deep.settings[k] for k in ("horizon", "action_repeat", "num_plans", "iterations")}
+    assert cem == {"horizon": 2, "action_repeat": 20, "num_plans": 4, "iterations": 1}
+    assert deep.root.plan.shape == (2, 9) and len(deep.root.score_history) == 1
     capsys.readouterr()
     # The saved tree reaches discover: one of another seed is refused.
     with pytest.raises(SystemExit) as info:
@@ -422,3 +439,169 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
     hopper = make_population("CausalHopper-v0", factors=[{"mass_scale": 0.5}, {"mass_scale": 1.5}])
     np.testing.assert_array_equal(hopper.rest_action, np.zeros(3, dtype=np.float32))
     hopper.close()
+
+
+def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() -> None:
+    from cc_agents import DiscoverySettings
+    from cc_envs.core import CEMSettings
+
+    blocks = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    hopper = make_population("CausalHopper-v0", factors=[{"mass_scale": 0.5}, {"mass_scale": 1.5}])
+    try:
+        for pop in (blocks, hopper):
+            settings = DiscoverySettings.for_population(pop)
+            assert settings.cem == pop.experiment_defaults
+        assert (blocks.experiment_defaults.horizon, blocks.experiment_defaults.action_repeat) == (6, 33)
+        assert hopper.experiment_defaults.num_plans == 10 and hopper.experiment_defaults.iterations == 1
+        # Flat keywords override single CEM settings (None: not given), the rest is kept.
+        settings = DiscoverySettings.for_population(blocks, num_plans=5, iterations=None, novelty=0.5)
+        assert settings.cem == blocks.experiment_defaults.updated(num_plans=5)
+        assert settings.novelty == 0.5
+        # A whole CEMSettings replaces the env's, and flat keywords still override it.
+        given = CEMSettings(horizon=2, action_repeat=4, num_plans=3)
+        settings = DiscoverySettings.for_population(blocks, cem=given, iterations=2)
+        assert settings.cem == given.updated(iterations=2)
+        # The tree's settings: one flat JSON dict, the CEM's fields first; numbers as plain Python.
+        flat = DiscoverySettings.for_population(blocks, horizon=np.int64(2), elite_fraction=1).to_dict()
+        assert list(flat) == [*CEMSettings.field_names(), "min_split_size", "novelty"] + [
+            "novelty_reference",
+            "novelty_measure",
+        ]
+        assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
+        assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
+        for values, message in [
+            ({"plans": 3}, "unknown discovery setting"),
+            ({"horizon": 0}, "horizon"),
+            ({"refit": "cma"}, "refit"),
+            ({"min_split_size": 1}, "min_split_size"),
+            ({"novelty": float("nan")}, "novelty"),
+            ({"novelty": True}, "novelty"),
+            ({"cem": {"horizon": 2}}, "CEMSettings"),
+        ]:
+            with pytest.raises(ValueError, match=message):
+                DiscoverySettings.for_population(blocks, **values)
+        with pytest.raises(ValueError, match="not resolved"):
+            DiscoverySettings().to_dict()
+    finally:
+        blocks.close()
+        hopper.close()
+
+
+def test_discover_takes_a_cem_settings_object_like_flat_keywords() -> None:
+    from cc_envs.core import CEMSettings
+
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    flat = discover(pop, seed=4, progress=False, horizon=2, action_repeat=20, num_plans=4, iterations=1)
+    cem = CEMSettings(horizon=2, action_repeat=20, num_plans=4, iterations=1)
+    whole = discover(pop, seed=4, progress=False, cem=cem)
+    pop.close()
+    assert whole.to_dict() == flat.to_dict()
+    assert whole.settings["horizon"] == 2 and whole.root.plan.shape == (2, 9)
+    assert whole.root.action_repeat == 20 and len(whole.root.score_history) == 1
+
+
+def test_progress_factory_sees_every_iteration() -> None:
+    events = []
+
+    class Bar:
+        def __init__(self, description: str, total: int) -> None:
+            events.append(("open", description, total))
+
+        def update(self, n: int) -> None:
+            events.append(("update", n))
+
+        def set_postfix_str(self, text: str) -> None:
+            assert text.startswith("best ")
+
+        def close(self) -> None:
+            events.append(("close",))
+
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    discover(pop, seed=0, progress=Bar, horizon=2, action_repeat=20, num_plans=4, iterations=2)
+    pop.close()
+    assert events == [("open", "experiment root (4 envs)", 2), ("update", 1), ("update", 1), ("close",)]
+
+
+def test_every_cem_setting_has_a_cli_flag() -> None:
+    from cc_agents.cli import build_parser
+    from cc_envs.core import CEMSettings
+
+    args = build_parser().parse_args(["discover"])
+    assert all(getattr(args, name) is None for name in CEMSettings.field_names())
+    flags = ["--horizon", "2", "--action-repeat", "3", "--plans", "4", "--elite-fraction", "0.5"]
+    flags += ["--iterations", "5", "--refit", "gaussian", "--widening", "paper"]
+    args = build_parser().parse_args(["discover", *flags])
+    given = {name: getattr(args, name) for name in CEMSettings.field_names()}
+    assert CEMSettings().updated(**given) == CEMSettings(2, 3, 4, 0.5, 5, "gaussian", "paper")
+
+
+def test_atomic_writer_writes_bytes_text_and_json_and_leaves_nothing_on_error(tmp_path) -> None:
+    from cc_agents.io import write_atomic, write_json_atomic
+
+    target = tmp_path / "new" / "folder" / "file.bin"
+    assert write_atomic(target, b"\x00\x01") == target and target.read_bytes() == b"\x00\x01"
+    write_atomic(target, "größe")
+    assert target.read_bytes() == "größe".encode()
+    assert target.stat().st_mode & 0o777 == 0o666 & ~_umask()
+    data = write_json_atomic(tmp_path / "data.json", {"a": [1, 2.5, None]})
+    assert json.loads(data.read_text()) == {"a": [1, 2.5, None]}
+    with pytest.raises(TypeError, match="bytes or str"):
+        write_atomic(target, {"a": 1})
+    with pytest.raises(ValueError):
+        write_json_atomic(data, {"a": float("nan")})
+    assert json.loads(data.read_text()) == {"a": [1, 2.5, None]}, "the old file is kept"
+    # The rename fails (the target is a folder): the error comes through, no temporary is left.
+    (tmp_path / "folder.json").mkdir()
+    with pytest.raises(OSError):
+        write_json_atomic(tmp_path / "folder.json", [1])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data.json", "folder.json", "new"]
+    assert [p.name for p in target.parent.iterdir()] == ["file.bin"]
+    # The tree writes through it (and scripts still import the JSON writer from discovery).
+    from cc_agents.discovery import write_json_atomic as reexported
+
+    assert reexported is write_json_atomic
+
+
+def test_tree_json_helpers_and_codes_as_text() -> None:
+    import math
+
+    from cc_agents.discovery import finite_or_none, format_code, json_ready_history
+
+    assert format_code(np.array([0, 1, -1])) == "01-" and format_code(np.array([], dtype=int)) == ""
+    assert finite_or_none(0.25) == 0.25 and finite_or_none(-math.inf) is None
+    assert finite_or_none(math.nan) is None
+    history = [{"iteration": 0, "best": -math.inf, "elite_mean": 0.5, "best_so_far": 0.5}]
+    assert json_ready_history(history) == [
+        {"iteration": 0, "best": None, "elite_mean": 0.5, "best_so_far": 0.5}
+    ]
+    assert json_ready_history(None) == []
+
+
+def test_alignment_measures_and_isolated_factor() -> None:
+    from cc_agents.metrics import category_alignment, isolated_factor, threshold_alignment
+
+    bits = [0, 0, 1, 1]
+    assert threshold_alignment([0.1, 0.2, 0.3, 0.4], bits) == 1.0
+    assert threshold_alignment([0.4, 0.3, 0.2, 0.1], bits) == 1.0, "either side may be bit 1"
+    assert threshold_alignment([0.1, 0.3, 0.2, 0.4], bits) == 0.75
+    # A threshold leaving a single env on one side does not count with min_side_fraction 0.5.
+    assert threshold_alignment([0.1, 0.2, 0.2, 0.2], [0, 1, 1, 1], min_side_fraction=0.5) == 0.0
+    assert category_alignment(["cube", "cube", "sphere", "sphere"], bits) == 1.0
+    assert category_alignment(["cube", "sphere", "cube", "sphere"], bits) == 0.5
+    assert isolated_factor({"mass": 0.95, "size": 0.6}) == "mass"
+    assert isolated_factor({"mass": 0.8, "size": 0.6}) is None and isolated_factor({}) is None
+
+
+def test_report_tables_name_factors_codes_and_nodes(small_tree: ExperimentTree) -> None:
+    from cc_agents.report import code_table, format_factors, node_report, node_table
+
+    assert format_factors({"mass": 0.1, "shape": "cube", "n": 2}) == "mass=0.1, shape=cube, n=2"
+    lines = code_table(small_tree).splitlines()
+    assert lines[0].split() == ["env", "factors", "code"] and len(lines) == 6
+    for line, code in zip(lines[1:], small_tree.codes):
+        assert line.split()[-1] == str(code[0])
+    rows = node_report(small_tree)
+    assert [row["path"] for row in rows] == [""] and sum(rows[0]["cluster_sizes"]) == 5
+    table = node_table(rows, {"path_disentangled": True, "level_consistent": False})
+    assert table.splitlines()[0].split()[:4] == ["node", "envs", "sizes", "score"]
+    assert "root" in table and "path-disentangled: True; level-consistent: False" in table

@@ -1,0 +1,49 @@
+"""Experiment discovery (the paper's Algorithm 1) and the experiment tree it builds.
+
+:func:`discover` runs the CEM planner with the causal-curiosity score as its objective: it finds
+an open-loop plan whose outcome splits the population in two, assigns each env a bit, and (for
+``levels > 1``) recurses into each half with a new experiment. The result is an
+:class:`ExperimentTree`: per node the plan, the clustering model, the envs and their bits.
+
+Modules: :mod:`~cc_agents.discovery.settings` (:class:`DiscoverySettings`, the novelty choices),
+:mod:`~cc_agents.discovery.novelty` (the novelty term), :mod:`~cc_agents.discovery.tree` (the tree
+and its JSON file), :mod:`~cc_agents.discovery.loop` (:func:`discover` and resuming).
+"""
+
+from cc_agents.discovery.loop import discover
+from cc_agents.discovery.novelty import novelty_score
+from cc_agents.discovery.settings import (
+    NOVELTY_MEASURES,
+    NOVELTY_REFERENCES,
+    NOVELTY_RESOLUTION,
+    DiscoverySettings,
+)
+from cc_agents.discovery.tree import (
+    TREE_FORMAT,
+    TREE_VERSION,
+    ExperimentNode,
+    ExperimentTree,
+    finite_or_none,
+    format_code,
+    json_ready_history,
+)
+
+# The project's atomic JSON writer lives in cc_agents.io; scripts still import it from here.
+from cc_agents.io import write_json_atomic
+
+__all__ = [
+    "NOVELTY_MEASURES",
+    "NOVELTY_REFERENCES",
+    "NOVELTY_RESOLUTION",
+    "TREE_FORMAT",
+    "TREE_VERSION",
+    "DiscoverySettings",
+    "ExperimentNode",
+    "ExperimentTree",
+    "discover",
+    "finite_or_none",
+    "format_code",
+    "json_ready_history",
+    "novelty_score",
+    "write_json_atomic",
+]

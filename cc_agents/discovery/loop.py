@@ -1,0 +1,282 @@
+"""The discovery loop (the paper's Algorithm 1): one CEM search per node, level by level.
+
+:func:`discover` runs the CEM planner with the causal-curiosity score as its objective: it finds
+an open-loop plan whose outcome splits the population in two, assigns each env a bit, and (for
+``levels > 1``) recurses into each half with a new experiment. A shallower saved tree can be
+deepened (``resume``) with the same result as a run from scratch.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from cc_agents.cem import CEM
+from cc_agents.discovery.novelty import novelty_score
+from cc_agents.discovery.settings import DiscoverySettings
+from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
+from cc_envs.curiosity import CausalCuriosity
+from cc_envs.curiosity.curiosity import curiosity_features
+from cc_envs.curiosity.distances import pairwise_distances
+from cc_envs.features import validate_features
+from cc_envs.population import Population
+
+ProgressFactory = Callable[[str, int], Any]
+"""``(description, total) -> bar`` with ``update(n)``, ``set_postfix_str(s)`` and ``close()``."""
+
+ExperimentDistances = dict[str, tuple[list[int], np.ndarray]]
+"""Node path -> (its env indices, the (n, n) distances of its chosen experiment)."""
+
+
+def discover(
+    population: Population,
+    levels: int = 1,
+    seed: int = 0,
+    curiosity: CausalCuriosity | None = None,
+    progress: bool | ProgressFactory = True,
+    resume: ExperimentTree | None = None,
+    **settings: Any,
+) -> ExperimentTree:
+    """Discover experiments that split ``population`` by its causal factors (Algorithm 1).
+
+    Parameters
+    ----------
+    population
+        The environments (at least 2), e.g. ``make_population("CausalMass-v0")``.
+    levels
+        Depth of the tree: 1 is one experiment for the whole population.
+    seed
+        Seeds every node's CEM (results are reproducible for any number of workers).
+    curiosity
+        Metric, clustering, score and features (default :class:`CausalCuriosity`; features
+        default to the env's ``default_curiosity_features``).
+    progress
+        Show a progress bar per experiment (tqdm), or a callable ``(description, total)`` that
+        returns an object with ``update(n)``, ``set_postfix_str(s)`` and ``close()``.
+    resume
+        A shallower tree from the same population, seed, settings and curiosity to deepen to
+        ``levels``: its nodes are kept and only the deeper levels are searched. Its experiments are
+        rerun once (for the novelty term's distances) and must reproduce its bits. Since every
+        node's planner is seeded by its path, the result equals a run from scratch.
+    **settings
+        Fields of :class:`DiscoverySettings` (``novelty``, ``min_split_size``, ``cem``, ...) and CEM
+        settings by name (``num_plans``, ``iterations``, ``horizon``, ...), which override the
+        population's ``experiment_defaults`` (see :meth:`DiscoverySettings.for_population`).
+
+    Raises
+    ------
+    ValueError
+        For unknown or invalid settings, ``levels < 1``, an unknown feature name, or a ``resume``
+        tree that does not match the population, seed, settings or curiosity, or is deeper than
+        ``levels``.
+    """
+    config = DiscoverySettings.for_population(population, **settings)
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
+        raise ValueError(f"levels must be an int >= 1, got {levels!r}")
+    curiosity = curiosity or CausalCuriosity()
+    features = validate_features(
+        curiosity_features(curiosity, population.default_curiosity_features),
+        population.observation_slices,
+        population.derived_features,
+    )
+    if config.min_split_size < 2 * curiosity.min_cluster_size:
+        raise ValueError(
+            f"min_split_size {config.min_split_size} cannot hold two clusters of min_cluster_size "
+            f"{curiosity.min_cluster_size}"
+        )
+    nodes: dict[str, ExperimentNode] = {}
+    experiment_distances: ExperimentDistances = {}
+    frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
+    start = 0
+    if resume is not None:
+        _check_resumable(resume, population, levels, seed, config, curiosity)
+        nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
+        start = resume.levels
+    rest_distances = None  # (N, N) of the population left still, when the novelty term uses them
+    if config.novelty_reference == "rest" and config.novelty > 0 and levels > 1:
+        horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
+        plan = np.broadcast_to(population.rest_action, (1, horizon, act_dim))
+        still = population.rollout(plan, config.cem.action_repeat).features(features)[0]
+        rest_distances = pairwise_distances(still, curiosity.metric, curiosity.gamma)
+    for _ in range(start, levels):
+        next_frontier = []
+        for node in frontier:
+            nodes[node.path] = node
+            if len(node.env_indices) < config.min_split_size:
+                continue
+            references = _references(node, rest_distances, experiment_distances)
+            distances = _run_experiment(
+                population, node, config, curiosity, features, seed, progress, references
+            )
+            experiment_distances[node.path] = (node.env_indices, distances)
+            next_frontier.extend(_children(node))
+        frontier = next_frontier
+    return ExperimentTree(
+        env_id=population.env_id,
+        env_kwargs=population.env_kwargs,
+        frame_skip=population.frame_skip,
+        factors=[dict(f) for f in population.factors],
+        levels=int(levels),
+        seed=int(seed),
+        settings=config.to_dict(),
+        curiosity=curiosity.to_dict(),
+        nodes=nodes,
+    )
+
+
+def _check_resumable(
+    tree: ExperimentTree,
+    population: Population,
+    levels: int,
+    seed: int,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+) -> None:
+    def same(a: Any, b: Any) -> bool:
+        return json.dumps(a, sort_keys=True, default=repr) == json.dumps(b, sort_keys=True, default=repr)
+
+    checks = [
+        ("env id", tree.env_id, population.env_id),
+        ("env kwargs", tree.env_kwargs, population.env_kwargs),
+        ("frame_skip", tree.frame_skip, population.frame_skip),
+        ("factors", tree.factors, [dict(f) for f in population.factors]),
+        ("seed", tree.seed, int(seed)),
+        ("settings", tree.settings, config.to_dict()),
+        ("curiosity", tree.curiosity, curiosity.to_dict()),
+    ]
+    for name, saved, given in checks:
+        if not same(saved, given):
+            raise ValueError(f"cannot resume: the tree's {name} {saved!r} differs from this run's {given!r}")
+    if tree.levels > levels:
+        raise ValueError(f"cannot resume a {tree.levels}-level tree to {levels} levels")
+
+
+def _resumed(
+    tree: ExperimentTree,
+    population: Population,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+) -> tuple[dict[str, ExperimentNode], ExperimentDistances, list[ExperimentNode]]:
+    """The kept nodes, each split node's distances (its experiment rerun) and the next frontier."""
+    nodes = {path: node for path, node in tree.nodes.items() if node.level < tree.levels}
+    experiment_distances: ExperimentDistances = {}
+    frontier = []
+    for path, node in sorted(nodes.items(), key=lambda item: (len(item[0]), item[0])):
+        if not node.is_split:
+            continue
+        rerun = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+        outcome = curiosity.evaluate(rerun.features(features)[0])
+        if not np.array_equal(outcome.labels, node.bits):
+            raise ValueError(f"cannot resume: node {path or 'root'!r} no longer reproduces its bits")
+        experiment_distances[path] = (node.env_indices, outcome.distances)
+        if node.level == tree.levels - 1:
+            frontier.extend(_children(node))
+    return nodes, experiment_distances, frontier
+
+
+def _children(node: ExperimentNode) -> list[ExperimentNode]:
+    """The two (not yet searched) nodes below a split node: its envs of bit 0 and of bit 1."""
+    return [
+        ExperimentNode(
+            path=node.path + str(bit),
+            env_indices=[i for i, b in zip(node.env_indices, node.bits) if b == bit],
+        )
+        for bit in (0, 1)
+    ]
+
+
+def _references(
+    node: ExperimentNode, rest_distances: np.ndarray | None, experiment_distances: ExperimentDistances
+) -> list[np.ndarray]:
+    """The novelty term's reference distances among the node's envs (none at the root): the rest
+    rollout's where it was run, else each ancestor's experiment's."""
+    if not node.path:
+        return []
+    members = node.env_indices
+    if rest_distances is not None:
+        return [rest_distances[np.ix_(members, members)]]
+    references = []
+    for k in range(len(node.path)):
+        indices, distances = experiment_distances[node.path[:k]]
+        position = {env: i for i, env in enumerate(indices)}
+        rows = [position[env] for env in members]
+        references.append(distances[np.ix_(rows, rows)])
+    return references
+
+
+def _node_rng(seed: int, path: str) -> np.random.Generator:
+    # Every node's planner is seeded from the tree seed and the node's position only, so a node's
+    # result does not depend on the order in which nodes are run.
+    return np.random.default_rng([seed, len(path), int(path, 2) if path else 0])
+
+
+def _run_experiment(
+    population: Population,
+    node: ExperimentNode,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+    seed: int,
+    progress: bool | ProgressFactory,
+    references: list[np.ndarray],
+) -> np.ndarray:
+    """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances."""
+    min_size = curiosity.min_size(len(node.env_indices))
+    repeat = config.cem.action_repeat
+    cem = CEM.from_settings(config.cem, population.single_action_space, seed=_node_rng(seed, node.path))
+
+    def score(outcome: Any) -> float:
+        return novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
+
+    def objective(plans: np.ndarray) -> np.ndarray:
+        x = population.rollout(plans, repeat, indices=node.env_indices).features(features)
+        return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
+
+    description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
+    bar = _progress_bar(progress, description, cem.iterations)
+
+    def callback(iteration: int, entry: dict[str, float]) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
+
+    try:
+        result = cem.optimize(objective, callback=callback)
+    finally:
+        bar.close()
+    # Re-run the best plan once (deterministic) for its labels and clustering model.
+    best = population.rollout(result.best_plan, repeat, indices=node.env_indices)
+    outcome = curiosity.evaluate(best.features(features)[0])
+    node.plan = result.best_plan
+    node.action_repeat = repeat
+    node.features = features
+    node.model = outcome.model
+    node.bits = outcome.labels
+    node.score = score(outcome)
+    node.score_history = result.history
+    return outcome.distances
+
+
+class _NoProgress:
+    """The progress bar of ``progress=False``."""
+
+    def update(self, n: int) -> None:
+        pass
+
+    def set_postfix_str(self, text: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(progress: bool | ProgressFactory | None, description: str, total: int) -> Any:
+    if progress is False or progress is None:
+        return _NoProgress()
+    if callable(progress) and progress is not True:
+        return progress(description, total)
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=description, unit="iter", leave=True)

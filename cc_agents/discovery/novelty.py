@@ -1,0 +1,60 @@
+"""The novelty term: how much of a split below the root a reference already shows."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cc_agents.discovery.settings import NOVELTY_MEASURES, NOVELTY_RESOLUTION
+from cc_envs.curiosity.curiosity import CuriosityResult
+from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence, silhouette_score
+
+
+def novelty_score(
+    outcome: CuriosityResult,
+    references: list[np.ndarray],
+    weight: float,
+    min_size: int,
+    measure: str = "dependence",
+) -> float:
+    """The score of a split below the root with the novelty term (see ``DiscoverySettings.novelty``).
+
+    Parameters
+    ----------
+    outcome
+        The curiosity's result for one plan at the node (its labels and (n, n) distances).
+    references
+        (n, n) distances of each reference among the node's n envs (the rest rollout, or each
+        ancestor's experiment); the one that shows the split most counts. Distances up to
+        ``NOVELTY_RESOLUTION`` x the mean of ``outcome.distances`` count as 0. Empty at the root.
+    weight
+        ``novelty``; 0 returns ``outcome.score`` unchanged.
+    min_size
+        The node's smallest non-degenerate cluster (also the neighbourhood size of
+        ``"dependence"`` and ``"neighbours"``).
+    measure
+        ``novelty_measure``: how much a reference already shows the split.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``measure``.
+    """
+    if weight == 0 or not references:
+        return outcome.score
+    own = silhouette_score(outcome.distances, outcome.labels, min_size)
+    if not math.isfinite(own):
+        return own
+    n = len(outcome.labels)
+    resolution = NOVELTY_RESOLUTION * outcome.distances[np.triu_indices(n, 1)].mean()
+    references = [np.where(d <= resolution, 0.0, d) for d in references]
+    if measure == "neighbours":
+        seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in references)
+    elif measure == "dependence":
+        seen = max(neighbourhood_dependence(d, outcome.labels, min_size) for d in references)
+    elif measure == "silhouette":
+        seen = max(silhouette_score(d, outcome.labels, 1) for d in references)
+    else:
+        raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
+    return own - weight * max(seen, 0.0)

@@ -1,0 +1,122 @@
+"""The settings of a discovery: the CEM's (one :class:`~cc_envs.core.CEMSettings`), the tree's and
+the novelty term's."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from cc_envs.core import CEMSettings
+from cc_envs.population import Population
+
+NOVELTY_RESOLUTION = 1e-5
+"""Reference distances up to this fraction of the scored experiment's mean distance count as equal
+(0): the neighbourhood measures only rank distances, and a residue far below anything the
+experiment does is not something the reference shows. At rest a cube and a sphere of one size
+settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart in height
+(8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
+NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette")
+NOVELTY_REFERENCES = ("rest", "ancestors")
+
+_NUMBER_TYPES = {"int": int, "float": float, int: int, float: float}
+
+
+@dataclass(frozen=True)
+class DiscoverySettings:
+    """Settings of :func:`~cc_agents.discovery.discover`.
+
+    Build them for a population with :meth:`for_population`, which takes flat keywords: the
+    fields below and the CEM settings by name (``horizon``, ``action_repeat``, ``num_plans``,
+    ``elite_fraction``, ``iterations``, ``refit``, ``widening``), which override the population's
+    ``experiment_defaults`` (a :class:`~cc_envs.core.CEMSettings`; the paper's unless the env
+    declares its own: TriFinger 6 actions x 33 steps, the MuJoCo walkers 10 x 5, 10 plans, one
+    iteration). :meth:`to_dict` is the flat dict a tree stores as ``settings``.
+    """
+
+    cem: CEMSettings | None = None
+    """The experiments' shape and the CEM budget; None: the population's ``experiment_defaults``."""
+    min_split_size: int = 4
+    """Nodes with fewer envs are not split (their envs carry -1 from that level on)."""
+    novelty: float = 1.0
+    """Weight of the novelty term below the root (0: off, every node scored like the root). A node
+    below the root scores a plan by the silhouette of its split minus ``novelty`` x how much the
+    ``novelty_reference`` already shows the *same* split (``novelty_measure``, clipped at 0): a
+    split along a factor that is already known -- isolated above and still varying inside the
+    node -- is worth little, one along a new factor is worth its full silhouette. Both terms are
+    scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
+    curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
+    height at rest (size / 2) makes most children split by size again."""
+    novelty_reference: str = "rest"
+    """What the novelty term compares a split with: ``"rest"`` (the population left still for as
+    long as an experiment lasts, i.e. what passive observation shows: the robot holds
+    ``population.rest_action``) or ``"ancestors"`` (each ancestor's experiment). An ancestor's
+    experiment may show more than the factor it isolated (ShapeSizeMass: the rolling that isolates
+    shape also shows mass), and ``"ancestors"`` then discounts that factor below it too; on
+    ShapeSizeMass (5 seeds, README) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes."""
+    novelty_measure: str = "dependence"
+    """How much the reference already shows a split. ``"dependence"``: the correlation ratio of the
+    split with the reference's ``min_size``-neighbourhoods (see ``neighbourhood_dependence``); it
+    charges any change of the split's proportion from one neighbourhood to another, so also a mass
+    split whose threshold moves with the size the reference shows, and is 0 only for a split
+    independent of what the reference shows. ``"neighbours"``: 2 x the balanced agreement of each
+    env's bit with its ``min_size`` nearest neighbours' - 1 (see ``neighbour_agreement``), which
+    sees splits the reference determines but not a moving threshold. ``"silhouette"``: the split's
+    silhouette on the reference's distances, which only sees a split that forms two clusters there
+    (not e.g. the middle of three sizes against the other two)."""
+
+    def __post_init__(self) -> None:
+        if self.cem is not None and not isinstance(self.cem, CEMSettings):
+            raise ValueError(f"cem must be a CEMSettings or None, got {self.cem!r}")
+        size = self.min_split_size
+        if isinstance(size, bool) or not isinstance(size, int) or size < 2:
+            raise ValueError(f"min_split_size must be an int >= 2, got {size!r}")
+        novelty = self.novelty
+        if isinstance(novelty, bool) or not isinstance(novelty, (int, float)) or not math.isfinite(novelty):
+            raise ValueError(f"novelty must be a finite number >= 0, got {novelty!r}")
+        if novelty < 0:
+            raise ValueError(f"novelty must be a finite number >= 0, got {novelty!r}")
+        choices = {"novelty_reference": NOVELTY_REFERENCES, "novelty_measure": NOVELTY_MEASURES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; choose one of {allowed}")
+
+    @classmethod
+    def for_population(cls, population: Population, **values: Any) -> DiscoverySettings:
+        """The settings of a discovery on ``population``, with ``cem`` filled in.
+
+        ``values`` are fields of this class and CEM settings by name; the CEM settings given
+        (None values are ignored) override ``cem`` if given, else the population's
+        ``experiment_defaults``.
+
+        Raises
+        ------
+        ValueError
+            For an unknown name or an invalid value (the message names it).
+        """
+        cem_names = CEMSettings.field_names()
+        known = {f.name for f in fields(cls)} | set(cem_names)
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown discovery setting(s) {unknown}; known: {sorted(known)}")
+        overrides = {name: values.pop(name) for name in cem_names if name in values}
+        settings = cls(**values)
+        cem = (settings.cem or population.experiment_defaults).updated(**overrides)
+        return replace(settings, cem=_plain_numbers(cem))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The flat JSON-ready dict a tree stores: the CEM settings, then the fields of this class.
+
+        Raises ``ValueError`` if ``cem`` is None (see :meth:`for_population`).
+        """
+        if self.cem is None:
+            raise ValueError("the CEM settings are not resolved; use DiscoverySettings.for_population")
+        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "cem"}
+        return {**asdict(self.cem), **own}
+
+
+def _plain_numbers(cem: CEMSettings) -> CEMSettings:
+    """``cem`` with its int and float fields as Python ints and floats (numpy scalars are not JSON,
+    and ``elite_fraction=1`` and ``1.0`` must compare equal when a saved tree is resumed)."""
+    casts = {f.name: _NUMBER_TYPES[f.type] for f in fields(cem) if f.type in _NUMBER_TYPES}
+    return replace(cem, **{name: cast(getattr(cem, name)) for name, cast in casts.items()})

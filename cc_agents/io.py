@@ -1,0 +1,57 @@
+"""Atomic file writes: the whole file or the previous one, never half of it.
+
+Every file the project writes (trees, reports, plots, videos, benchmark results) goes through
+:func:`write_atomic`: the data goes to a temporary file in the target's folder, is flushed to disk
+and renamed over the target (``os.replace``, atomic on POSIX and Windows within one file
+system). A reader sees the old file or the new one; an error leaves the old one and no temporary
+file. The file gets the usual permissions (``0o666`` less the umask), not ``tempfile``'s ``0o600``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from pathlib import Path
+from typing import Any
+
+
+def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically; returns the path.
+
+    The parent folders are created. Raises ``TypeError`` for other data, and whatever the write
+    or the rename raises (``OSError``), leaving no temporary file behind.
+    """
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    elif not isinstance(data, (bytes, bytearray, memoryview)):
+        raise TypeError(f"write_atomic writes bytes or str, not {type(data).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            # O_EXCL: a new file of our own; mode 0o666 lets the umask decide the permissions.
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as JSON (indent 1; NaN and infinities refused) to ``path`` atomically.
+
+    Raises ``ValueError`` for non-finite floats and ``TypeError`` for objects JSON cannot hold,
+    before anything is written.
+    """
+    return write_atomic(path, json.dumps(obj, indent=1, allow_nan=False))
