@@ -11,6 +11,7 @@ vectorization_mode="vector_entry_point", factors=[...])`` returns a
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -64,14 +65,12 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
 """Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
 
 
-def _vector_entry_point(env_id: str):  # noqa: ANN202  (a Gymnasium VectorEnvCreator)
-    def make_population(num_envs: int, **kwargs: Any):  # noqa: ANN202
-        from cc_envs.population import population_from_registry
+def make_population_vector(env_id: str, num_envs: int, **kwargs: Any) -> Any:
+    """The vector entry point of ``env_id`` (bound with ``functools.partial``, which pickles with the
+    spec): :func:`cc_envs.population.population_from_registry`."""
+    from cc_envs.population import population_from_registry
 
-        return population_from_registry(env_id, num_envs, **kwargs)
-
-    make_population.__qualname__ = f"make_population[{env_id}]"
-    return make_population
+    return population_from_registry(env_id, num_envs, **kwargs)
 
 
 def register_envs() -> None:
@@ -84,5 +83,5 @@ def register_envs() -> None:
             entry_point=entry["entry_point"],
             kwargs=dict(entry["kwargs"]),
             max_episode_steps=entry["max_episode_steps"],
-            vector_entry_point=_vector_entry_point(env_id),
+            vector_entry_point=partial(make_population_vector, env_id),
         )

@@ -78,9 +78,9 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         Frame size in pixels.
     fingertip_friction
         Lateral friction coefficient of the fingertips (the lower finger links). Default: the
-        task's, 0.1 (CausalWorld's) for the experiment tasks; pybullet multiplies it by the block's
-        friction (1 by default). What the fingers can lift and push at 0.1, 0.5 and 1.0 is measured
-        in ``docs/robot_limits.md``.
+        task's, 0.5 (the URDF's, as on every finger link) for the experiment tasks; pybullet
+        multiplies it by the block's friction (1 by default). What the fingers can lift and push at
+        0.1 (CausalWorld's intended value), 0.5 and 1.0 is measured in ``docs/robot_limits.md``.
 
     Observation
     -----------

@@ -28,9 +28,9 @@ SAFETY_KD = np.tile([0.08, 0.08, 0.04], 3)
 """Velocity damping subtracted after the first torque clip, in N m s / rad (CausalWorld)."""
 _SAFETY_KD = SAFETY_KD.tolist()
 
-FINGER_FRICTION = 0.1
-"""Lateral friction of the finger links (CausalWorld's and trifinger_simulation's). pybullet multiplies
-the two bodies' coefficients, so a finger on a block of friction 1 slides at 0.1."""
+URDF_FINGER_FRICTION = 0.5
+"""Lateral friction of the finger links as the URDF gives it, and the default fingertip friction.
+pybullet multiplies the two bodies' coefficients, so a finger on a block of friction 1 slides at 0.5."""
 
 INITIAL_JOINT_POSITIONS = np.tile([0.0, 1.2, -2.4], 3)
 """Reset pose in rad: the tips hang about 0.21 m above the table, clear of a 0.12 m block."""
@@ -111,10 +111,12 @@ class TriFinger:
         ``"edu"`` (CausalWorld's robot) or ``"pro"``.
     fingertip_friction
         Lateral friction of the lower finger links, whose meshes end in the fingertips (the real
-        robot's tips are rubber-like); the other links keep :data:`FINGER_FRICTION`.
+        robot's tips are rubber-like); the other links keep :data:`URDF_FINGER_FRICTION`.
     """
 
-    def __init__(self, client: int, robot: str = "edu", fingertip_friction: float = FINGER_FRICTION) -> None:
+    def __init__(
+        self, client: int, robot: str = "edu", fingertip_friction: float = URDF_FINGER_FRICTION
+    ) -> None:
         self.client = client
         self.fingertip_friction = float(fingertip_friction)
         path = urdf_path(robot)
@@ -178,23 +180,31 @@ class TriFinger:
         pb.setJointMotorControlArray(
             self.body, self.joints, pb.VELOCITY_CONTROL, forces=[0.0] * NUM_JOINTS, physicsClientId=c
         )
-        # CausalWorld's / trifinger_simulation's link contact and damping parameters.
-        for link in range(-1, pb.getNumJoints(self.body, physicsClientId=c)):
-            pb.changeDynamics(
-                self.body,
-                link,
-                maxJointVelocity=1e3,
-                restitution=0.8,
-                jointDamping=0.0,
-                lateralFriction=self.fingertip_friction if link in self.lower_links else FINGER_FRICTION,
-                spinningFriction=0.1,
-                rollingFriction=0.1,
-                linearDamping=0.5,
-                angularDamping=0.5,
-                contactStiffness=0.1,
-                contactDamping=0.05,
-                physicsClientId=c,
-            )
+        # The holder (base link): CausalWorld's / trifinger_simulation's contact and damping parameters.
+        pb.changeDynamics(
+            self.body,
+            -1,
+            maxJointVelocity=1e3,
+            restitution=0.8,
+            jointDamping=0.0,
+            lateralFriction=0.1,
+            spinningFriction=0.1,
+            rollingFriction=0.1,
+            linearDamping=0.5,
+            angularDamping=0.5,
+            contactStiffness=0.1,
+            contactDamping=0.05,
+            physicsClientId=c,
+        )
+        # The finger links: pybullet (3.2.7) ignores every other parameter of a changeDynamics call
+        # that sets maxJointVelocity on a link, so CausalWorld's parameters, once passed with it, never
+        # reached the fingers. They keep the URDF's contact model -- lateral friction 0.5, rigid
+        # contacts, no link damping -- which every experiment of this suite has run with; the
+        # fingertip friction is set on its own, where it takes effect.
+        for link in range(pb.getNumJoints(self.body, physicsClientId=c)):
+            pb.changeDynamics(self.body, link, maxJointVelocity=1e3, physicsClientId=c)
+        for link in self.lower_links:
+            pb.changeDynamics(self.body, link, lateralFriction=self.fingertip_friction, physicsClientId=c)
 
     def reset_joints(self, positions: Sequence[float]) -> None:
         """Teleport the joints to ``positions`` (9,) rad with zero velocity."""

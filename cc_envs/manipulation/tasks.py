@@ -29,7 +29,7 @@ import numpy as np
 
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES
-from cc_envs.manipulation.robot import FINGER_FRICTION
+from cc_envs.manipulation.robot import URDF_FINGER_FRICTION
 
 BLOCK_FACTORS = FactorSpace(
     [
@@ -180,7 +180,7 @@ class BlockTask:
     reward: Reward | None = None
     success: StateTest | None = None
     termination: StateTest | None = None
-    fingertip_friction: float = FINGER_FRICTION
+    fingertip_friction: float = URDF_FINGER_FRICTION
 
     def __post_init__(self) -> None:
         if self.num_blocks < 1 or len(self.start_xy) != self.num_blocks:

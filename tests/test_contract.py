@@ -1,0 +1,154 @@
+"""The causal-env contract on every registered ID: pickling and copying, make_vec, the digests."""
+
+from __future__ import annotations
+
+import copy
+import json
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pytest
+
+import cc_envs
+import registrations
+from cc_envs.core import CausalEnv, CEMSettings
+from tests.digests import DIGEST_FILE, compute
+
+ALL_IDS = list(registrations.ENV_TABLE)
+COPIES = {"pickle": lambda env: pickle.loads(pickle.dumps(env)), "deepcopy": copy.deepcopy}
+
+
+def _actions(space: gym.spaces.Box, seed: int, steps: int, hold: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    blocks = rng.uniform(space.low, space.high, size=(-(-steps // hold), space.shape[0]))
+    return np.repeat(blocks, hold, axis=0)[:steps].astype(space.dtype)
+
+
+def _step_all(env: gym.Env, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    obs, rewards, ends = [], [], []
+    for a in actions:
+        o, r, terminated, truncated, _ = env.step(a)
+        obs.append(o)
+        rewards.append(r)
+        ends.append((terminated, truncated))
+    return np.array(obs), np.array(rewards, dtype=float), np.array(ends)
+
+
+def _simulator(env: gym.Env) -> object:
+    base = env.unwrapped
+    return base.client if hasattr(base, "scene") else base.data
+
+
+def test_digests_of_todays_ids_are_unchanged() -> None:
+    """Observations, rewards and episode ends of every ID, for fixed plans and seeds, are
+    bit-identical to those recorded before the contract, the multi-block scene and the engine."""
+    stored = json.loads(DIGEST_FILE.read_text())
+    got = compute()
+    assert set(got) == set(stored)
+    assert {k for k in got if got[k] != stored[k]} == set()
+
+
+@pytest.mark.parametrize("how", sorted(COPIES))
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_round_trip_mid_episode_gives_an_independent_identical_env(env_id: str, how: str) -> None:
+    env = gym.make(env_id)
+    base = env.unwrapped
+    assert isinstance(base, CausalEnv)
+    factors = base.training_space.sample(1, np.random.default_rng(7))[0]
+    env.reset(seed=11, options={"factors": factors})
+    fresh = COPIES[how](env)
+    assert fresh.unwrapped.factors == base.factors == {**base.factor_space.default, **factors}
+    actions = _actions(env.action_space, seed=3, steps=60)
+    _step_all(env, actions[:30])
+    copied, spare = COPIES[how](env), COPIES[how](env.unwrapped)
+    assert copied.unwrapped.factors == base.factors and spare.factors == base.factors
+    assert _simulator(copied) is not _simulator(env) and _simulator(spare) is not _simulator(env)
+    expected = _step_all(env, actions[30:])
+    got = _step_all(copied, actions[30:])
+    for a, b in zip(expected, got):
+        np.testing.assert_array_equal(a, b)
+    # The copy made at the start of the episode replays it exactly too.
+    replay = _step_all(fresh, actions)
+    np.testing.assert_array_equal(replay[0][30:], expected[0])
+    # Closing either leaves the other working: the spare continues exactly as the original did.
+    copied.close()
+    env.step(actions[0])
+    env.close()
+    np.testing.assert_array_equal(_step_all(spare, actions[30:])[0], expected[0])
+    fresh.close()
+    spare.close()
+
+
+def test_block_copy_in_contact_continues_bit_identically() -> None:
+    """A copy taken while a finger pushes the block (contact points in the solver) continues exactly."""
+    env = gym.make("CausalMass-v0", episode_steps=400, max_episode_steps=400, factors={"mass": 0.1})
+    base = env.unwrapped
+    env.reset(seed=0)
+    joints = np.tile([0.0, 1.2, -2.4], 3)
+    joints[0:3] = [-0.8, 0.1, -0.5]  # tip beside the block
+    beside = base.joint_position_action(joints)
+    joints[0] = 0.4  # the tip sweeps through the block at about 2 cm height
+    sweep = base.joint_position_action(joints)
+    _step_all(env, np.array([beside] * 150 + [sweep] * 40))
+    start = base.observation_slices["block_position"]
+    copied = pickle.loads(pickle.dumps(env))
+    points = pb.getContactPoints(bodyA=base.blocks[0], physicsClientId=base.client)
+    assert any(p[2] == base.robot.body for p in points), "a finger must touch the block at the copy"
+    expected = _step_all(env, np.array([sweep] * 100))[0]
+    got = _step_all(copied, np.array([sweep] * 100))[0]
+    np.testing.assert_array_equal(got, expected)
+    assert np.abs(expected[-1, start] - expected[0, start]).max() > 0.02, "the block must move"
+    env.close()
+    copied.close()
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_make_vec_vector_entry_point_gives_a_population(env_id: str) -> None:
+    env = gym.make(env_id)
+    grid = env.unwrapped.experiment_grid()[:2]
+    env.close()
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", factors=grid, workers=1)
+    assert isinstance(vec, cc_envs.Population)
+    space = vec.factor_space
+    assert vec.num_envs == 2 and vec.factors == [{**space.default, **g} for g in grid]
+    assert vec.env_kwargs == {}, "the registered kwargs are not repeated as the caller's"
+    obs, info = vec.reset(seed=0)
+    assert obs.shape == (2, *vec.single_observation_space.shape)
+    assert [info["factors"][k][i] for i in range(2) for k in [space.names[0]]] == [
+        g[space.names[0]] for g in vec.factors
+    ]
+    vec.close()
+
+
+def test_make_vec_samples_and_passes_kwargs() -> None:
+    vec = gym.make_vec(
+        "CausalMass-v0", num_envs=3, vectorization_mode="vector_entry_point", seed=4, frame_skip=2, workers=1
+    )
+    assert vec.env_kwargs == {"frame_skip": 2} and vec.frame_skip == 2
+    assert vec.factors == cc_envs.make_population("CausalMass-v0", num_envs=3, seed=4, workers=1).factors
+    assert all(0.1 <= f["mass"] <= 0.5 for f in vec.factors)
+    vec.close()
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec("CausalMass-v0", num_envs=3, vectorization_mode="vector_entry_point", factors=[{}, {}])
+
+
+def test_population_refuses_an_env_outside_the_contract() -> None:
+    gym.register("PlainPendulumForContract-v0", entry_point="gymnasium.envs.classic_control:PendulumEnv")
+    try:
+        with pytest.raises(ValueError, match="not a causal env"):
+            cc_envs.make_population("PlainPendulumForContract-v0", factors=[{}, {}])
+    finally:
+        del gym.registry["PlainPendulumForContract-v0"]
+
+
+def test_cem_settings_validate_and_update() -> None:
+    paper = CEMSettings()
+    assert (paper.horizon, paper.num_plans, paper.elite_fraction, paper.iterations) == (6, 30, 0.1, 10)
+    assert paper.updated(num_plans=5, horizon=None) == CEMSettings(num_plans=5)
+    for bad in ({"horizon": 0}, {"elite_fraction": 1.5}, {"refit": "median"}, {"widening": 0.5}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            CEMSettings(**bad)
+    with pytest.raises(ValueError, match="unknown CEM setting"):
+        paper.updated(plans=3)
