@@ -70,7 +70,7 @@ class CEMSettings:
     action_repeat
         Env steps each action is held.
     num_plans
-        Plans sampled per CEM iteration.
+        Plans sampled per CEM iteration (at least 2: a refit needs a spread).
     elite_fraction
         Fraction of the plans the distribution is refit to (at least 2 are kept).
     iterations
@@ -78,9 +78,9 @@ class CEMSettings:
     refit
         ``"uniform"`` (bounds around the elites) or ``"gaussian"`` (their mean and spread).
     widening
-        Uniform refit: new bounds ``[max - w r, min + w r]`` around the elites' range r; ``"paper"``
-        for the paper's code, w = (n + 2) / n. 1.35 keeps exploring over 10 iterations and converges
-        (see :mod:`cc_agents.cem`).
+        Uniform refit: new bounds ``[max - w r, min + w r]`` around the elites' range r (w >= 0.5);
+        ``"paper"`` for the paper's code, w = (n + 2) / n. 1.35 keeps exploring over 10 iterations
+        and converges (see :mod:`cc_agents.cem`).
     """
 
     horizon: int = 6
@@ -92,10 +92,10 @@ class CEMSettings:
     widening: float | str = 1.35
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "action_repeat", "num_plans", "iterations"):
+        for name, least in (("horizon", 1), ("action_repeat", 1), ("num_plans", 2), ("iterations", 1)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise ValueError(f"{name} must be an int >= {least}, got {value!r}")
         fraction = self.elite_fraction
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
             raise ValueError(f"elite_fraction must be a number in (0, 1], got {fraction!r}")
@@ -103,9 +103,9 @@ class CEMSettings:
             raise ValueError(f"unknown refit {self.refit!r}; choose 'uniform' or 'gaussian'")
         w = self.widening
         if w != "paper" and not (
-            isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 1
+            isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0.5
         ):
-            raise ValueError(f"widening must be a number >= 1 or 'paper', got {w!r}")
+            raise ValueError(f"widening must be a number >= 0.5 or 'paper', got {w!r}")
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

@@ -37,8 +37,6 @@ class Trajectories:
     ----------
     observations
         (P, N, T, obs_dim): the observation after every env step, T = H x ``action_repeat``.
-    plans
-        (P, H, act_dim): the plans, one action per block of ``action_repeat`` steps.
     action_repeat
         Env steps each action is held.
     factors
@@ -50,7 +48,6 @@ class Trajectories:
     """
 
     observations: np.ndarray
-    plans: np.ndarray
     action_repeat: int
     factors: list[dict[str, FactorValue]]
     observation_slices: Mapping[str, slice]
@@ -211,7 +208,6 @@ class Population(VectorEnv):
         observations = self.engine.run(factors, plans, action_repeat)
         return Trajectories(
             observations=observations,
-            plans=plans,
             action_repeat=action_repeat,
             factors=[dict(f) for f in factors],
             observation_slices=self.observation_slices,

@@ -2,21 +2,20 @@
 
 Backends (:attr:`RolloutEngine.backend`):
 
-``"local"``
-    Everything in this process (``workers=1`` and no executor).
-``"processes"``
-    A pool of ``workers`` spawned processes that the engine starts on first use and shuts down in
-    :meth:`RolloutEngine.close` (``workers > 1``, the default: one per core).
 ``"executor"``
     Tasks submitted to a caller's :class:`concurrent.futures.Executor` (a thread or process pool,
     Ray, Dask); its lifetime is the caller's. ``workers`` sets how many tasks a rollout is split
-    into.
-
-An env class that declares a batched rollout (:attr:`cc_envs.core.CausalEnv.batched_rollout`,
-MuJoCo's ``mujoco.rollout`` for the walkers) is run through it on every backend: locally and for
-``"processes"`` in this process with ``workers`` C threads (threads over one call beat processes:
-nothing is pickled), and for ``"executor"`` sharded into tasks that each run the batched call on
-their share with one thread.
+    into. An env class with a batched rollout runs it in every task, on the task's share.
+``"batched"``
+    No executor, and the env class declares a batched rollout
+    (:attr:`cc_envs.core.CausalEnv.batched_rollout`; MuJoCo's ``mujoco.rollout`` for the walkers):
+    one call in this process with ``workers`` C threads (threads over one call beat processes:
+    nothing is pickled).
+``"local"``
+    Step by step in this process (``workers=1``).
+``"processes"``
+    A pool of ``workers`` spawned processes that the engine starts on first use and shuts down in
+    :meth:`RolloutEngine.close` (``workers > 1``, the default: one per core).
 
 Every task is pure, ``(env ID, kwargs, factor dicts, plans) -> observations``, and starts each
 sub-env from its saved start state, so results are bit-identical for every backend and any number
@@ -35,10 +34,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
 from cc_envs.factors import FactorValue
 
-BACKENDS = ("local", "processes", "executor")
+BACKENDS = ("executor", "batched", "local", "processes")
 
 
 def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray:
@@ -135,6 +135,20 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
 
 
+def _env_class(env_id: str, env_kwargs: Mapping[str, Any]) -> type:
+    """The class of ``env_id``'s unwrapped env (from the registry; made once if the entry point is
+    a function)."""
+    entry_point = gym.spec(env_id).entry_point
+    creator = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
+    if isinstance(creator, type):
+        return creator
+    probe = gym.make(env_id, **env_kwargs)
+    try:
+        return type(probe.unwrapped)
+    finally:
+        probe.close()
+
+
 class RolloutEngine:
     """Runs rollouts of one env ID on one backend (see the module docstring).
 
@@ -166,11 +180,16 @@ class RolloutEngine:
         self.env_kwargs = dict(env_kwargs)
         self.workers = int(workers)
         self.executor = executor
-        self.backend: str = "executor" if executor is not None else "local" if workers == 1 else "processes"
-        """``"local"``, ``"processes"`` or ``"executor"``."""
+        if executor is not None:
+            backend = "executor"
+        elif getattr(_env_class(env_id, self.env_kwargs), "batched_rollout", None) is not None:
+            backend = "batched"
+        else:
+            backend = "local" if workers == 1 else "processes"
+        self.backend: str = backend
+        """One of :data:`BACKENDS` (see the module docstring)."""
         self._local = EnvCache()
         self._pool: ProcessPoolExecutor | None = None
-        self._batched: bool | None = None
 
     def run(
         self, factors: Sequence[Mapping[str, FactorValue]], plans: np.ndarray, action_repeat: int
@@ -182,17 +201,10 @@ class RolloutEngine:
         RuntimeError
             If a task failed or a worker process died (never hangs); the message names the error.
         """
-        if self.backend == "local" or (self.backend == "processes" and self._has_batched_rollout()):
+        if self.backend in ("batched", "local"):
             envs = [self._local.get(self.env_id, self.env_kwargs, f) for f in factors]
             return rollout_envs(envs, plans, action_repeat, threads=self.workers)
         return self._run_tasks(list(factors), plans, action_repeat)
-
-    def _has_batched_rollout(self) -> bool:
-        if self._batched is None:
-            probe = gym.make(self.env_id, **self.env_kwargs)
-            self._batched = getattr(type(probe.unwrapped), "batched_rollout", None) is not None
-            probe.close()
-        return self._batched
 
     def _executor(self) -> Executor:
         if self.executor is not None:

@@ -147,7 +147,8 @@ def test_cem_settings_validate_and_update() -> None:
     paper = CEMSettings()
     assert (paper.horizon, paper.num_plans, paper.elite_fraction, paper.iterations) == (6, 30, 0.1, 10)
     assert paper.updated(num_plans=5, horizon=None) == CEMSettings(num_plans=5)
-    for bad in ({"horizon": 0}, {"elite_fraction": 1.5}, {"refit": "median"}, {"widening": 0.5}):
+    bad_settings = [{"horizon": 0}, {"num_plans": 1}, {"elite_fraction": 1.5}, {"refit": "median"}]
+    for bad in [*bad_settings, {"widening": 0.4}]:
         with pytest.raises(ValueError, match=next(iter(bad))):
             CEMSettings(**bad)
     with pytest.raises(ValueError, match="unknown CEM setting"):
