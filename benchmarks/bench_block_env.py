@@ -29,7 +29,7 @@ import numpy as np
 import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the IDs)
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 
 HORIZON, REPEAT = 6, 33
 

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
 

@@ -19,7 +19,7 @@ from collections import defaultdict
 
 import cc_envs.curiosity.curiosity as curiosity_module
 from cc_agents import discover
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
 SECONDS: dict[str, float] = defaultdict(float)

@@ -29,7 +29,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
 

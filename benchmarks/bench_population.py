@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
 

@@ -41,7 +41,7 @@ import numpy as np
 import tslearn
 from tslearn.metrics import cdist_soft_dtw
 
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs.curiosity._kernels import _bounds, _cost_bound, exp_domain_fits
 from cc_envs.curiosity.distances import pairwise_distances
 

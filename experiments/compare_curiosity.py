@@ -16,7 +16,7 @@ import statistics
 import time
 
 from cc_agents import discover, factor_alignment
-from cc_agents.discovery import write_json_atomic
+from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
 

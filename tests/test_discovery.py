@@ -117,14 +117,18 @@ def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
     assert tree.settings["num_plans"] == 30 and tree.settings["iterations"] == 10
     assert tree.settings["horizon"] == 6 and tree.settings["action_repeat"] == 33
     assert report["disentanglement"]["per_level"] == {}, "a 5-env node is below the judged size of 8"
-    for name in (
-        "trajectories_root.png",
-        "behaviour_root_bit0.gif",
-        "behaviour_root_bit1.gif",
-        "tree.png",
-        "principal_components.png",
-    ):
-        assert (out / name).stat().st_size > 1000
+    import imageio.v3 as iio
+
+    # The plots decode to their figure size (inches x 120 dpi) and are not blank.
+    for name, shape in (("trajectories_root.png", (480, 840)), ("principal_components.png", (540, 720))):
+        image = iio.imread(out / name)
+        assert image.shape[:2] == shape and image.std() > 5, name
+    assert iio.imread(out / "tree.png").ndim == 3
+    # The GIFs hold the whole experiment: the start frame and every 3rd of its 198 steps, 320 x 240.
+    for bit in (0, 1):
+        frames = iio.imread(out / f"behaviour_root_bit{bit}.gif", index=None)
+        assert frames.shape[:3] == (1 + 198 // 3, 240, 320)
+        assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).sum() > 0, "the robot moves"
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")], "no temporary files left"
     signatures = {".png": (b"\x89PNG\r\n\x1a\n",), ".gif": (b"GIF87a", b"GIF89a"), ".json": (b"{",)}
     for path in out.iterdir():
@@ -556,10 +560,6 @@ def test_atomic_writer_writes_bytes_text_and_json_and_leaves_nothing_on_error(tm
         write_json_atomic(tmp_path / "folder.json", [1])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data.json", "folder.json", "new"]
     assert [p.name for p in target.parent.iterdir()] == ["file.bin"]
-    # The tree writes through it (and scripts still import the JSON writer from discovery).
-    from cc_agents.discovery import write_json_atomic as reexported
-
-    assert reexported is write_json_atomic
 
 
 def test_tree_json_helpers_and_codes_as_text() -> None:

@@ -28,9 +28,6 @@ from cc_agents.discovery.tree import (
     json_ready_history,
 )
 
-# The project's atomic JSON writer lives in cc_agents.io; scripts still import it from here.
-from cc_agents.io import write_json_atomic
-
 __all__ = [
     "NOVELTY_MEASURES",
     "NOVELTY_REFERENCES",
@@ -45,5 +42,4 @@ __all__ = [
     "format_code",
     "json_ready_history",
     "novelty_score",
-    "write_json_atomic",
 ]

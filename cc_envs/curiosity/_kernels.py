@@ -29,15 +29,16 @@ Three soft-DTW recursions compute the same value (to rounding, relative 1e-13):
   (2**50 in units of gamma / log2(e); ``wide_domain_fits``); only batches beyond that, far past any
   real data, take the log domain.
 
-Per DP cell on one core here: about 1.0 ns (exponential), 1.2-1.4 ns (wide), 2.0 ns (log).
+The exponential step costs about half the log step per DP cell and the wide step a little more
+than the exponential one (``benchmarks/bench_softdtw.py``; figures in ``docs/performance.md``).
 
-numba has no SVML here, so ``math.exp`` / ``math.log`` would be scalar libm calls and stop
+Without SVML, numba's ``math.exp`` / ``math.log`` are scalar libm calls that stop
 vectorisation; the soft-min uses its own branch-free ``2**u`` and ``log`` built from float arithmetic,
 with near-minimax polynomial coefficients (Chebyshev fits, computed once with mpmath at 60 digits).
 
 LLVM's default tuning for Intel cores with AVX-512 prefers 256-bit vectors (4 doubles), to spare
 older parts the clock penalty of 512-bit instructions; the DP steps ask for 512-bit vectors per function
-(``_prefer_512_bit_vectors``), which makes the soft-DTW matrix about 1.2x faster here and changes no
+(``_prefer_512_bit_vectors``), which makes the soft-DTW matrix faster on such cores and changes no
 bit of the result (no reassociation is allowed). Where AVX-512 is absent the request has no effect.
 
 All kernels are compiled for float64 C-contiguous arrays only; ``error_model="numpy"`` removes the

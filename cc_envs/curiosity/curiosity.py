@@ -226,7 +226,7 @@ class CausalCuriosity:
 
 PRESETS: dict[str, CausalCuriosity] = {
     "default": CausalCuriosity(),
-    # The paper's code (DESIGN.md §6): tslearn soft-DTW k-means (gamma 0.5, 100 iterations,
+    # The paper's code: tslearn soft-DTW k-means (gamma 0.5, 100 iterations,
     # 5 barycentre iterations, random_state 0) refit per plan, scored by the DTW silhouette.
     "paper_code": CausalCuriosity(
         metric="dtw", clustering="kmeans", score="silhouette", score_metric="dtw", kmeans_gamma=0.5

@@ -19,7 +19,7 @@ The DPs run in numba kernels (``_kernels``) that solve many pairs at once in SIM
 their own vectorisable ``exp``/``log`` (soft-DTW in the exponential domain: one ``exp`` per cell
 and no ``log``), on numba's threads (all cores unless ``numba.set_num_threads``
 says otherwise; small jobs use fewer). The first call in a new process loads the compiled kernels
-from numba's on-disk cache (or compiles them once: about 11 s here).
+from numba's on-disk cache (or compiles them once, which takes seconds).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ __all__ = ["METRICS", "cross_distances", "pairwise_distances"]
 METRICS = ("softdtw_divergence", "softdtw", "dtw", "euclidean")
 
 _EPS = np.finfo(np.float64).eps
-# 1-2 ms of soft-DTW on one core (about 1 ns per DP cell in the exponential domain, 2 in the log domain).
+# A million DP cells per thread: a few milliseconds of soft-DTW, enough to pay for a thread.
 _MIN_CELLS_PER_THREAD = 1_000_000
 
 

@@ -1,8 +1,8 @@
 """The TriFinger stage built from primitives: a table, a circular wall, blocks and goal markers.
 
 Primitive shapes instead of CausalWorld's table mesh and concave wall mesh roughly double the
-physics rate (DESIGN.md §4). The table top is the plane z = 0, so every height in observations is
-measured from the table.
+physics rate (``benchmarks/bench_block_env.py``). The table top is the plane z = 0, so every height
+in observations is measured from the table.
 """
 
 from __future__ import annotations

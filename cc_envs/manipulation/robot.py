@@ -212,8 +212,8 @@ class TriFinger:
             pb.resetJointState(self.body, j, float(q), 0.0, physicsClientId=self.client)
 
     # The control loop below runs once per physics step. It works on Python lists of 9 floats:
-    # NumPy calls on 9-element arrays cost more than the arithmetic itself (measured ~10 us per
-    # step for the clip-damp-clip alone), and pybullet takes and returns sequences anyway.
+    # NumPy calls on 9-element arrays cost more than the arithmetic itself, and pybullet takes and
+    # returns sequences anyway.
     def read_joints(self) -> tuple[list[float], list[float]]:
         """Joint positions (9, rad) and velocities (9, rad/s)."""
         states = pb.getJointStates(self.body, self.joints, physicsClientId=self.client)
