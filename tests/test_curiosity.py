@@ -51,7 +51,7 @@ def test_scores_by_hand() -> None:
     assert silhouette_score(d, np.zeros(4, int)) == WORST_SCORE
 
 
-@pytest.mark.parametrize("preset", ["default", "paper_code"])
+@pytest.mark.parametrize("preset", ["default", pytest.param("paper_code", marks=pytest.mark.slow)])
 def test_curiosity_separates_two_groups_and_assigns_new_ones(preset: str) -> None:
     rng = np.random.default_rng(0)
     x, truth = _two_groups(rng)

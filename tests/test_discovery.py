@@ -107,6 +107,7 @@ def paper_run(tmp_path_factory) -> tuple:
     return out, printed.getvalue()
 
 
+@pytest.mark.slow
 def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
     out, printed = paper_run
     report = json.loads((out / "report.json").read_text())
@@ -139,6 +140,7 @@ def test_paper_mass_experiment_splits_light_from_heavy(paper_run) -> None:
     assert code_table(tree) in printed and "mass=0.1" in printed
 
 
+@pytest.mark.slow
 def test_the_clustering_model_reproduces_the_bits(paper_run) -> None:
     tree = ExperimentTree.load(paper_run[0] / "tree.json")
     pop = make_population("CausalMass-v0", workers=1)
@@ -157,6 +159,7 @@ def test_cli_reports_bad_input_cleanly(tmp_path, capsys) -> None:
     assert not any(tmp_path.iterdir()), "nothing half-written"
 
 
+@pytest.mark.slow
 def test_infer_returns_members_codes_and_the_matching_side_for_unseen_masses(paper_run) -> None:
     import gymnasium as gym
 
@@ -175,6 +178,7 @@ def test_infer_returns_members_codes_and_the_matching_side_for_unseen_masses(pap
         env.close()
 
 
+@pytest.mark.slow
 def test_infer_refuses_an_env_that_does_not_match_the_tree(paper_run) -> None:
     import gymnasium as gym
 
@@ -192,6 +196,7 @@ def test_infer_refuses_an_env_that_does_not_match_the_tree(paper_run) -> None:
         env.close()
 
 
+@pytest.mark.slow
 def test_batch_assignment_matches_the_tree(paper_run) -> None:
     from cc_agents import infer_population
 
@@ -203,6 +208,7 @@ def test_batch_assignment_matches_the_tree(paper_run) -> None:
     pop.close()
 
 
+@pytest.mark.slow
 def test_cli_infer(paper_run, capsys) -> None:
     assert (
         main(

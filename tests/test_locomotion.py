@@ -209,6 +209,7 @@ def test_discovery_splits_light_from_heavy_with_the_paper_code_settings(env_id: 
     pop.close()
 
 
+@pytest.mark.slow
 def test_discover_cli_on_a_walker_writes_videos_of_the_lightest_and_heaviest(tmp_path) -> None:
     import imageio.v3 as iio
 
