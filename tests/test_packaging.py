@@ -74,6 +74,10 @@ def test_wheel_installs_and_runs_discovery(tmp_path):
         modules = {m for m in modules if "__pycache__" not in m}
         assert modules <= names, f"modules left out of the wheel: {sorted(modules - names)}"
     assert "registrations.py" in names
+    # The console script a user runs, `causal-curiosity`, is the CLI run below.
+    (entry_points,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
+    scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "causal-curiosity = cc_agents.cli:main" in scripts
 
     # Install it as a user would (no -e) into a folder of its own.
     site = tmp_path / "site"
