@@ -8,8 +8,10 @@ from __future__ import annotations
 from importlib.metadata import PackageNotFoundError, version
 
 import registrations
+from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 from cc_envs.population import Population, Trajectories, make_population
+from cc_envs.rollout import RolloutEngine
 
 try:
     __version__ = version("causal-curiosity")
@@ -19,10 +21,13 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 registrations.register_envs()
 
 __all__ = [
+    "CEMSettings",
+    "CausalEnv",
     "Factor",
     "FactorSpace",
     "FactorValue",
     "Population",
+    "RolloutEngine",
     "Trajectories",
     "__version__",
     "make_population",

@@ -26,7 +26,7 @@ from cc_envs.manipulation.observation import (
     observation_parts,
     observation_slices,
 )
-from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT
+from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
 from cc_envs.manipulation.scene import TriFingerScene
 from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
 
@@ -218,8 +218,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         return self._dt
 
     @property
-    def robot(self):  # noqa: ANN201  (TriFinger; the scene rebuilds it with the world)
-        """The :class:`~cc_envs.manipulation.robot.TriFinger` of the current world."""
+    def robot(self) -> TriFinger:
+        """The :class:`~cc_envs.manipulation.robot.TriFinger` of the current world (rebuilt with it)."""
         return self.scene.robot
 
     @property
