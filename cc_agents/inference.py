@@ -15,7 +15,8 @@ import numpy as np
 
 from cc_agents.discovery import ExperimentTree
 from cc_envs.features import select_features
-from cc_envs.population import Population, run_plans
+from cc_envs.population import Population
+from cc_envs.rollout import run_plans
 
 # Keyword arguments that change how an env looks, not how it behaves.
 _PRESENTATION_KWARGS = frozenset({"render_mode", "render_width", "render_height", "factors"})

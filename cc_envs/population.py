@@ -24,9 +24,9 @@ from gymnasium.vector.utils import batch_space
 from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import FactorValue
 from cc_envs.features import DerivedFeature, select_features
-from cc_envs.rollout import RolloutEngine, run_plans
+from cc_envs.rollout import RolloutEngine
 
-__all__ = ["Population", "Trajectories", "make_population", "population_from_registry", "run_plans"]
+__all__ = ["Population", "Trajectories", "make_population", "population_from_registry"]
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import cc_envs  # noqa: F401  (registers the IDs)
 from cc_envs import make_population
 from cc_envs.locomotion import MASS_GRID
-from cc_envs.population import run_plans
+from cc_envs.rollout import run_plans
 
 WALKER_IDS = ["CausalHopper-v0", "CausalHalfCheetah-v0", "CausalWalker2d-v0", "CausalAnt-v0"]
 DMC_IDS = ["CausalDMCCheetah-v0", "CausalDMCHopper-v0", "CausalDMCWalker-v0"]
