@@ -83,7 +83,7 @@ def _smooth(a: float) -> float:
 def finger_dynamics(env: gym.Env) -> dict[str, tuple[float, ...]]:
     """Lateral friction, contact stiffness and damping of every finger link as the simulator has them."""
     u = env.unwrapped
-    robot, client = u.robot, _client(u)
+    robot, client = u.robot, u.client
     out = {}
     for link in range(pb.getNumJoints(robot.body, physicsClientId=client)):
         if pb.getCollisionShapeData(robot.body, link, physicsClientId=client):
@@ -100,21 +100,13 @@ def ensure_fingertip_friction(env: gym.Env, fingertip_friction: float) -> bool:
     The other finger links and the contact model are left as the env has them.
     """
     u = env.unwrapped
-    robot, client = u.robot, _client(u)
+    robot, client = u.robot, u.client
     patched = False
     for link in robot.lower_links:
         if abs(pb.getDynamicsInfo(robot.body, link, physicsClientId=client)[1] - fingertip_friction) > 1e-9:
             pb.changeDynamics(robot.body, link, lateralFriction=fingertip_friction, physicsClientId=client)
             patched = True
     return patched
-
-
-def _client(u: gym.Env) -> int:
-    return u.client if hasattr(u, "client") else u._client
-
-
-def _block(u: gym.Env) -> int:
-    return u.blocks[0] if hasattr(u, "blocks") else u._block
 
 
 # -- force allocation ---------------------------------------------------------------------------
@@ -289,7 +281,7 @@ class Rig:
     def reset(self, mass: float, patch: bool = True) -> None:
         self.env.reset(options={"factors": {"mass": float(mass)}})
         u = self.env.unwrapped
-        self.robot, self.client, self.block = u.robot, _client(u), _block(u)
+        self.robot, self.client, self.block = u.robot, u.client, u.blocks[0]
         if patch:
             self.patched |= ensure_fingertip_friction(self.env, self.friction)
         self.tips0 = self.state()[2]

@@ -196,13 +196,12 @@ class TriFinger:
             contactDamping=0.05,
             physicsClientId=c,
         )
-        # The finger links: pybullet (3.2.7) ignores every other parameter of a changeDynamics call
-        # that sets maxJointVelocity on a link, so CausalWorld's parameters, once passed with it, never
-        # reached the fingers. They keep the URDF's contact model -- lateral friction 0.5, rigid
-        # contacts, no link damping -- which every experiment of this suite has run with; the
-        # fingertip friction is set on its own, where it takes effect.
-        for link in range(pb.getNumJoints(self.body, physicsClientId=c)):
-            pb.changeDynamics(self.body, link, maxJointVelocity=1e3, physicsClientId=c)
+        # The finger links: pybullet (3.2.7) applies a changeDynamics call on a link that also passes
+        # maxJointVelocity (or linear/angular damping) to the base link instead, so CausalWorld's
+        # parameters, once passed that way for every link, never reached the fingers. They keep the
+        # URDF's contact model -- lateral friction 0.5, rigid contacts, no link damping -- which every
+        # experiment of this suite has run with; the fingertip friction is set in a call of its own,
+        # which reaches the lower links.
         for link in self.lower_links:
             pb.changeDynamics(self.body, link, lateralFriction=self.fingertip_friction, physicsClientId=c)
 
