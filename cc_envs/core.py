@@ -30,7 +30,8 @@ Override
 
 In ``reset`` and ``step``
     call :meth:`_reset_options` with ``options`` (it applies ``{"factors": {...}}`` and rejects
-    unknown options) and put :meth:`_factor_info` into every ``info``.
+    unknown options), check actions with :meth:`_check_action` (or an equivalent check on a hot
+    path) and put :meth:`_factor_info` into every ``info``.
 
 Every experiment starts its envs from one common state: a causal env has no reset noise by
 default, so that the factors are the only difference between the envs of a population.
@@ -228,6 +229,17 @@ class CausalEnv:
 
     reset_option_names: ClassVar[tuple[str, ...]] = ()
     """Reset options besides ``"factors"`` that the env takes."""
+
+    def _check_action(self, action: Any) -> np.ndarray:
+        """``action`` as float64; ``ValueError`` for a shape other than the action space's or NaN/inf
+        (simulators go on silently with them)."""
+        a = np.asarray(action, dtype=np.float64)
+        shape = self.action_space.shape  # type: ignore[attr-defined]
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite (no NaN or inf), got {a}")
+        return a
 
     def _factor_info(self) -> dict[str, Any]:
         """The ``info`` entries every reset and step carry."""

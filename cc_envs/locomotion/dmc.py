@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from cc_envs.factors import FactorValue
 from cc_envs.locomotion import HEADLESS
-from cc_envs.locomotion.mass import MassFactorMixin, MassScaler, check_action
+from cc_envs.locomotion.mass import MassFactorMixin, MassScaler
 
 DMC_TASKS = {
     ("cheetah", "run"),
@@ -141,7 +141,7 @@ class DMCMassEnv(MassFactorMixin, gym.Env[np.ndarray, np.ndarray]):
         ValueError
             For an action of the wrong shape or with NaN/inf.
         """
-        a = check_action(action, self.action_space.shape)
+        a = self._check_action(action)
         time_step = self._dm.step(a)
         last = time_step.last()
         terminated = bool(last and time_step.discount == 0.0)

@@ -117,13 +117,3 @@ class MassFactorMixin(CausalEnv):
 
     def _set_sim_state(self, state: Any) -> None:
         mujoco.mj_copyData(self._scaler.data, self._scaler.model, state["data"])
-
-
-def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """``action`` as float64, or ``ValueError`` for a wrong shape or NaN/inf (MuJoCo would go on silently)."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != shape:
-        raise ValueError(f"action must have shape {shape}, got {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"action must be finite (no NaN or inf), got {a}")
-    return a

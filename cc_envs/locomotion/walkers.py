@@ -28,7 +28,7 @@ from gymnasium.envs.mujoco.walker2d_v5 import Walker2dEnv
 
 from cc_envs.factors import FactorValue
 from cc_envs.locomotion import HEADLESS
-from cc_envs.locomotion.mass import MassFactorMixin, MassScaler, check_action
+from cc_envs.locomotion.mass import MassFactorMixin, MassScaler
 
 VELOCITY_CLIP = {"Hopper": 10.0, "Walker2d": 10.0, "HalfCheetah": None, "Ant": None}
 """Gymnasium clips the observed velocities of Hopper and Walker2d to [-10, 10]."""
@@ -142,7 +142,7 @@ class CausalMujocoMixin(MassFactorMixin):
         ValueError
             If ``action`` has the wrong shape or holds NaN or inf (MuJoCo would silently reset).
         """
-        a = check_action(action, self.action_space.shape)
+        a = self._check_action(action)
         observation, reward, terminated, truncated, info = super().step(a)
         info.update(self._factor_info())
         return observation, reward, terminated, truncated, info
