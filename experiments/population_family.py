@@ -1,0 +1,277 @@
+"""A benchmark of populations nobody tuned discovery to: hierarchical discovery on a family of grids.
+
+The paper's grids are regular (5 masses x 6 sizes x 2 shapes). Users bring their own: two sizes or
+six, masses unevenly spaced or with a gap, one shape or both, unbalanced counts, factors sampled
+rather than gridded. Every grid of :data:`FAMILY` is a ``CausalShapeSizeMass-v0`` population; a tree
+gets one level per factor that varies in it, and is scored by the rules of ``cc_agents.metrics``
+(each node of >= 8 envs isolates a factor when one threshold or category reproduces its split with
+alignment >= 0.9; path-disentangled: every judged node isolates one, no factor twice on a path;
+level-consistent: one factor per level).
+
+The family is split once, here, into a part that settings may be tuned on and a part held out of all
+tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
+one. Screen settings at ``--budget reduced`` on the tuned part; run the held-out part at ``--budget
+full`` (the env's defaults, the paper's).
+
+Every finished tree is one record in ``--out`` (rewritten atomically after each), keyed by grid,
+seed, budget and settings; a rerun with the same ``--out`` skips what is there, so a campaign can be
+cut off and resumed, also across sessions.
+
+Usage::
+
+    python experiments/population_family.py --part tuned --budget reduced --seeds 0 1 2 \\
+        --out runs/family_tuned_reduced.json
+    python experiments/population_family.py --part held_out --budget full --seeds 0 1 2 \\
+        --out runs/family_held_out.json --doc
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_agents import discover
+from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.metrics import disentanglement
+from cc_agents.report import node_report
+from cc_envs import make_population
+
+ENV_ID = "CausalShapeSizeMass-v0"
+BOTH = ("cube", "sphere")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """One population of the family: a full factorial of ``masses x sizes x shapes`` with each size
+    repeated ``size_counts`` times in the order given (unbalanced counts), or ``sampled`` envs drawn
+    uniformly from the training ranges with ``sample_seed``."""
+
+    name: str
+    what: str
+    masses: tuple[float, ...] = ()
+    sizes: tuple[float, ...] = ()
+    shapes: tuple[str, ...] = BOTH
+    sampled: int = 0
+    sample_seed: int = 0
+
+    def factors(self) -> list[dict[str, Any]]:
+        if self.sampled:
+            rng = np.random.default_rng(self.sample_seed)
+            return [
+                {
+                    "mass": round(float(rng.uniform(0.1, 0.5)), 4),
+                    "size": round(float(rng.uniform(0.05, 0.10)), 4),
+                    "shape": self.shapes[int(rng.integers(len(self.shapes)))],
+                }
+                for _ in range(self.sampled)
+            ]
+        return [
+            {"mass": m, "size": s, "shape": shape}
+            for shape in self.shapes
+            for s in self.sizes
+            for m in self.masses
+        ]
+
+    def levels(self) -> int:
+        """One level per factor that takes more than one value."""
+        factors = self.factors()
+        return sum(len({f[name] for f in factors}) > 1 for name in ("mass", "size", "shape"))
+
+
+FAMILY: dict[str, Grid] = {
+    grid.name: grid
+    for grid in (
+        # -- the part settings may be tuned on --------------------------------------------------
+        Grid(
+            "uneven8x2x2",
+            "8 masses (4 light, 4 heavy, uneven) x 2 sizes x 2 shapes",
+            masses=(0.10, 0.13, 0.17, 0.22, 0.38, 0.41, 0.46, 0.50),
+            sizes=(0.05, 0.09),
+        ),
+        Grid("m3s2x2", "3 masses x 2 sizes x 2 shapes", masses=(0.1, 0.3, 0.5), sizes=(0.06, 0.10)),
+        Grid(
+            "gap4x6cube",
+            "4 masses with a gap x 6 sizes, cubes",
+            masses=(0.10, 0.15, 0.40, 0.45),
+            sizes=(0.05, 0.06, 0.07, 0.08, 0.09, 0.10),
+            shapes=("cube",),
+        ),
+        Grid("sampled32", "32 envs sampled: mass, size, shape", sampled=32, sample_seed=101),
+        # -- held out of all tuning --------------------------------------------------------------
+        Grid(
+            "uneven5x3x2",
+            "5 uneven masses x 3 uneven sizes x 2 shapes",
+            masses=(0.10, 0.18, 0.25, 0.42, 0.50),
+            sizes=(0.05, 0.065, 0.10),
+        ),
+        Grid(
+            "m6s2sphere",
+            "6 masses x 2 sizes, spheres",
+            masses=(0.10, 0.18, 0.26, 0.34, 0.42, 0.50),
+            sizes=(0.06, 0.09),
+            shapes=("sphere",),
+        ),
+        Grid(
+            "unbalanced4x4x2",
+            "4 masses x 4 sizes (3 small, 1 big: a 3:1 size split) x 2 shapes",
+            masses=(0.1, 0.2, 0.4, 0.5),
+            sizes=(0.05, 0.055, 0.06, 0.10),
+        ),
+        Grid("sampled24cube", "24 cubes sampled: mass, size", shapes=("cube",), sampled=24, sample_seed=202),
+    )
+}
+"""The family, by name."""
+
+HELD_OUT = ("uneven5x3x2", "m6s2sphere", "unbalanced4x4x2", "sampled24cube")
+"""Grids held out of all tuning (with 3 seeds: 12 trees). Never change this list."""
+TUNED = tuple(name for name in FAMILY if name not in HELD_OUT)
+
+BUDGETS: dict[str, dict[str, int]] = {
+    "full": {},
+    "reduced": {"num_plans": 15, "iterations": 5},
+}
+"""CEM budget overrides: ``full`` is the env's defaults (the paper's: 30 plans, 10 iterations)."""
+
+
+def record_key(grid: str, seed: int, budget: str, settings: dict[str, Any]) -> str:
+    return json.dumps([grid, seed, budget, settings], sort_keys=True)
+
+
+def run_tree(grid: Grid, seed: int, budget: str, settings: dict[str, Any], workers: int | None) -> dict:
+    """Discover one tree on ``grid`` and score it; the record of the run."""
+    population = make_population(ENV_ID, factors=grid.factors(), workers=workers)
+    try:
+        start = time.perf_counter()
+        tree = discover(
+            population, levels=grid.levels(), seed=seed, progress=False, **BUDGETS[budget], **settings
+        )
+        seconds = time.perf_counter() - start
+    finally:
+        population.close()
+    nodes = node_report(tree)
+    summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
+    return {
+        "grid": grid.name,
+        "held_out": grid.name in HELD_OUT,
+        "seed": seed,
+        "budget": budget,
+        "settings": settings,
+        "resolved_settings": tree.settings,
+        "num_envs": len(tree.factors),
+        "levels": tree.levels,
+        "seconds": seconds,
+        "nodes": nodes,
+        "summary": summary,
+        "codes": tree.codes.tolist(),
+    }
+
+
+def campaign(
+    grids: list[str], seeds: list[int], budget: str, settings: dict[str, Any], out: Path, workers: int | None
+) -> list[dict]:
+    """Run every (grid, seed) not yet recorded in ``out``; returns all records of ``out``."""
+    records = json.loads(out.read_text())["records"] if out.exists() else []
+    done = {record_key(r["grid"], r["seed"], r["budget"], r["settings"]) for r in records}
+    for name in grids:
+        for seed in seeds:
+            if record_key(name, seed, budget, settings) in done:
+                continue
+            record = run_tree(FAMILY[name], seed, budget, settings, workers)
+            records.append(record)
+            write_json_atomic(out, {"env_id": ENV_ID, "records": records})
+            s = record["summary"]
+            print(
+                f"{name} seed {seed}: path-disentangled {s['path_disentangled']}, level-consistent "
+                f"{s['level_consistent']} ({record['seconds']:.0f} s)",
+                flush=True,
+            )
+    return records
+
+
+def markdown(records: list[dict]) -> str:
+    """Tables of the tuned and the held-out part, one row per tree, and the share path-disentangled."""
+    lines = []
+    for part, held_out in (("Held out of all tuning", True), ("Tuned part", False)):
+        rows = [r for r in records if r["held_out"] == held_out]
+        if not rows:
+            continue
+        lines += [
+            f"### {part}",
+            "",
+            "| grid | envs | seed | budget | settings | per node: isolated (alignment, envs) "
+            "| path-disentangled "
+            "| level-consistent | wall time |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in sorted(rows, key=lambda r: (r["grid"], r["budget"], json.dumps(r["settings"]), r["seed"])):
+            nodes = []
+            for n in r["nodes"]:
+                name, best = max(n["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
+                nodes.append(
+                    f"{n['path'] or 'root'}: {n['isolates'] or 'mixed, best ' + name} "
+                    f"({best:.2f}, {n['num_envs']})"
+                )
+            s = r["summary"]
+            given = ", ".join(f"{k}={v}" for k, v in r["settings"].items()) or "defaults"
+            lines.append(
+                f"| {r['grid']} | {r['num_envs']} | {r['seed']} | {r['budget']} | {given} "
+                f"| {'; '.join(nodes)} | "
+                f"{'yes' if s['path_disentangled'] else 'no'} | {'yes' if s['level_consistent'] else 'no'} | "
+                f"{r['seconds'] / 60:.1f} min |"
+            )
+        ok = sum(r["summary"]["path_disentangled"] for r in rows)
+        lines += ["", f"Path-disentangled: {ok} of {len(rows)} trees.", ""]
+    return "\n".join(lines)
+
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "population_family.md"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--part", choices=("tuned", "held_out"), required=True)
+    parser.add_argument("--grids", nargs="+", default=None, help="a subset of the part's grids")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--budget", choices=sorted(BUDGETS), default="full")
+    parser.add_argument("--novelty", type=float, default=None)
+    parser.add_argument("--novelty-measure", default=None)
+    parser.add_argument("--novelty-reference", default=None)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--out", type=Path, required=True, help="the records (JSON), resumed if present")
+    parser.add_argument("--doc", nargs="?", const=DOC, type=Path, default=None, help="write the tables here")
+    args = parser.parse_args()
+    part = HELD_OUT if args.part == "held_out" else TUNED
+    grids = args.grids or list(part)
+    outside = sorted(set(grids) - set(part))
+    if outside:
+        raise SystemExit(f"grids {outside} are not in the {args.part} part {list(part)}")
+    settings = {
+        k: v
+        for k, v in {
+            "novelty": args.novelty,
+            "novelty_measure": args.novelty_measure,
+            "novelty_reference": args.novelty_reference,
+        }.items()
+        if v is not None
+    }
+    records = campaign(grids, args.seeds, args.budget, settings, args.out, args.workers)
+    text = markdown(records)
+    print(text)
+    if args.doc is not None:
+        header = (
+            "# Discovery on a family of populations\n\n"
+            "Generated by `experiments/population_family.py` (the grids, the held-out part and the rules\n"
+            "are in its docstring). Budgets: `full` is the env's defaults, `reduced` 15 plans x 5\n"
+            "iterations.\n\n"
+        )
+        write_atomic(args.doc, header + text + "\n")
+
+
+if __name__ == "__main__":
+    main()
