@@ -40,6 +40,7 @@ import numpy as np
 import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the env IDs)
+from cc_agents.io import write_atomic
 from cc_envs.manipulation.robot import MAX_TORQUE, SAFETY_KD
 
 ENV_ID = "CausalShapeSizeMass-v0"
@@ -773,25 +774,9 @@ def main(argv: list[str] | None = None) -> int:
         trials=trials,
         command=command,
     )
-    _write(Path(args.out), text)
+    write_atomic(Path(args.out), text)
     print(f"wrote {args.out} ({trials} trials, {wall:.0f} s)")
     return 0
-
-
-def _write(path: Path, text: str) -> None:
-    try:
-        from cc_agents.io import write_atomic
-    except ImportError:  # pragma: no cover - the helper is optional
-        import os
-        import tempfile
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-        return
-    write_atomic(path, text)
 
 
 # -- the report ---------------------------------------------------------------------------------
