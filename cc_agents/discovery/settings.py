@@ -45,7 +45,7 @@ class DiscoverySettings:
     split along a factor that is already known -- isolated above and still varying inside the
     node -- is worth little, one along a new factor is worth its full silhouette. Both terms are
     scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
-    curiosity's score). Measured on SizeMass (2 levels, 5 seeds, README): without it, the block
+    curiosity's score). Measured on SizeMass (2 levels, 5 seeds, docs/method.md): without it, the block
     height at rest (size / 2) makes most children split by size again."""
     novelty_reference: str = "rest"
     """What the novelty term compares a split with: ``"rest"`` (the population left still for as
@@ -53,7 +53,7 @@ class DiscoverySettings:
     ``population.rest_action``) or ``"ancestors"`` (each ancestor's experiment). An ancestor's
     experiment may show more than the factor it isolated (ShapeSizeMass: the rolling that isolates
     shape also shows mass), and ``"ancestors"`` then discounts that factor below it too; on
-    ShapeSizeMass (5 seeds, README) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes."""
+    ShapeSizeMass (5 seeds, docs/method.md) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes."""
     novelty_measure: str = "dependence"
     """How much the reference already shows a split. ``"dependence"``: the correlation ratio of the
     split with the reference's ``min_size``-neighbourhoods (see ``neighbourhood_dependence``); it
