@@ -116,9 +116,8 @@ def test_make_vec_vector_entry_point_gives_a_population(env_id: str) -> None:
     assert vec.env_kwargs == {}, "the registered kwargs are not repeated as the caller's"
     obs, info = vec.reset(seed=0)
     assert obs.shape == (2, *vec.single_observation_space.shape)
-    assert [info["factors"][k][i] for i in range(2) for k in [space.names[0]]] == [
-        g[space.names[0]] for g in vec.factors
-    ]
+    first = space.names[0]
+    assert list(info["factors"][first]) == [g[first] for g in vec.factors]
     vec.close()
 
 

@@ -140,6 +140,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
             raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
         self.task: BlockTask = task
+        self._has_objective = any(f is not None for f in (task.reward, task.success, task.termination))
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
         self.frame_skip = int(frame_skip)
@@ -312,11 +313,6 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             if task.success is not None:
                 info["is_success"] = bool(task.success(self._last_state))
         return observation, info
-
-    @property
-    def _has_objective(self) -> bool:
-        task = self.task
-        return task.reward is not None or task.success is not None or task.termination is not None
 
     def _set_goals(self, goals: np.ndarray) -> None:
         if goals.shape != (self.num_blocks, 7):
