@@ -137,6 +137,9 @@ class Population(VectorEnv):
         self.engine = RolloutEngine(env_id, self.env_kwargs, workers=self.workers, executor=executor)
         self._vector: SyncVectorEnv | None = None
         self.closed = False
+        self.simulated_steps = 0
+        """Env steps :meth:`rollout` has simulated so far, summed over sub-envs (the cost of a
+        discovery; reset it to 0 to count one)."""
 
     # -- vector-env API (in this process) -----------------------------------------------------------
     @property
@@ -206,6 +209,7 @@ class Population(VectorEnv):
             raise ValueError(f"indices must be a non-empty list of sub-envs in [0, {self.num_envs})")
         factors = [self.factors[i] for i in indices]
         observations = self.engine.run(factors, plans, action_repeat)
+        self.simulated_steps += len(plans) * len(factors) * plans.shape[1] * action_repeat
         return Trajectories(
             observations=observations,
             action_repeat=action_repeat,

@@ -22,7 +22,8 @@ Usage::
     python experiments/population_family.py --part tuned --budget reduced --seeds 0 1 2 \\
         --out runs/family_tuned_reduced.json
     python experiments/population_family.py --part held_out --budget full --seeds 0 1 2 \\
-        --out runs/family_held_out.json --doc
+        --out runs/family_held_out.json
+    python experiments/population_family.py --tabulate runs/family_*.json --doc
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import disentanglement
 from cc_agents.report import node_report
 from cc_envs import make_population
+from cc_envs.curiosity import CausalCuriosity
 
 ENV_ID = "CausalShapeSizeMass-v0"
 BOTH = ("cube", "sphere")
@@ -146,10 +148,18 @@ def record_key(grid: str, seed: int, budget: str, settings: dict[str, Any]) -> s
 def run_tree(grid: Grid, seed: int, budget: str, settings: dict[str, Any], workers: int | None) -> dict:
     """Discover one tree on ``grid`` and score it; the record of the run."""
     population = make_population(ENV_ID, factors=grid.factors(), workers=workers)
+    discovery = {k: v for k, v in settings.items() if k != "score"}
+    curiosity = CausalCuriosity(score=settings["score"]) if "score" in settings else None
     try:
         start = time.perf_counter()
         tree = discover(
-            population, levels=grid.levels(), seed=seed, progress=False, **BUDGETS[budget], **settings
+            population,
+            levels=grid.levels(),
+            seed=seed,
+            curiosity=curiosity,
+            progress=False,
+            **BUDGETS[budget],
+            **discovery,
         )
         seconds = time.perf_counter() - start
     finally:
@@ -163,9 +173,11 @@ def run_tree(grid: Grid, seed: int, budget: str, settings: dict[str, Any], worke
         "budget": budget,
         "settings": settings,
         "resolved_settings": tree.settings,
+        "curiosity": tree.curiosity,
         "num_envs": len(tree.factors),
         "levels": tree.levels,
         "seconds": seconds,
+        "simulated_steps": population.simulated_steps,
         "nodes": nodes,
         "summary": summary,
         "codes": tree.codes.tolist(),
@@ -194,9 +206,42 @@ def campaign(
     return records
 
 
+def _settings_text(record: dict) -> str:
+    """The settings that tell the methods apart, resolved (records written before the curiosity
+    was recorded ran the then-default paper score, without a resolution or a balance term)."""
+    resolved, curiosity = record["resolved_settings"], record.get("curiosity", {})
+    return (
+        f"score={curiosity.get('score', 'paper')}, resolution={curiosity.get('resolution', 0)}, "
+        f"reference={resolved['novelty_reference']}, balance={resolved.get('balance', 0)}"
+    )
+
+
+def summary_table(records: list[dict]) -> list[str]:
+    """One row per part, budget and settings: trees path-disentangled and level-consistent, cost."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((not r["held_out"], r["budget"], _settings_text(r)), []).append(r)
+    lines = [
+        "| part | budget | settings | trees | path-disentangled | level-consistent "
+        "| simulated steps per tree | wall time per tree |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (tuned, budget, given), rows in sorted(groups.items()):
+        ok = sum(r["summary"]["path_disentangled"] for r in rows)
+        level = sum(r["summary"]["level_consistent"] for r in rows)
+        steps = [r["simulated_steps"] for r in rows if "simulated_steps" in r]
+        cost = f"{np.mean(steps) / 1e6:.2f} M" if len(steps) == len(rows) else "-"
+        lines.append(
+            f"| {'tuned' if tuned else 'held out'} | {budget} | {given} | {len(rows)} "
+            f"| {ok} ({100 * ok / len(rows):.0f} %) | {level} | {cost} "
+            f"| {np.mean([r['seconds'] for r in rows]) / 60:.1f} min |"
+        )
+    return lines
+
+
 def markdown(records: list[dict]) -> str:
-    """Tables of the tuned and the held-out part, one row per tree, and the share path-disentangled."""
-    lines = []
+    """A summary, then tables of the held-out and the tuned part, one row per tree."""
+    lines = ["### Summary", "", *summary_table(records), ""]
     for part, held_out in (("Held out of all tuning", True), ("Tuned part", False)):
         rows = [r for r in records if r["held_out"] == held_out]
         if not rows:
@@ -205,11 +250,10 @@ def markdown(records: list[dict]) -> str:
             f"### {part}",
             "",
             "| grid | envs | seed | budget | settings | per node: isolated (alignment, envs) "
-            "| path-disentangled "
-            "| level-consistent | wall time |",
+            "| path-disentangled | level-consistent | wall time |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in sorted(rows, key=lambda r: (r["grid"], r["budget"], json.dumps(r["settings"]), r["seed"])):
+        for r in sorted(rows, key=lambda r: (r["budget"], _settings_text(r), r["grid"], r["seed"])):
             nodes = []
             for n in r["nodes"]:
                 name, best = max(n["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
@@ -218,15 +262,13 @@ def markdown(records: list[dict]) -> str:
                     f"({best:.2f}, {n['num_envs']})"
                 )
             s = r["summary"]
-            given = ", ".join(f"{k}={v}" for k, v in r["settings"].items()) or "defaults"
             lines.append(
-                f"| {r['grid']} | {r['num_envs']} | {r['seed']} | {r['budget']} | {given} "
+                f"| {r['grid']} | {r['num_envs']} | {r['seed']} | {r['budget']} | {_settings_text(r)} "
                 f"| {'; '.join(nodes)} | "
                 f"{'yes' if s['path_disentangled'] else 'no'} | {'yes' if s['level_consistent'] else 'no'} | "
                 f"{r['seconds'] / 60:.1f} min |"
             )
-        ok = sum(r["summary"]["path_disentangled"] for r in rows)
-        lines += ["", f"Path-disentangled: {ok} of {len(rows)} trees.", ""]
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -235,17 +277,43 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "population_family.md"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--part", choices=("tuned", "held_out"), required=True)
+    parser.add_argument("--part", choices=("tuned", "held_out"), help="run this part's grids")
     parser.add_argument("--grids", nargs="+", default=None, help="a subset of the part's grids")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="full")
     parser.add_argument("--novelty", type=float, default=None)
     parser.add_argument("--novelty-measure", default=None)
     parser.add_argument("--novelty-reference", default=None)
+    parser.add_argument("--balance", type=float, default=None)
+    parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--out", type=Path, required=True, help="the records (JSON), resumed if present")
+    parser.add_argument("--out", type=Path, help="the records (JSON) of --part, resumed if present")
+    parser.add_argument(
+        "--tabulate", type=Path, nargs="+", default=[], help="record files to tabulate too (no runs)"
+    )
     parser.add_argument("--doc", nargs="?", const=DOC, type=Path, default=None, help="write the tables here")
     args = parser.parse_args()
+    records = [r for path in args.tabulate for r in json.loads(path.read_text())["records"]]
+    if args.part is not None:
+        if args.out is None:
+            raise SystemExit("--part needs --out (the records file)")
+        records += run_part(args)
+    elif not records:
+        raise SystemExit("give --part and --out to run, or --tabulate FILES")
+    text = markdown(records)
+    print(text)
+    if args.doc is not None:
+        header = (
+            "# Discovery on a family of populations\n\n"
+            "Generated by `experiments/population_family.py` (the grids, the held-out part and the rules\n"
+            "are in its docstring). Budgets: `full` is the env's defaults, `reduced` 15 plans x 5\n"
+            "iterations.\n\n"
+        )
+        write_atomic(args.doc, header + text + "\n")
+
+
+def run_part(args: argparse.Namespace) -> list[dict]:
+    """Run (or resume) ``args.part``'s campaign; returns the records of ``args.out``."""
     part = HELD_OUT if args.part == "held_out" else TUNED
     grids = args.grids or list(part)
     outside = sorted(set(grids) - set(part))
@@ -257,20 +325,12 @@ def main() -> None:
             "novelty": args.novelty,
             "novelty_measure": args.novelty_measure,
             "novelty_reference": args.novelty_reference,
+            "balance": args.balance,
+            "score": args.score,
         }.items()
         if v is not None
     }
-    records = campaign(grids, args.seeds, args.budget, settings, args.out, args.workers)
-    text = markdown(records)
-    print(text)
-    if args.doc is not None:
-        header = (
-            "# Discovery on a family of populations\n\n"
-            "Generated by `experiments/population_family.py` (the grids, the held-out part and the rules\n"
-            "are in its docstring). Budgets: `full` is the env's defaults, `reduced` 15 plans x 5\n"
-            "iterations.\n\n"
-        )
-        write_atomic(args.doc, header + text + "\n")
+    return campaign(grids, args.seeds, args.budget, settings, args.out, args.workers)
 
 
 if __name__ == "__main__":

@@ -28,9 +28,11 @@ from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import disentanglement
 from cc_agents.report import node_report
 from cc_envs import make_population
+from cc_envs.curiosity import CausalCuriosity
 
-NOVELTY_SETTINGS = ("novelty", "novelty_measure", "novelty_reference")
-"""The settings every table states (resolved, so that a table keeps its meaning when defaults change)."""
+NOVELTY_SETTINGS = ("novelty", "novelty_measure", "novelty_reference", "balance")
+"""The settings every table states (resolved, so that a table keeps its meaning when defaults change),
+with the curiosity's ``score``."""
 
 
 def run(
@@ -41,28 +43,48 @@ def run(
     trees: Path | None = None,
     out: Path | None = None,
     resume: Path | None = None,
+    score: str | None = None,
     **settings: float,
 ) -> list[dict]:
-    """One discovery per seed; returns per-seed rows (nodes, summary, seconds). Saves each tree as
-    ``trees/tree_<seed>.json`` when ``trees`` is given. With ``resume`` (the ``--out`` JSON of a
-    shallower run saved with ``--trees``), each seed's saved tree is deepened instead, and its wall
-    time is the saved run's plus the deepening's."""
+    """One discovery per seed; returns per-seed rows (nodes, summary, seconds, simulated steps).
+    Saves each tree as ``trees/tree_<seed>.json`` when ``trees`` is given. Seeds that ``out``
+    already holds for the same env, levels and settings are kept, not rerun (a campaign cut off
+    resumes). With ``resume`` (the ``--out`` JSON of a shallower run saved with ``--trees``), each
+    seed's saved tree is deepened instead, and its wall time is the saved run's plus the
+    deepening's. ``score`` is the curiosity's (its default if None)."""
+    curiosity = CausalCuriosity() if score is None else CausalCuriosity(score=score)
+    given = {**settings, **({"score": score} if score is not None else {})}
+    rows = []
+    if out is not None and out.exists():
+        saved = json.loads(out.read_text())
+        if (saved["env_id"], saved["levels"], saved.get("settings", {})) == (env_id, levels, given):
+            rows = [row for row in saved["rows"] if row["seed"] in seeds]
+    done = {row["seed"] for row in rows}
     previous = {}
     if resume is not None:
         saved = json.loads(resume.read_text())
         previous = {row["seed"]: row["seconds"] for row in saved["rows"]}
         resume_trees = Path(saved["trees"])
     population = make_population(env_id, workers=workers)
-    rows = []
     try:
         for seed in seeds:
+            if seed in done:
+                continue
             shallow = None
             if resume is not None:
                 if seed not in previous:
                     raise SystemExit(f"{resume} has no row for seed {seed}")
                 shallow = ExperimentTree.load(resume_trees / f"tree_{seed}.json")
-            start = time.perf_counter()
-            tree = discover(population, levels=levels, seed=seed, progress=False, resume=shallow, **settings)
+            start, steps = time.perf_counter(), population.simulated_steps
+            tree = discover(
+                population,
+                levels=levels,
+                seed=seed,
+                curiosity=curiosity,
+                progress=False,
+                resume=shallow,
+                **settings,
+            )
             seconds = time.perf_counter() - start + previous.get(seed, 0.0)
             if trees is not None:
                 tree.save(trees / f"tree_{seed}.json")
@@ -72,15 +94,20 @@ def run(
                 {
                     "seed": seed,
                     "seconds": seconds,
+                    "simulated_steps": population.simulated_steps - steps,
                     "nodes": nodes,
                     "summary": summary,
                     "codes": tree.codes.tolist(),
-                    "novelty_settings": {k: tree.settings[k] for k in NOVELTY_SETTINGS},
+                    "novelty_settings": {
+                        **{k: tree.settings[k] for k in NOVELTY_SETTINGS},
+                        "score": tree.curiosity["score"],
+                    },
                 }
             )
             print(f"seed {seed}: {summary} ({seconds:.0f} s)", flush=True)
             if out is not None:  # after every seed, so that a cut-off run keeps what it measured
-                saved = {"env_id": env_id, "levels": levels, "settings": settings, "rows": rows}
+                rows.sort(key=lambda row: row["seed"])
+                saved = {"env_id": env_id, "levels": levels, "settings": given, "rows": rows}
                 if trees is not None:
                     saved["trees"] = str(trees.resolve())
                 write_json_atomic(out, saved)
@@ -96,6 +123,7 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
         *[f"level {k}: isolated (alignment)" for k in range(levels)],
         "path-disentangled",
         "level-consistent",
+        "simulated steps",
         "wall time",
     ]
     # Rows record the resolved novelty settings; older rows only the settings that were given.
@@ -120,6 +148,7 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
         cells += [
             "yes" if summary["path_disentangled"] else "no",
             "yes" if summary["level_consistent"] else "no",
+            f"{row['simulated_steps'] / 1e6:.2f} M" if "simulated_steps" in row else "-",
             f"{row['seconds'] / 60:.1f} min",
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -158,6 +187,8 @@ def main() -> None:
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--novelty-measure", default=None, help="DiscoverySettings.novelty_measure")
     parser.add_argument("--novelty-reference", default=None, help="DiscoverySettings.novelty_reference")
+    parser.add_argument("--balance", type=float, default=None, help="DiscoverySettings.balance")
+    parser.add_argument("--score", default=None, help="the curiosity's score (CausalCuriosity.score)")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
     parser.add_argument(
@@ -184,7 +215,9 @@ def main() -> None:
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None
-        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, **settings)
+        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, args.score, **settings)
+        if args.score is not None:
+            settings["score"] = args.score
     text = markdown(env_id, levels, rows, settings)
     print(text)
     if args.doc:

@@ -196,3 +196,34 @@ def test_neighbourhood_dependence_charges_a_threshold_that_moves_with_what_dista
         neighbourhood_dependence(d, exact, 0)
     with pytest.raises(ValueError, match="both labels"):
         neighbourhood_dependence(d, np.ones(15, dtype=np.int64), 4)
+
+
+def test_differences_below_the_resolution_are_not_told_apart() -> None:
+    from cc_envs.curiosity.distances import pairwise_distances, resolution_distance
+
+    rng = np.random.default_rng(0)
+    base = np.cumsum(rng.normal(0, 0.01, size=(1, 40, 3)), axis=1)
+    # Eight trajectories in two groups whose positions differ by 0.03 mm (how cubes and spheres
+    # settle when nothing touches them), then by 5 mm.
+    for offset, resolved in ((3e-5, False), (5e-3, True)):
+        x = np.repeat(base, 8, axis=0)
+        x[4:, :, 2] += offset
+        raw = pairwise_distances(x)
+        plain = CausalCuriosity(resolution=0.0).evaluate(x)
+        floored = CausalCuriosity().evaluate(x)
+        assert plain.labels.tolist() == [0] * 4 + [1] * 4 and plain.score > 0
+        floor = resolution_distance(x[0], 1e-3)
+        np.testing.assert_array_equal(CausalCuriosity().distances(x), np.where(raw <= floor, 0.0, raw))
+        if resolved:
+            assert floored.labels.tolist() == plain.labels.tolist()
+            assert floored.score == plain.score
+        else:
+            assert not floored.distances.any() and floored.score == -np.inf
+    # The floor is the distance of a constant shift by the resolution in one feature.
+    shifted = base[0].copy()
+    shifted[:, 0] += 1e-3
+    pair = pairwise_distances(np.stack([base[0], shifted]), "euclidean")[0, 1]
+    assert resolution_distance(base[0], 1e-3, "euclidean") == pytest.approx(pair)
+    assert pair == pytest.approx(1e-3 * np.sqrt(40))
+    with pytest.raises(ValueError, match="resolution"):
+        CausalCuriosity(resolution=-1.0)

@@ -283,7 +283,7 @@ def test_novelty_score_discounts_splits_the_ancestors_already_show() -> None:
     assert outcome.labels.tolist() == labels.tolist()
     own = silhouette_score(outcome.distances, outcome.labels, 2)
     # No ancestors or weight 0: the curiosity's own score.
-    assert novelty_score(outcome, [], 1.0, 2) == outcome.score
+    assert novelty_score(outcome, None, 1.0, 2) == outcome.score
     assert novelty_score(outcome, [_block_distances(labels)], 0.0, 2) == outcome.score
     # An ancestor that shows the same split takes its silhouette off; one that shows another does not.
     seen = silhouette_score(_block_distances(labels), labels, 1)
@@ -475,6 +475,7 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
         flat = DiscoverySettings.for_population(blocks, horizon=np.int64(2), elite_fraction=1).to_dict()
         assert list(flat) == [*CEMSettings.field_names(), "min_split_size", "novelty"] + [
             "novelty_reference",
+            "balance",
             "novelty_measure",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
@@ -486,6 +487,7 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             ({"min_split_size": 1}, "min_split_size"),
             ({"novelty": float("nan")}, "novelty"),
             ({"novelty": True}, "novelty"),
+            ({"balance": -0.5}, "balance"),
             ({"cem": {"horizon": 2}}, "CEMSettings"),
         ]:
             with pytest.raises(ValueError, match=message):
@@ -611,3 +613,47 @@ def test_report_tables_name_factors_codes_and_nodes(small_tree: ExperimentTree) 
     table = node_table(rows, {"path_disentangled": True, "level_consistent": False})
     assert table.splitlines()[0].split()[:4] == ["node", "envs", "sizes", "score"]
     assert "root" in table and "path-disentangled: True; level-consistent: False" in table
+
+
+def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_prefers_even_splits() -> None:
+    from cc_agents.discovery import novelty_score
+    from cc_envs.curiosity import CausalCuriosity
+    from cc_envs.curiosity.distances import pairwise_distances
+    from cc_envs.curiosity.scores import neighbourhood_dependence
+
+    curiosity = CausalCuriosity(score="silhouette")
+    sized = [{"mass": m, "size": s, "shape": "cube"} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
+    shaped = [{"mass": m, "size": 0.07, "shape": c} for m in (0.1, 0.2, 0.4, 0.5) for c in ("cube", "sphere")]
+    shown = []
+    for factors in (sized, shaped):
+        pop = make_population("CausalShapeSizeMass-v0", factors=factors, workers=1)
+        settings = {"novelty_reference": "rest_shown", "balance": 0.5, **SMALL}
+        tree = discover(pop, levels=2, seed=3, curiosity=curiosity, progress=False, **settings)
+        plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
+        rest = pairwise_distances(pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0])
+
+        def outcome_of(node):
+            own = pop.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+            return curiosity.evaluate(own.features(node.features)[0])
+
+        def penalty(labels):
+            p = labels.mean()
+            return 0.5 * (1 - 4 * p * (1 - p))
+
+        root = tree.nodes[""]
+        root_outcome = outcome_of(root)
+        assert root.score == pytest.approx(root_outcome.score - penalty(root.bits))
+        resolution = 1e-5 * root_outcome.distances[np.triu_indices(8, 1)].mean()
+        at_rest = np.where(rest <= resolution, 0.0, rest)
+        shown.append(neighbourhood_dependence(at_rest, root.bits, curiosity.min_size(8)) >= 0.5)
+        for child in (tree.nodes[b] for b in "01"):
+            if not child.is_split:
+                continue
+            outcome = outcome_of(child)
+            size = curiosity.min_size(len(child.env_indices))
+            references = [rest[np.ix_(child.env_indices, child.env_indices)]] if shown[-1] else []
+            expected = novelty_score(outcome, references, 1.0, size) - penalty(child.bits)
+            assert child.score == pytest.approx(expected)
+        pop.close()
+    # The sizes show at rest and the root's split follows them; one size, nothing shows at rest.
+    assert shown == [True, False]

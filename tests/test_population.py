@@ -73,6 +73,8 @@ def test_rollout_shapes_features_and_ground_truth() -> None:
     np.testing.assert_array_equal(single.observations[0], traj.observations[0])
     subset = pop.rollout(plans, action_repeat=4, indices=[2, 0])
     np.testing.assert_array_equal(subset.observations, traj.observations[:, [2, 0]])
+    # The cost so far: 2 plans x 3 envs, 1 plan x 3 envs, 2 plans x 2 envs, 12 steps each.
+    assert pop.simulated_steps == (6 + 3 + 4) * 12
     pop.close()
 
 

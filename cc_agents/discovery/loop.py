@@ -16,11 +16,11 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_agents.discovery.novelty import novelty_score
-from cc_agents.discovery.settings import DiscoverySettings
+from cc_agents.discovery.settings import NOVELTY_RESOLUTION, REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
 from cc_envs.curiosity import CausalCuriosity
 from cc_envs.curiosity.curiosity import curiosity_features
-from cc_envs.curiosity.distances import pairwise_distances
+from cc_envs.curiosity.scores import neighbourhood_dependence
 from cc_envs.features import validate_features
 from cc_envs.population import Population
 
@@ -96,18 +96,18 @@ def discover(
         nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
         start = resume.levels
     rest_distances = None  # (N, N) of the population left still, when the novelty term uses them
-    if config.novelty_reference == "rest" and config.novelty > 0 and levels > 1:
+    if config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1:
         horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
         plan = np.broadcast_to(population.rest_action, (1, horizon, act_dim))
         still = population.rollout(plan, config.cem.action_repeat).features(features)[0]
-        rest_distances = pairwise_distances(still, curiosity.metric, curiosity.gamma)
+        rest_distances = curiosity.distances(still)
     for _ in range(start, levels):
         next_frontier = []
         for node in frontier:
             nodes[node.path] = node
             if len(node.env_indices) < config.min_split_size:
                 continue
-            references = _references(node, rest_distances, experiment_distances)
+            references = _references(node, config, curiosity, nodes, rest_distances, experiment_distances)
             distances = _run_experiment(
                 population, node, config, curiosity, features, seed, progress, references
             )
@@ -189,14 +189,25 @@ def _children(node: ExperimentNode) -> list[ExperimentNode]:
 
 
 def _references(
-    node: ExperimentNode, rest_distances: np.ndarray | None, experiment_distances: ExperimentDistances
-) -> list[np.ndarray]:
-    """The novelty term's reference distances among the node's envs (none at the root): the rest
-    rollout's where it was run, else each ancestor's experiment's."""
+    node: ExperimentNode,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+    nodes: dict[str, ExperimentNode],
+    rest_distances: np.ndarray | None,
+    experiment_distances: ExperimentDistances,
+) -> list[np.ndarray] | None:
+    """The novelty term's reference distances among the node's envs (None at the root): the rest
+    rollout's where it was run (for ``"rest_shown"`` only below an ancestor whose split the rest
+    shows), else each ancestor's experiment's."""
     if not node.path:
-        return []
+        return None
     members = node.env_indices
     if rest_distances is not None:
+        ancestors = [nodes[node.path[:k]] for k in range(len(node.path))]
+        if config.novelty_reference == "rest_shown" and not any(
+            _rest_shows(a, curiosity, rest_distances, experiment_distances) for a in ancestors
+        ):
+            return []
         return [rest_distances[np.ix_(members, members)]]
     references = []
     for k in range(len(node.path)):
@@ -205,6 +216,23 @@ def _references(
         rows = [position[env] for env in members]
         references.append(distances[np.ix_(rows, rows)])
     return references
+
+
+def _rest_shows(
+    node: ExperimentNode,
+    curiosity: CausalCuriosity,
+    rest_distances: np.ndarray,
+    experiment_distances: ExperimentDistances,
+) -> bool:
+    """Whether the rest rollout shows a split node's split (dependence >= ``REST_SHOWN``), at the
+    resolution of the node's experiment (see ``NOVELTY_RESOLUTION``)."""
+    members, distances = experiment_distances[node.path]
+    n = len(members)
+    resolution = NOVELTY_RESOLUTION * distances[np.triu_indices(n, 1)].mean()
+    rest = rest_distances[np.ix_(members, members)]
+    rest = np.where(rest <= resolution, 0.0, rest)
+    shown = neighbourhood_dependence(rest, node.bits, curiosity.min_size(n))
+    return shown >= REST_SHOWN
 
 
 def _node_rng(seed: int, path: str) -> np.random.Generator:
@@ -221,7 +249,7 @@ def _run_experiment(
     features: tuple[str, ...],
     seed: int,
     progress: bool | ProgressFactory,
-    references: list[np.ndarray],
+    references: list[np.ndarray] | None,
 ) -> np.ndarray:
     """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances."""
     min_size = curiosity.min_size(len(node.env_indices))
@@ -229,7 +257,11 @@ def _run_experiment(
     cem = CEM.from_settings(config.cem, population.single_action_space, seed=_node_rng(seed, node.path))
 
     def score(outcome: Any) -> float:
-        return novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
+        value = novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
+        if config.balance > 0 and np.isfinite(value):
+            p = float(np.mean(outcome.labels))
+            value -= config.balance * (1.0 - 4.0 * p * (1.0 - p))
+        return value
 
     def objective(plans: np.ndarray) -> np.ndarray:
         x = population.rollout(plans, repeat, indices=node.env_indices).features(features)

@@ -13,7 +13,7 @@ from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependen
 
 def novelty_score(
     outcome: CuriosityResult,
-    references: list[np.ndarray],
+    references: list[np.ndarray] | None,
     weight: float,
     min_size: int,
     measure: str = "dependence",
@@ -27,7 +27,8 @@ def novelty_score(
     references
         (n, n) distances of each reference among the node's n envs (the rest rollout, or each
         ancestor's experiment); the one that shows the split most counts. Distances up to
-        ``NOVELTY_RESOLUTION`` x the mean of ``outcome.distances`` count as 0. Empty at the root.
+        ``NOVELTY_RESOLUTION`` x the mean of ``outcome.distances`` count as 0. None at the root
+        (the curiosity's own score); empty below the root scores the silhouette alone.
     weight
         ``novelty``; 0 returns ``outcome.score`` unchanged.
     min_size
@@ -41,10 +42,10 @@ def novelty_score(
     ValueError
         For an unknown ``measure``.
     """
-    if weight == 0 or not references:
+    if weight == 0 or references is None:
         return outcome.score
     own = silhouette_score(outcome.distances, outcome.labels, min_size)
-    if not math.isfinite(own):
+    if not math.isfinite(own) or not references:
         return own
     n = len(outcome.labels)
     resolution = NOVELTY_RESOLUTION * outcome.distances[np.triu_indices(n, 1)].mean()

@@ -17,7 +17,11 @@ experiment does is not something the reference shows. At rest a cube and a spher
 settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart in height
 (8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
 NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette")
-NOVELTY_REFERENCES = ("rest", "ancestors")
+NOVELTY_REFERENCES = ("rest", "rest_shown", "ancestors")
+REST_SHOWN = 0.5
+"""``novelty_reference="rest_shown"`` charges the rest reference below an ancestor whose split
+depends on what the rest shows at least this much (``neighbourhood_dependence``; 1 for a split by
+the resting heights, 0 for one independent of them)."""
 
 _NUMBER_TYPES = {"int": int, "float": float, int: int, float: float}
 
@@ -50,10 +54,20 @@ class DiscoverySettings:
     novelty_reference: str = "rest"
     """What the novelty term compares a split with: ``"rest"`` (the population left still for as
     long as an experiment lasts, i.e. what passive observation shows: the robot holds
-    ``population.rest_action``) or ``"ancestors"`` (each ancestor's experiment). An ancestor's
+    ``population.rest_action``), ``"rest_shown"`` (the same, but only below an ancestor whose split
+    the rest shows -- dependence >= ``REST_SHOWN`` -- so that a factor visible at rest is charged
+    once it has been isolated, and is free to be isolated below a root that split by another
+    factor) or ``"ancestors"`` (each ancestor's experiment). An ancestor's
     experiment may show more than the factor it isolated (ShapeSizeMass: the rolling that isolates
     shape also shows mass), and ``"ancestors"`` then discounts that factor below it too; on
     ShapeSizeMass (5 seeds, docs/method.md) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes."""
+    balance: float = 0.0
+    """Weight of the balance term: every node's score (the root's too) loses ``balance`` x
+    (1 - 4 p (1 - p)), p the fraction of the node's envs in cluster 1 (0 for an even split, 0.25
+    for a 1:3 split), in the units of the score (the silhouette below the root). An experiment
+    that acts on one cell of two factors (it lifts the light cubes, not the light spheres) splits
+    that cell off cleanly; in a population that varies both factors the cell is smaller than
+    either factor's split, and among equally clean splits this term prefers the larger minority."""
     novelty_measure: str = "dependence"
     """How much the reference already shows a split. ``"dependence"``: the correlation ratio of the
     split with the reference's ``min_size``-neighbourhoods (see ``neighbourhood_dependence``); it
@@ -71,11 +85,15 @@ class DiscoverySettings:
         size = self.min_split_size
         if isinstance(size, bool) or not isinstance(size, int) or size < 2:
             raise ValueError(f"min_split_size must be an int >= 2, got {size!r}")
-        novelty = self.novelty
-        if isinstance(novelty, bool) or not isinstance(novelty, (int, float)) or not math.isfinite(novelty):
-            raise ValueError(f"novelty must be a finite number >= 0, got {novelty!r}")
-        if novelty < 0:
-            raise ValueError(f"novelty must be a finite number >= 0, got {novelty!r}")
+        for name in ("novelty", "balance"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         choices = {"novelty_reference": NOVELTY_REFERENCES, "novelty_measure": NOVELTY_MEASURES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

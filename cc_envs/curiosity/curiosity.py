@@ -22,8 +22,8 @@ from cc_envs.curiosity.clustering import (
     medoids_of,
     two_medoids,
 )
-from cc_envs.curiosity.distances import METRICS, cross_distances, pairwise_distances
-from cc_envs.curiosity.scores import SCORES, score_split
+from cc_envs.curiosity.distances import METRICS, cross_distances, pairwise_distances, resolution_distance
+from cc_envs.curiosity.scores import SCORES, WORST_SCORE, score_split
 
 
 @dataclass(frozen=True)
@@ -119,6 +119,12 @@ class CausalCuriosity:
         Distance used by the score if different from ``metric`` (the paper's code: ``"dtw"``).
     kmeans_gamma
         Soft-DTW gamma of the k-means route (the paper's code: 0.5).
+    resolution
+        Trajectories that differ by less than a constant ``resolution`` in one feature for the whole
+        experiment (feature units: 1 mm for positions) are not told apart: distances up to that of
+        such a pair count as 0, and a split whose clusters are nowhere told apart is degenerate.
+        Without it a plan that never touches the blocks splits cubes from spheres by how they
+        settle (0.03 mm) with a perfect silhouette. 0 resolves every difference.
     """
 
     metric: str = "softdtw_divergence"
@@ -130,6 +136,7 @@ class CausalCuriosity:
     min_cluster_fraction: float = 0.25
     score_metric: str | None = None
     kmeans_gamma: float = 0.5
+    resolution: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.metric not in METRICS:
@@ -144,6 +151,10 @@ class CausalCuriosity:
             raise ValueError(f"gamma must be a positive finite number, got {self.gamma!r}")
         if not isinstance(self.min_cluster_size, int) or self.min_cluster_size < 1:
             raise ValueError(f"min_cluster_size must be an int >= 1, got {self.min_cluster_size!r}")
+        if not (isinstance(self.resolution, (int, float)) and math.isfinite(self.resolution)) or (
+            self.resolution < 0
+        ):
+            raise ValueError(f"resolution must be a finite number >= 0, got {self.resolution!r}")
         if not (0.0 <= self.min_cluster_fraction < 0.5):
             raise ValueError(f"min_cluster_fraction must be in [0, 0.5), got {self.min_cluster_fraction!r}")
         if isinstance(self.features, str):
@@ -168,6 +179,16 @@ class CausalCuriosity:
         """Smallest non-degenerate cluster for a split of ``n`` trajectories."""
         return max(self.min_cluster_size, math.ceil(self.min_cluster_fraction * n - 1e-9))
 
+    def distances(self, trajectories: np.ndarray, metric: str | None = None) -> np.ndarray:
+        """(N, N) distances of trajectories (N, T, F) under ``metric`` (default: the curiosity's),
+        with those below the ``resolution`` set to 0."""
+        metric = metric or self.metric
+        d = pairwise_distances(trajectories, metric=metric, gamma=self.gamma)
+        if self.resolution > 0:
+            floor = resolution_distance(trajectories[0], self.resolution, metric, self.gamma)
+            d = np.where(d <= floor, 0.0, d)
+        return d
+
     def evaluate(self, trajectories: np.ndarray) -> CuriosityResult:
         """Split trajectories (N, T, F) of one plan in two and score the split.
 
@@ -182,11 +203,10 @@ class CausalCuriosity:
         if x.shape[0] < 2:
             raise ValueError(f"need at least 2 trajectories to split, got {x.shape[0]}")
         min_size = self.min_size(x.shape[0])
+        distances = self.distances(x)
         if self.clustering == "kmeans":
             labels, centers, model_metric, model_gamma = self._kmeans(x)
-            distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
         else:
-            distances = pairwise_distances(x, metric=self.metric, gamma=self.gamma)
             if self.clustering == "kmedoids":
                 labels, medoids = two_medoids(distances, min_size=min_size)
             else:
@@ -197,8 +217,10 @@ class CausalCuriosity:
             centers, model_metric, model_gamma = x[medoids], self.metric, self.gamma
         score_distances = distances
         if self.score_metric is not None and self.score_metric != self.metric:
-            score_distances = pairwise_distances(x, metric=self.score_metric, gamma=self.gamma)
+            score_distances = self.distances(x, self.score_metric)
         score = score_split(score_distances, labels, self.score, min_size=min_size)
+        if not score_distances[np.ix_(labels == 0, labels == 1)].any():
+            score = WORST_SCORE  # the clusters are nowhere told apart
         model = ClusterModel(centers=np.array(centers), metric=model_metric, gamma=model_gamma)
         return CuriosityResult(score=score, labels=labels, distances=distances, model=model)
 

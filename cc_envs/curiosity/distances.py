@@ -29,7 +29,7 @@ import numpy as np
 
 from cc_envs.curiosity._kernels import euclidean_cross, pair_values
 
-__all__ = ["METRICS", "cross_distances", "pairwise_distances"]
+__all__ = ["METRICS", "cross_distances", "pairwise_distances", "resolution_distance"]
 
 METRICS = ("softdtw_divergence", "softdtw", "dtw", "euclidean")
 
@@ -221,3 +221,14 @@ def cross_distances(
         syy = _dp_values(y, y, np.arange(m, dtype=np.int64), np.arange(m, dtype=np.int64), gamma, True)
         out = _divergence(out, sxx, syy, gamma, x.shape[1] + y.shape[1])
     return out
+
+
+def resolution_distance(
+    trajectory: np.ndarray, resolution: float, metric: str = "softdtw_divergence", gamma: float = 1.0
+) -> float:
+    """The distance between ``trajectory`` (T, D) and itself shifted by ``resolution`` in its first
+    feature for the whole of it: the smallest difference a metric should resolve."""
+    x = _as_dataset(np.asarray(trajectory)[None], "trajectory")
+    shifted = x.copy()
+    shifted[..., 0] += resolution
+    return float(pairwise_distances(np.concatenate([x, shifted]), metric, gamma)[0, 1])

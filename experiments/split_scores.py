@@ -1,0 +1,157 @@
+"""Which split does each score prefer? Scores compared on the same random experiments of a node.
+
+Discovery's CEM maximises a score; if the best-scoring plans of a node split along an interaction
+cell (the light cubes only) rather than one factor, no budget will fix it. This script rolls a
+fixed set of random plans (the CEM's first iteration: uniform over the action bounds) out once on
+nodes of the *tuned* part of ``population_family.py`` where discovery failed, caches the features
+(``--cache``, one file per node), and for every score ranks the plans: the alignment of each
+score's top plans with the factors tells what that score rewards, at no further simulation cost.
+
+Usage::
+
+    python experiments/split_scores.py --plans 60 --cache runs/split_scores
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from population_family import ENV_ID, FAMILY, TUNED
+
+from cc_agents.discovery.novelty import novelty_score
+from cc_agents.metrics import factor_alignment, isolated_factor
+from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
+from cc_envs import make_population
+from cc_envs.curiosity import CausalCuriosity
+from cc_envs.curiosity.distances import pairwise_distances
+from cc_envs.curiosity.scores import silhouette_score
+
+FEATURES = ("block_position",)
+
+
+def nodes() -> dict[str, list[dict[str, Any]]]:
+    """Nodes of the tuned part where the baseline failed (or that it found hard), by name."""
+    u = FAMILY["uneven8x2x2"].factors()
+    s32 = FAMILY["sampled32"].factors()
+    small = sorted(f["size"] for f in s32)[len(s32) // 2 - 1]
+    out = {
+        "m3s2x2/root": FAMILY["m3s2x2"].factors(),
+        "uneven8x2x2/size 0.05": [f for f in u if f["size"] == 0.05],
+        "uneven8x2x2/size 0.05 cubes": [f for f in u if f["size"] == 0.05 and f["shape"] == "cube"],
+        "uneven8x2x2/size 0.09 spheres": [f for f in u if f["size"] == 0.09 and f["shape"] == "sphere"],
+        "sampled32/small half": [f for f in s32 if f["size"] <= small],
+    }
+    assert all(name.split("/")[0] in TUNED for name in out)
+    return out
+
+
+def simulate(factors: list[dict[str, Any]], plans: int, seed: int, horizon: int = 6, repeat: int = 33):
+    """Features (plans, N, T, F) of ``plans`` uniform random plans and (N, T, F) of the rest plan."""
+    population = make_population(ENV_ID, factors=factors)
+    try:
+        rng = np.random.default_rng(seed)
+        space = population.single_action_space
+        p = rng.uniform(space.low, space.high, size=(plans, horizon, space.shape[0]))
+        x = population.rollout(p, repeat).features(FEATURES)
+        rest = np.broadcast_to(population.rest_action, (1, horizon, space.shape[0]))
+        r = population.rollout(rest, repeat).features(FEATURES)[0]
+    finally:
+        population.close()
+    return x, r
+
+
+def load(cache: Path, name: str, factors: list[dict[str, Any]], plans: int, seed: int):
+    """The node's simulated features, from ``cache`` (one .npz per node) when there."""
+    path = cache / (name.replace("/", "__").replace(" ", "_") + f"_{plans}_{seed}.npz")
+    if path.exists():
+        with np.load(path) as data:
+            return data["x"], data["rest"]
+    x, rest = simulate(factors, plans, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, x=x, rest=rest)
+    tmp.replace(path)
+    print(f"simulated {name}: {x.shape}", flush=True)
+    return x, rest
+
+
+def _silhouette(o: Any, x: np.ndarray, rest: np.ndarray, c: CausalCuriosity) -> float:
+    return silhouette_score(o.distances, o.labels, c.min_size(len(o.labels)))
+
+
+def _balance(o: Any) -> float:
+    p = float(np.mean(o.labels))
+    return 4.0 * p * (1.0 - p)
+
+
+def _cluster_silhouette(o: Any, x: np.ndarray, rest: np.ndarray, c: CausalCuriosity) -> float:
+    """The mean over the two clusters of their mean silhouettes."""
+    d, labels = o.distances, o.labels
+    if min(labels.sum(), len(labels) - labels.sum()) < c.min_size(len(labels)):
+        return -np.inf
+    means = []
+    for k in (0, 1):
+        own, other = labels == k, labels != k
+        a = d[np.ix_(own, own)].sum(axis=1) / max(own.sum() - 1, 1)
+        b = d[np.ix_(own, other)].mean(axis=1)
+        m = np.maximum(a, b)
+        means.append(np.mean(np.divide(b - a, m, out=np.zeros_like(a), where=m > 0)))
+    return float(np.mean(means))
+
+
+def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
+    return _silhouette(o, None, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
+
+
+CANDIDATES = {
+    "paper": lambda o, x, rest, c: o.score,
+    "paper / mean distance": lambda o, x, rest, c: o.score / o.distances[np.triu_indices(len(x), 1)].mean(),
+    "silhouette": _silhouette,
+    "silhouette - rest": lambda o, x, rest, c: novelty_score(o, [rest], 1.0, c.min_size(len(o.labels))),
+    "cluster silhouette": _cluster_silhouette,
+    "cluster sil - rest": lambda o, x, rest, c: _cluster_silhouette(o, x, rest, c) - _rest_charge(o, rest, c),
+    "silhouette x balance": lambda o, x, rest, c: _silhouette(o, x, rest, c) * _balance(o),
+    "(sil - rest) x balance": lambda o, x, rest, c: novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
+    * _balance(o),
+}
+
+
+def outcomes(x: np.ndarray, curiosity: CausalCuriosity) -> list[Any]:
+    return [curiosity.evaluate(x[p]) for p in range(len(x))]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--plans", type=int, default=60)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--top", type=int, default=5)
+    parser.add_argument("--cache", type=Path, default=Path("runs/split_scores"))
+    parser.add_argument("--simulate-only", action="store_true")
+    args = parser.parse_args()
+    curiosity = CausalCuriosity()
+    for name, factors in nodes().items():
+        x, rest = load(args.cache, name, factors, args.plans, args.seed)
+        if args.simulate_only:
+            continue
+        rest = pairwise_distances(rest, curiosity.metric, curiosity.gamma)
+        results = outcomes(x, curiosity)
+        align = [factor_alignment(o.labels, factors, MIN_SIDE_FRACTION) for o in results]
+        clean = [isolated_factor(a, ISOLATION_THRESHOLD) for a in align]
+        print(f"\n== {name}: {len(factors)} envs, {sum(c is not None for c in clean)} of {len(x)} plans "
+              f"isolate a factor ({', '.join(sorted({c for c in clean if c}))})")
+        for cname, fn in CANDIDATES.items():
+            s = np.array([fn(o, x[p], rest, curiosity) for p, o in enumerate(results)])
+            order = np.argsort(-np.where(np.isfinite(s), s, -np.inf), kind="stable")[: args.top]
+            tops = []
+            for p in order:
+                best = max(align[p].items(), key=lambda kv: kv[1])
+                sizes = np.bincount(results[p].labels, minlength=2)
+                tops.append(f"{clean[p] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})")
+            print(f"  {cname:>20}: " + "  ".join(tops))
+
+
+if __name__ == "__main__":
+    main()
