@@ -74,6 +74,7 @@ def _discover(args: argparse.Namespace) -> int:
             gamma=args.gamma,
             clustering=args.clustering,
             score=args.score,
+            resolution=args.resolution,
             features=tuple(args.features) if args.features else None,
         ),
     )
@@ -82,6 +83,7 @@ def _discover(args: argparse.Namespace) -> int:
         novelty=args.novelty,
         novelty_measure=args.novelty_measure,
         novelty_reference=args.novelty_reference,
+        balance=args.balance,
     )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
@@ -194,7 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--novelty-reference",
         choices=NOVELTY_REFERENCES,
         default=None,
-        help="compare a split with the population at rest or with the ancestors' experiments (rest)",
+        help="compare a split with the population at rest (always below the root, or only below a split "
+        "the rest shows) or with the ancestors' experiments",
+    )
+    disc.add_argument(
+        "--balance",
+        type=float,
+        default=None,
+        help="weight of the penalty 1 - 4p(1-p) on a split with a fraction p of the envs on one side",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")
@@ -208,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     cur.add_argument("--gamma", type=float, default=None, help="soft-DTW gamma")
     cur.add_argument("--clustering", default=None, help="kmedoids, average or kmeans")
     cur.add_argument("--score", default=None, help="paper or silhouette")
+    cur.add_argument(
+        "--resolution", type=float, default=None, help="smallest feature difference told apart (1e-3)"
+    )
     disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
     disc.add_argument("--quiet", action="store_true", help="no progress bars")
     disc.set_defaults(func=_discover)

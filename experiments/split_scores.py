@@ -26,8 +26,7 @@ from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
-from cc_envs.curiosity.distances import pairwise_distances
-from cc_envs.curiosity.scores import silhouette_score
+from cc_envs.curiosity.scores import paper_score, silhouette_score
 
 FEATURES = ("block_position",)
 
@@ -78,17 +77,12 @@ def load(cache: Path, name: str, factors: list[dict[str, Any]], plans: int, seed
     return x, rest
 
 
-def _silhouette(o: Any, x: np.ndarray, rest: np.ndarray, c: CausalCuriosity) -> float:
+def _silhouette(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
     return silhouette_score(o.distances, o.labels, c.min_size(len(o.labels)))
 
 
-def _balance(o: Any) -> float:
-    p = float(np.mean(o.labels))
-    return 4.0 * p * (1.0 - p)
-
-
-def _cluster_silhouette(o: Any, x: np.ndarray, rest: np.ndarray, c: CausalCuriosity) -> float:
-    """The mean over the two clusters of their mean silhouettes."""
+def _cluster_silhouette(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
+    """The mean over the two clusters of their mean silhouettes (each cluster weighs the same)."""
     d, labels = o.distances, o.labels
     if min(labels.sum(), len(labels) - labels.sum()) < c.min_size(len(labels)):
         return -np.inf
@@ -103,24 +97,25 @@ def _cluster_silhouette(o: Any, x: np.ndarray, rest: np.ndarray, c: CausalCurios
 
 
 def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
-    return _silhouette(o, None, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
+    """What the rest reference charges the split (``novelty_score``'s term)."""
+    return _silhouette(o, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
+
+
+def _imbalance(o: Any) -> float:
+    p = float(np.mean(o.labels))
+    return 1.0 - 4.0 * p * (1.0 - p)
 
 
 CANDIDATES = {
-    "paper": lambda o, x, rest, c: o.score,
-    "paper / mean distance": lambda o, x, rest, c: o.score / o.distances[np.triu_indices(len(x), 1)].mean(),
+    "paper": lambda o, rest, c: paper_score(o.distances, o.labels, c.min_size(len(o.labels))),
     "silhouette": _silhouette,
-    "silhouette - rest": lambda o, x, rest, c: novelty_score(o, [rest], 1.0, c.min_size(len(o.labels))),
-    "cluster silhouette": _cluster_silhouette,
-    "cluster sil - rest": lambda o, x, rest, c: _cluster_silhouette(o, x, rest, c) - _rest_charge(o, rest, c),
-    "silhouette x balance": lambda o, x, rest, c: _silhouette(o, x, rest, c) * _balance(o),
-    "(sil - rest) x balance": lambda o, x, rest, c: novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
-    * _balance(o),
+    "silhouette - rest": lambda o, rest, c: _silhouette(o, rest, c) - _rest_charge(o, rest, c),
+    "cluster sil. - rest": lambda o, rest, c: _cluster_silhouette(o, rest, c) - _rest_charge(o, rest, c),
+    "sil. - rest - balance": lambda o, rest, c: (
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c) - _imbalance(o)
+    ),
 }
-
-
-def outcomes(x: np.ndarray, curiosity: CausalCuriosity) -> list[Any]:
-    return [curiosity.evaluate(x[p]) for p in range(len(x))]
+"""Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""
 
 
 def main() -> None:
@@ -130,20 +125,21 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=5)
     parser.add_argument("--cache", type=Path, default=Path("runs/split_scores"))
     parser.add_argument("--simulate-only", action="store_true")
+    parser.add_argument("--resolution", type=float, default=1e-3, help="the curiosity's resolution")
     args = parser.parse_args()
-    curiosity = CausalCuriosity()
+    curiosity = CausalCuriosity(resolution=args.resolution)
     for name, factors in nodes().items():
         x, rest = load(args.cache, name, factors, args.plans, args.seed)
         if args.simulate_only:
             continue
-        rest = pairwise_distances(rest, curiosity.metric, curiosity.gamma)
-        results = outcomes(x, curiosity)
+        rest = curiosity.distances(rest)
+        results = [curiosity.evaluate(x[p]) for p in range(len(x))]
         align = [factor_alignment(o.labels, factors, MIN_SIDE_FRACTION) for o in results]
         clean = [isolated_factor(a, ISOLATION_THRESHOLD) for a in align]
         print(f"\n== {name}: {len(factors)} envs, {sum(c is not None for c in clean)} of {len(x)} plans "
               f"isolate a factor ({', '.join(sorted({c for c in clean if c}))})")
         for cname, fn in CANDIDATES.items():
-            s = np.array([fn(o, x[p], rest, curiosity) for p, o in enumerate(results)])
+            s = np.array([fn(o, rest, curiosity) for o in results])
             order = np.argsort(-np.where(np.isfinite(s), s, -np.inf), kind="stable")[: args.top]
             tops = []
             for p in order:

@@ -417,9 +417,8 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
 def test_rest_novelty_compares_children_with_the_population_left_still() -> None:
     import gymnasium as gym
 
-    from cc_agents.discovery import novelty_score
+    from cc_agents.discovery import DiscoverySettings, novelty_score
     from cc_envs.curiosity import CausalCuriosity
-    from cc_envs.curiosity.distances import pairwise_distances
 
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
     pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
@@ -427,14 +426,20 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
     env.reset()
     np.testing.assert_array_equal(pop.rest_action, env.unwrapped.hold_action())
     env.close()
-    tree = discover(pop, levels=2, seed=1, progress=False, **SMALL)  # the default novelty: rest, dependence
+    defaults = DiscoverySettings()
+    assert (defaults.novelty_reference, defaults.novelty_measure, defaults.balance) == (
+        "rest_shown",
+        "dependence",
+        1.0,
+    )
+    tree = discover(pop, levels=2, seed=1, progress=False, novelty_reference="rest", balance=0.0, **SMALL)
     assert (tree.settings["novelty_reference"], tree.settings["novelty_measure"]) == ("rest", "dependence")
     curiosity = CausalCuriosity()
     plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
     still = pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0]
     # Left still, the blocks stay where they were put (settling < 0.5 mm): the heights show size.
     np.testing.assert_allclose(still, np.broadcast_to(still[:, :1], still.shape), atol=5e-4)
-    rest = pairwise_distances(still)
+    rest = curiosity.distances(still)
     split = [tree.nodes[b] for b in "01" if tree.nodes[b].is_split]
     assert split, "a child of 4 envs is split"
     for child in split:
@@ -547,6 +552,28 @@ def test_every_cem_setting_has_a_cli_flag() -> None:
     assert CEMSettings().updated(**given) == CEMSettings(2, 3, 4, 0.5, 5, "gaussian", "paper")
 
 
+def test_every_discovery_setting_has_a_cli_flag() -> None:
+    from dataclasses import fields
+
+    from cc_agents.cli import build_parser
+    from cc_agents.discovery import DiscoverySettings
+
+    names = [f.name for f in fields(DiscoverySettings) if f.name not in ("cem", "min_split_size")]
+    args = build_parser().parse_args(["discover"])
+    assert all(getattr(args, name) is None for name in names)
+    flags = ["--novelty", "0.5", "--novelty-reference", "rest_shown", "--novelty-measure", "neighbours"]
+    flags += ["--balance", "0.25", "--resolution", "0.002", "--score", "silhouette"]
+    args = build_parser().parse_args(["discover", *flags])
+    given = {name: getattr(args, name) for name in names}
+    assert given == {
+        "novelty": 0.5,
+        "novelty_reference": "rest_shown",
+        "balance": 0.25,
+        "novelty_measure": "neighbours",
+    }
+    assert (args.resolution, args.score) == (0.002, "silhouette")
+
+
 def test_atomic_writer_writes_bytes_text_and_json_and_leaves_nothing_on_error(tmp_path) -> None:
     from cc_agents.io import write_atomic, write_json_atomic
 
@@ -632,7 +659,7 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
         plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
         rest = pairwise_distances(pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0])
 
-        def outcome_of(node):
+        def outcome_of(node, pop=pop):
             own = pop.rollout(node.plan, node.action_repeat, indices=node.env_indices)
             return curiosity.evaluate(own.features(node.features)[0])
 

@@ -105,7 +105,9 @@ class CausalCuriosity:
         ``"kmedoids"`` (exhaustive 2-medoids on the distance matrix), ``"average"`` (average
         linkage) or ``"kmeans"`` (tslearn soft-DTW k-means on the raw trajectories, the paper's code).
     score
-        ``"paper"`` (min inter - max intra of each cluster) or ``"silhouette"``.
+        ``"silhouette"`` (the mean silhouette, scale-free; the paper's code) or ``"paper"`` (the
+        paper's equation: min inter - max intra of each cluster, in distance units, so that a plan
+        which moves a few blocks far beats a clean split by millimetres).
     features
         Feature spec (see :mod:`cc_envs.features`); None uses the env's default curiosity features.
     min_cluster_size
@@ -130,7 +132,7 @@ class CausalCuriosity:
     metric: str = "softdtw_divergence"
     gamma: float = 1.0
     clustering: str = "kmedoids"
-    score: str = "paper"
+    score: str = "silhouette"
     features: tuple[str, ...] | None = None
     min_cluster_size: int = 2
     min_cluster_fraction: float = 0.25
