@@ -141,6 +141,10 @@ BUDGETS: dict[str, dict[str, int]] = {
 """CEM budget overrides: ``full`` is the env's defaults (the paper's: 30 plans, 10 iterations)."""
 
 
+CURIOSITY_SETTINGS = ("score", "resolution")
+"""Settings of a run that are the curiosity's (the rest are discovery settings)."""
+
+
 def record_key(grid: str, seed: int, budget: str, settings: dict[str, Any]) -> str:
     return json.dumps([grid, seed, budget, settings], sort_keys=True)
 
@@ -148,8 +152,8 @@ def record_key(grid: str, seed: int, budget: str, settings: dict[str, Any]) -> s
 def run_tree(grid: Grid, seed: int, budget: str, settings: dict[str, Any], workers: int | None) -> dict:
     """Discover one tree on ``grid`` and score it; the record of the run."""
     population = make_population(ENV_ID, factors=grid.factors(), workers=workers)
-    discovery = {k: v for k, v in settings.items() if k != "score"}
-    curiosity = CausalCuriosity(score=settings["score"]) if "score" in settings else None
+    discovery = {k: v for k, v in settings.items() if k not in CURIOSITY_SETTINGS}
+    curiosity = CausalCuriosity(**{k: v for k, v in settings.items() if k in CURIOSITY_SETTINGS})
     try:
         start = time.perf_counter()
         tree = discover(
@@ -286,6 +290,7 @@ def main() -> None:
     parser.add_argument("--novelty-reference", default=None)
     parser.add_argument("--balance", type=float, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
+    parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", type=Path, help="the records (JSON) of --part, resumed if present")
     parser.add_argument(
@@ -327,6 +332,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "novelty_reference": args.novelty_reference,
             "balance": args.balance,
             "score": args.score,
+            "resolution": args.resolution,
         }.items()
         if v is not None
     }

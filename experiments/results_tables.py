@@ -43,7 +43,7 @@ def run(
     trees: Path | None = None,
     out: Path | None = None,
     resume: Path | None = None,
-    score: str | None = None,
+    curiosity_settings: dict | None = None,
     **settings: float,
 ) -> list[dict]:
     """One discovery per seed; returns per-seed rows (nodes, summary, seconds, simulated steps).
@@ -51,9 +51,9 @@ def run(
     already holds for the same env, levels and settings are kept, not rerun (a campaign cut off
     resumes). With ``resume`` (the ``--out`` JSON of a shallower run saved with ``--trees``), each
     seed's saved tree is deepened instead, and its wall time is the saved run's plus the
-    deepening's. ``score`` is the curiosity's (its default if None)."""
-    curiosity = CausalCuriosity() if score is None else CausalCuriosity(score=score)
-    given = {**settings, **({"score": score} if score is not None else {})}
+    deepening's. ``curiosity_settings`` are fields of the curiosity (``score``, ``resolution``)."""
+    curiosity = CausalCuriosity(**(curiosity_settings or {}))
+    given = {**settings, **(curiosity_settings or {})}
     rows = []
     if out is not None and out.exists():
         saved = json.loads(out.read_text())
@@ -101,6 +101,7 @@ def run(
                     "novelty_settings": {
                         **{k: tree.settings[k] for k in NOVELTY_SETTINGS},
                         "score": tree.curiosity["score"],
+                        "resolution": tree.curiosity.get("resolution", 0.0),
                     },
                 }
             )
@@ -189,6 +190,7 @@ def main() -> None:
     parser.add_argument("--novelty-reference", default=None, help="DiscoverySettings.novelty_reference")
     parser.add_argument("--balance", type=float, default=None, help="DiscoverySettings.balance")
     parser.add_argument("--score", default=None, help="the curiosity's score (CausalCuriosity.score)")
+    parser.add_argument("--resolution", type=float, default=None, help="CausalCuriosity.resolution")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
     parser.add_argument("--trees", default=None, help="save every seed's tree in this folder")
     parser.add_argument(
@@ -215,9 +217,9 @@ def main() -> None:
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None
-        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, args.score, **settings)
-        if args.score is not None:
-            settings["score"] = args.score
+        curiosity = {k: getattr(args, k) for k in ("score", "resolution") if getattr(args, k) is not None}
+        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, curiosity, **settings)
+        settings.update(curiosity)
     text = markdown(env_id, levels, rows, settings)
     print(text)
     if args.doc:

@@ -210,10 +210,13 @@ def test_differences_below_the_resolution_are_not_told_apart() -> None:
         x[4:, :, 2] += offset
         raw = pairwise_distances(x)
         plain = CausalCuriosity(resolution=0.0).evaluate(x)
-        floored = CausalCuriosity().evaluate(x)
+        floored = CausalCuriosity(resolution=1e-3).evaluate(x)
         assert plain.labels.tolist() == [0] * 4 + [1] * 4 and plain.score > 0
         floor = resolution_distance(x[0], 1e-3)
-        np.testing.assert_array_equal(CausalCuriosity().distances(x), np.where(raw <= floor, 0.0, raw))
+        np.testing.assert_array_equal(
+            CausalCuriosity(resolution=1e-3).distances(x), np.where(raw <= floor, 0.0, raw)
+        )
+        np.testing.assert_array_equal(CausalCuriosity().distances(x), raw)  # the default resolves all
         if resolved:
             assert floored.labels.tolist() == plain.labels.tolist()
             assert floored.score == plain.score

@@ -428,9 +428,9 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
     env.close()
     defaults = DiscoverySettings()
     assert (defaults.novelty_reference, defaults.novelty_measure, defaults.balance) == (
-        "rest_shown",
+        "rest",
         "dependence",
-        1.0,
+        0.0,
     )
     tree = discover(pop, levels=2, seed=1, progress=False, novelty_reference="rest", balance=0.0, **SMALL)
     assert (tree.settings["novelty_reference"], tree.settings["novelty_measure"]) == ("rest", "dependence")
@@ -648,7 +648,7 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
     from cc_envs.curiosity.distances import pairwise_distances
     from cc_envs.curiosity.scores import neighbourhood_dependence
 
-    curiosity = CausalCuriosity(score="silhouette")
+    curiosity = CausalCuriosity(score="silhouette", resolution=1e-3)
     sized = [{"mass": m, "size": s, "shape": "cube"} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
     shaped = [{"mass": m, "size": 0.07, "shape": c} for m in (0.1, 0.2, 0.4, 0.5) for c in ("cube", "sphere")]
     shown = []

@@ -105,9 +105,9 @@ class CausalCuriosity:
         ``"kmedoids"`` (exhaustive 2-medoids on the distance matrix), ``"average"`` (average
         linkage) or ``"kmeans"`` (tslearn soft-DTW k-means on the raw trajectories, the paper's code).
     score
-        ``"silhouette"`` (the mean silhouette, scale-free; the paper's code) or ``"paper"`` (the
-        paper's equation: min inter - max intra of each cluster, in distance units, so that a plan
-        which moves a few blocks far beats a clean split by millimetres).
+        ``"paper"`` (the paper's equation: min inter - max intra of each cluster, in distance
+        units, so that a plan which moves a few blocks far beats a clean split by millimetres) or
+        ``"silhouette"`` (the mean silhouette, scale-free; the paper's code).
     features
         Feature spec (see :mod:`cc_envs.features`); None uses the env's default curiosity features.
     min_cluster_size
@@ -126,19 +126,20 @@ class CausalCuriosity:
         experiment (feature units: 1 mm for positions) are not told apart: distances up to that of
         such a pair count as 0, and a split whose clusters are nowhere told apart is degenerate.
         Without it a plan that never touches the blocks splits cubes from spheres by how they
-        settle (0.03 mm) with a perfect silhouette. 0 resolves every difference.
+        settle (0.03 mm) with a perfect silhouette. 0 (the default) resolves every difference;
+        1e-3 with the silhouette is the setting of docs/method.md#beyond-the-papers-grids.
     """
 
     metric: str = "softdtw_divergence"
     gamma: float = 1.0
     clustering: str = "kmedoids"
-    score: str = "silhouette"
+    score: str = "paper"
     features: tuple[str, ...] | None = None
     min_cluster_size: int = 2
     min_cluster_fraction: float = 0.25
     score_metric: str | None = None
     kmeans_gamma: float = 0.5
-    resolution: float = 1e-3
+    resolution: float = 0.0
 
     def __post_init__(self) -> None:
         if self.metric not in METRICS:
