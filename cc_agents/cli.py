@@ -42,6 +42,14 @@ def _list_envs(args: argparse.Namespace) -> int:
 
 
 def _factor_list(text: str) -> list[dict]:
+    """``--factors``: JSON text, or the path of a JSON file, holding a factor dict or a list of them."""
+    if not text.lstrip().startswith(("[", "{")):
+        try:
+            text = Path(text).read_text()
+        except OSError as error:
+            raise argparse.ArgumentTypeError(
+                f"--factors must be JSON or a JSON file's path: cannot read {text!r} ({error.strerror})"
+            ) from None
     try:
         value = json.loads(text)
     except json.JSONDecodeError as error:
@@ -159,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--factors",
         type=_factor_list,
         default=None,
-        help="JSON list of factor dicts, one per env (default: the env's experiment grid)",
+        help="JSON list of factor dicts, one per env, or a JSON file's path (default: the env's grid)",
     )
     disc.add_argument(
         "--resume",

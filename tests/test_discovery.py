@@ -157,6 +157,20 @@ def test_cli_reports_bad_input_cleanly(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["discover", "--factors", "{not json", "--out", str(tmp_path)])
     assert not any(tmp_path.iterdir()), "nothing half-written"
+    with pytest.raises(SystemExit):
+        main(["discover", "--factors", str(tmp_path / "missing.json"), "--out", str(tmp_path)])
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_cli_factors_from_a_json_file(tmp_path) -> None:
+    from cc_agents.cli import build_parser
+
+    grid = [{"mass": 0.1, "size": 0.05}, {"mass": 0.4, "size": 0.09}]
+    path = tmp_path / "grid.json"
+    path.write_text(json.dumps(grid))
+    args = build_parser().parse_args(["discover", "--factors", str(path)])
+    assert args.factors == grid
+    assert build_parser().parse_args(["discover", "--factors", json.dumps(grid)]).factors == grid
 
 
 @pytest.mark.slow
