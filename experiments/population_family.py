@@ -31,7 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -141,7 +141,7 @@ BUDGETS: dict[str, dict[str, int]] = {
 """CEM budget overrides: ``full`` is the env's defaults (the paper's: 30 plans, 10 iterations)."""
 
 
-CURIOSITY_SETTINGS = ("score", "resolution")
+CURIOSITY_SETTINGS = frozenset(f.name for f in fields(CausalCuriosity))
 """Settings of a run that are the curiosity's (the rest are discovery settings)."""
 
 

@@ -101,7 +101,7 @@ def run(
                     "novelty_settings": {
                         **{k: tree.settings[k] for k in NOVELTY_SETTINGS},
                         "score": tree.curiosity["score"],
-                        "resolution": tree.curiosity.get("resolution", 0.0),
+                        "resolution": tree.curiosity["resolution"],
                     },
                 }
             )

@@ -21,12 +21,18 @@ from typing import Any
 import numpy as np
 from population_family import ENV_ID, FAMILY, TUNED
 
-from cc_agents.discovery.novelty import novelty_score
+from cc_agents.discovery.novelty import imbalance, novelty_score
 from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
-from cc_envs.curiosity.scores import paper_score, silhouette_score
+from cc_envs.curiosity.scores import (
+    WORST_SCORE,
+    is_degenerate,
+    paper_score,
+    silhouette_score,
+    silhouette_values,
+)
 
 FEATURES = ("block_position",)
 
@@ -86,27 +92,15 @@ def _silhouette(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
 
 def _cluster_silhouette(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
     """The mean over the two clusters of their mean silhouettes (each cluster weighs the same)."""
-    d, labels = o.distances, o.labels
-    if min(labels.sum(), len(labels) - labels.sum()) < c.min_size(len(labels)):
-        return -np.inf
-    means = []
-    for k in (0, 1):
-        own, other = labels == k, labels != k
-        a = d[np.ix_(own, own)].sum(axis=1) / max(own.sum() - 1, 1)
-        b = d[np.ix_(own, other)].mean(axis=1)
-        m = np.maximum(a, b)
-        means.append(np.mean(np.divide(b - a, m, out=np.zeros_like(a), where=m > 0)))
-    return float(np.mean(means))
+    if is_degenerate(o.labels, c.min_size(len(o.labels))):
+        return WORST_SCORE
+    values = silhouette_values(o.distances, o.labels)
+    return float(np.mean([values[o.labels == k].mean() for k in (0, 1)]))
 
 
 def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
     """What the rest reference charges the split (``novelty_score``'s term)."""
     return _silhouette(o, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
-
-
-def _imbalance(o: Any) -> float:
-    p = float(np.mean(o.labels))
-    return 1.0 - 4.0 * p * (1.0 - p)
 
 
 CANDIDATES = {
@@ -115,7 +109,7 @@ CANDIDATES = {
     "silhouette - rest": lambda o, rest, c: _silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "cluster sil. - rest": lambda o, rest, c: _cluster_silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "sil. - rest - balance": lambda o, rest, c: (
-        _silhouette(o, rest, c) - _rest_charge(o, rest, c) - _imbalance(o)
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c) - imbalance(o.labels)
     ),
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""

@@ -659,7 +659,6 @@ def test_report_tables_name_factors_codes_and_nodes(small_tree: ExperimentTree) 
 def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_prefers_even_splits() -> None:
     from cc_agents.discovery import novelty_score
     from cc_envs.curiosity import CausalCuriosity
-    from cc_envs.curiosity.distances import pairwise_distances
     from cc_envs.curiosity.scores import neighbourhood_dependence
 
     curiosity = CausalCuriosity(score="silhouette", resolution=1e-3)
@@ -671,7 +670,7 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
         settings = {"novelty_reference": "rest_shown", "balance": 0.5, **SMALL}
         tree = discover(pop, levels=2, seed=3, curiosity=curiosity, progress=False, **settings)
         plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
-        rest = pairwise_distances(pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0])
+        rest = curiosity.distances(pop.rollout(plan, SMALL["action_repeat"]).features("block_position")[0])
 
         def outcome_of(node, pop=pop):
             own = pop.rollout(node.plan, node.action_repeat, indices=node.env_indices)
@@ -698,3 +697,27 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
         pop.close()
     # The sizes show at rest and the root's split follows them; one size, nothing shows at rest.
     assert shown == [True, False]
+
+
+def test_rest_shown_references_follow_whether_an_ancestor_split_is_what_the_rest_shows() -> None:
+    from cc_agents.discovery import DiscoverySettings, ExperimentNode
+    from cc_agents.discovery.loop import _references
+    from cc_envs.curiosity import CausalCuriosity
+
+    # Eight envs: the rest shows two sizes (envs 0-3 | 4-7); an experiment moves the odd envs.
+    rest = np.zeros((8, 8))
+    rest[:4, 4:] = rest[4:, :4] = 1.0
+    experiment = np.ones((8, 8)) - np.eye(8)
+    curiosity = CausalCuriosity()
+    for bits, charged in (([0, 0, 0, 0, 1, 1, 1, 1], True), ([0, 1, 0, 1, 0, 1, 0, 1], False)):
+        root = ExperimentNode(path="", env_indices=list(range(8)), bits=np.array(bits))
+        child = ExperimentNode(path="0", env_indices=[i for i in range(8) if bits[i] == 0])
+        nodes, distances = {"": root, "0": child}, {"": (root.env_indices, experiment)}
+        members = np.ix_(child.env_indices, child.env_indices)
+        for reference, expected in (("rest_shown", charged), ("rest", True)):
+            config = DiscoverySettings(novelty_reference=reference)
+            found = _references(child, config, curiosity, nodes, rest, distances)
+            assert len(found) == int(expected)
+            if expected:
+                np.testing.assert_array_equal(found[0], rest[members])
+        assert _references(root, config, curiosity, nodes, rest, distances) is None

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from cc_agents.cem import CEM
-from cc_agents.discovery.novelty import novelty_score
-from cc_agents.discovery.settings import NOVELTY_RESOLUTION, REST_SHOWN, DiscoverySettings
+from cc_agents.discovery.novelty import at_resolution, imbalance, novelty_score
+from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
 from cc_envs.curiosity import CausalCuriosity
 from cc_envs.curiosity.curiosity import curiosity_features
@@ -227,12 +227,8 @@ def _rest_shows(
     """Whether the rest rollout shows a split node's split (dependence >= ``REST_SHOWN``), at the
     resolution of the node's experiment (see ``NOVELTY_RESOLUTION``)."""
     members, distances = experiment_distances[node.path]
-    n = len(members)
-    resolution = NOVELTY_RESOLUTION * distances[np.triu_indices(n, 1)].mean()
-    rest = rest_distances[np.ix_(members, members)]
-    rest = np.where(rest <= resolution, 0.0, rest)
-    shown = neighbourhood_dependence(rest, node.bits, curiosity.min_size(n))
-    return shown >= REST_SHOWN
+    rest = at_resolution(rest_distances[np.ix_(members, members)], distances)
+    return neighbourhood_dependence(rest, node.bits, curiosity.min_size(len(members))) >= REST_SHOWN
 
 
 def _node_rng(seed: int, path: str) -> np.random.Generator:
@@ -259,8 +255,7 @@ def _run_experiment(
     def score(outcome: Any) -> float:
         value = novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
         if config.balance > 0 and np.isfinite(value):
-            p = float(np.mean(outcome.labels))
-            value -= config.balance * (1.0 - 4.0 * p * (1.0 - p))
+            value -= config.balance * imbalance(outcome.labels)
         return value
 
     def objective(plans: np.ndarray) -> np.ndarray:

@@ -47,9 +47,7 @@ def novelty_score(
     own = silhouette_score(outcome.distances, outcome.labels, min_size)
     if not math.isfinite(own) or not references:
         return own
-    n = len(outcome.labels)
-    resolution = NOVELTY_RESOLUTION * outcome.distances[np.triu_indices(n, 1)].mean()
-    references = [np.where(d <= resolution, 0.0, d) for d in references]
+    references = [at_resolution(d, outcome.distances) for d in references]
     if measure == "neighbours":
         seen = max(2.0 * neighbour_agreement(d, outcome.labels, min_size) - 1.0 for d in references)
     elif measure == "dependence":
@@ -59,3 +57,18 @@ def novelty_score(
     else:
         raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
     return own - weight * max(seen, 0.0)
+
+
+def at_resolution(reference: np.ndarray, experiment: np.ndarray) -> np.ndarray:
+    """``reference`` distances with those up to ``NOVELTY_RESOLUTION`` x the mean distance of the
+    ``experiment`` (both (n, n), among the same envs) set to 0."""
+    n = len(experiment)
+    resolution = NOVELTY_RESOLUTION * experiment[np.triu_indices(n, 1)].mean()
+    return np.where(reference <= resolution, 0.0, reference)
+
+
+def imbalance(labels: np.ndarray) -> float:
+    """1 - 4 p (1 - p) for the fraction p of ``labels`` (n,) that are 1: 0 for an even split, 0.25
+    for 1:3 (the balance term's charge per unit of ``balance``)."""
+    p = float(np.mean(labels))
+    return 1.0 - 4.0 * p * (1.0 - p)

@@ -45,14 +45,10 @@ def paper_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 2) ->
     return float(inter - d[np.ix_(in0, in0)].max() - d[np.ix_(in1, in1)].max())
 
 
-def silhouette_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 2) -> float:
-    """Mean silhouette (b - a) / max(a, b) over all N trajectories, from precomputed distances.
-
-    As in scikit-learn, a trajectory alone in its cluster contributes 0.
-    """
+def silhouette_values(distances: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """The silhouette (b - a) / max(a, b) of each of the N trajectories (N,), from precomputed
+    distances; as in scikit-learn, a trajectory alone in its cluster has 0."""
     d, labels = _check(distances, labels)
-    if is_degenerate(labels, min_size):
-        return WORST_SCORE
     values = np.zeros(len(labels))
     for k in (0, 1):
         own, other = labels == k, labels != k
@@ -63,7 +59,16 @@ def silhouette_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 
         b = d[np.ix_(own, other)].mean(axis=1)
         denominator = np.maximum(a, b)
         values[own] = np.divide(b - a, denominator, out=np.zeros_like(a), where=denominator > 0)
-    return float(values.mean())
+    return values
+
+
+def silhouette_score(distances: np.ndarray, labels: np.ndarray, min_size: int = 2) -> float:
+    """Mean silhouette over all N trajectories (:func:`silhouette_values`); :data:`WORST_SCORE`
+    for a degenerate split."""
+    d, labels = _check(distances, labels)
+    if is_degenerate(labels, min_size):
+        return WORST_SCORE
+    return float(silhouette_values(d, labels).mean())
 
 
 def score_split(distances: np.ndarray, labels: np.ndarray, score: str = "paper", min_size: int = 2) -> float:
