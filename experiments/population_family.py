@@ -216,7 +216,8 @@ def _settings_text(record: dict) -> str:
     resolved, curiosity = record["resolved_settings"], record.get("curiosity", {})
     return (
         f"score={curiosity.get('score', 'paper')}, resolution={curiosity.get('resolution', 0)}, "
-        f"reference={resolved['novelty_reference']}, balance={resolved.get('balance', 0)}"
+        f"reference={resolved['novelty_reference']}, measure={resolved['novelty_measure']}, "
+        f"balance={resolved.get('balance', 0)}"
     )
 
 

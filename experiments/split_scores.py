@@ -98,9 +98,9 @@ def _cluster_silhouette(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
     return float(np.mean([values[o.labels == k].mean() for k in (0, 1)]))
 
 
-def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity) -> float:
-    """What the rest reference charges the split (``novelty_score``'s term)."""
-    return _silhouette(o, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)))
+def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity, measure: str = "dependence") -> float:
+    """What the rest reference charges the split (``novelty_score``'s term, by ``measure``)."""
+    return _silhouette(o, rest, c) - novelty_score(o, [rest], 1.0, c.min_size(len(o.labels)), measure)
 
 
 CANDIDATES = {
@@ -110,6 +110,9 @@ CANDIDATES = {
     "cluster sil. - rest": lambda o, rest, c: _cluster_silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "sil. - rest - balance": lambda o, rest, c: (
         _silhouette(o, rest, c) - _rest_charge(o, rest, c) - imbalance(o.labels)
+    ),
+    "sil. - rest sil. - bal.": lambda o, rest, c: (
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c, "silhouette") - imbalance(o.labels)
     ),
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""
