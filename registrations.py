@@ -39,6 +39,18 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
         "max_episode_steps": _EXPERIMENT_STEPS,
         "description": "TriFinger + block; factors: mass x size x shape cube/sphere (grid: 60)",
     },
+    "CausalTransferMass-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "transfer_mass", "frame_skip": 10, "episode_steps": 150},
+        "max_episode_steps": 150,
+        "description": "TriFinger + cube: place and orient at a goal pose; mass 0.1-0.5 kg, tests 0.7/0.75",
+    },
+    "CausalTransferSizeMass-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "transfer_size_mass", "frame_skip": 10, "episode_steps": 150},
+        "max_episode_steps": 150,
+        "description": "TriFinger + cube: place and orient at a goal pose; mass x size {0.03, 0.05} m",
+    },
     **{
         f"Causal{body}-v0": {
             "entry_point": f"cc_envs.locomotion.walkers:Causal{body}Env",

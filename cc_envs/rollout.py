@@ -41,8 +41,15 @@ from cc_envs.factors import FactorValue
 BACKENDS = ("executor", "batched", "local", "processes")
 
 
+EXPERIMENT_SEED = 0
+"""Every plan starts from a reset with this seed: a task that draws its start poses and goals from
+the env's RNG (the transfer tasks) then starts every env of a population, and every plan, from the
+same draw -- experiments compare envs that differ only in their factors."""
+
+
 def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray:
-    """Apply every plan (P, H, act_dim) open-loop to ``env`` from its start state.
+    """Apply every plan (P, H, act_dim) open-loop to ``env`` from its start state (a reset with
+    :data:`EXPERIMENT_SEED`).
 
     Returns
     -------
@@ -53,7 +60,7 @@ def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray
     steps = horizon * action_repeat
     out = np.empty((num_plans, steps) + env.observation_space.shape)
     for p in range(num_plans):
-        env.reset()
+        env.reset(seed=EXPERIMENT_SEED)
         t = 0
         for action in plans[p]:
             for _ in range(action_repeat):

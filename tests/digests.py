@@ -3,7 +3,8 @@
 ``tests/data/digests.json`` was written by ``python tests/digests.py --write`` on the code as it
 stood before the causal-env contract, the multi-block scene and the rollout engine were built;
 ``test_digests.py`` recomputes the digests and requires them unchanged, so that those changes
-leave every existing ID bit-identical (observations, rewards, episode ends).
+leave every existing ID bit-identical (observations, rewards, episode ends). IDs registered later
+are recorded when they are added (``--add``: only the cases missing from the file).
 """
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ def rollout_digest(env_id: str, factors: list[dict], seed: int, horizon: int, re
 def compute() -> dict[str, str]:
     """Case name -> digest, for every registered ID."""
     out: dict[str, str] = {}
-    for env_id in registrations.ENV_TABLE:
-        block = env_id in BLOCK_VARIANTS
+    for env_id, entry in registrations.ENV_TABLE.items():
+        block = entry["entry_point"] == registrations._BLOCK_ENV
         variants = BLOCK_VARIANTS.get(env_id, [{}])
         for v, kwargs in enumerate(variants):
             for seed in SEEDS:
@@ -109,11 +110,16 @@ def cc_envs_factor_names(env_id: str) -> tuple[str, ...]:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--write", action="store_true", help="record the digests (reference code only)")
+    parser.add_argument("--add", action="store_true", help="record only the cases missing from the file")
     args = parser.parse_args()
     digests = compute()
-    if args.write:
-        DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
-        DIGEST_FILE.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
     stored = json.loads(DIGEST_FILE.read_text()) if DIGEST_FILE.exists() else {}
+    if args.write or args.add:
+        record = (
+            digests if args.write else {**{k: v for k, v in digests.items() if k not in stored}, **stored}
+        )
+        DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
+        DIGEST_FILE.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+        stored = record
     changed = sorted(k for k in digests if stored.get(k) != digests[k])
     print(f"{len(digests)} cases, {len(changed)} differ from {DIGEST_FILE.name}: {changed}")

@@ -8,6 +8,7 @@ success, termination).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,8 +30,11 @@ from cc_envs.manipulation.observation import (
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
 from cc_envs.manipulation.scene import TriFingerScene
 from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
+from cc_envs.manipulation.transfer_tasks import TRANSFER_TASKS
 
 ACTION_MODES = ("joint_positions", "joint_torques")
+ALL_TASKS: dict[str, BlockTask] = {**TASKS, **TRANSFER_TASKS}
+"""Every task the env takes by name: the experiment tasks and the transfer tasks."""
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 
 
@@ -47,9 +51,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     Parameters
     ----------
     task
-        A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``) or a
-        :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks, which of their properties are
-        causal factors (``factor_space``), the paper's grid, and any goal, reward and success test.
+        A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``, ``"transfer_mass"``,
+        ``"transfer_size_mass"``) or a :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
+        which of their properties are causal factors (``factor_space``), the paper's grid, and any
+        goal, reward and success test.
     robot
         ``"edu"`` (CausalWorld's TriFingerEdu, default) or ``"pro"``.
     frame_skip
@@ -76,6 +81,9 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         None or ``"rgb_array"`` (pybullet's tiny renderer, fixed camera on the arena).
     render_width, render_height
         Frame size in pixels.
+    reward
+        None: the task's reward. Else the name of one of the task's ``reward_options`` (the
+        transfer tasks: ``"dense"``, the paper's, or ``"shaped"``, CausalWorld's pushing reward).
     fingertip_friction
         Lateral friction coefficient of the fingertips (the lower finger links). Default: the
         task's, 0.5 (the URDF's, as on every finger link) for the experiment tasks; pybullet
@@ -120,13 +128,19 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         render_width: int = 320,
         render_height: int = 240,
         fingertip_friction: float | None = None,
+        reward: str | None = None,
     ) -> None:
         if isinstance(task, str):
-            if task not in TASKS:
-                raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
-            task = TASKS[task]
+            if task not in ALL_TASKS:
+                raise ValueError(f"unknown task {task!r}; choose one of {sorted(ALL_TASKS)}")
+            task = ALL_TASKS[task]
         if not isinstance(task, BlockTask):
             raise ValueError(f"task must be a task name or a BlockTask, got {task!r}")
+        if reward is not None:
+            if reward not in task.reward_options:
+                choices = sorted(task.reward_options)
+                raise ValueError(f"unknown reward {reward!r} for task {task.name!r}; choose one of {choices}")
+            task = dataclasses.replace(task, reward=task.reward_options[reward])
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; choose one of {ACTION_MODES}")
         if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:

@@ -161,6 +161,9 @@ class BlockTask:
         the observation (type, size, position, quaternion; CausalWorld's layout).
     reward
         None: reward 0 (experiment envs are rewarded by the curiosity of a whole population).
+    reward_options
+        Named alternative rewards, chosen by the env's ``reward`` argument (``reward`` is the
+        default).
     success
         None: no ``info["is_success"]``. Else the test that sets it after every reset and step.
     termination
@@ -178,6 +181,7 @@ class BlockTask:
     start_sampler: StartSampler | None = None
     goal_sampler: GoalSampler | None = None
     reward: Reward | None = None
+    reward_options: Mapping[str, Reward] = field(default_factory=dict)
     success: StateTest | None = None
     termination: StateTest | None = None
     fingertip_friction: float = URDF_FINGER_FRICTION
