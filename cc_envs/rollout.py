@@ -59,13 +59,19 @@ def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray
     num_plans, horizon, _ = plans.shape
     steps = horizon * action_repeat
     out = np.empty((num_plans, steps) + env.observation_space.shape)
-    for p in range(num_plans):
-        env.reset(seed=EXPERIMENT_SEED)
-        t = 0
-        for action in plans[p]:
-            for _ in range(action_repeat):
-                out[p, t] = env.step(action)[0]
-                t += 1
+    # The env's own RNG is left as it was: experiments in a user's env (``infer``) do not reseed it.
+    base = env.unwrapped
+    saved = base._np_random, base._np_random_seed
+    try:
+        for p in range(num_plans):
+            env.reset(seed=EXPERIMENT_SEED)
+            t = 0
+            for action in plans[p]:
+                for _ in range(action_repeat):
+                    out[p, t] = env.step(action)[0]
+                    t += 1
+    finally:
+        base._np_random, base._np_random_seed = saved
     return out
 
 

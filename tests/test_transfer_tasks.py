@@ -148,3 +148,17 @@ def test_experiments_on_a_transfer_population_share_one_start_and_repeat() -> No
     # Same start (x, y) in both envs and for both plans: only the factors differ.
     start = first[:, :, 0, :2]
     np.testing.assert_allclose(start, np.broadcast_to(start[0, 0], start.shape), atol=2e-3)
+
+
+def test_experiments_in_a_users_env_leave_its_rng_as_it_was() -> None:
+    from cc_envs.rollout import run_plans
+
+    env = gym.make("CausalTransferMass-v0")
+    env.reset(seed=5)
+    state = env.unwrapped.np_random.bit_generator.state
+    run_plans(env, np.zeros((2, 2, 9)), 2)
+    assert env.unwrapped.np_random.bit_generator.state == state and env.unwrapped.np_random_seed == 5
+    obs, _ = env.reset()
+    twin = gym.make("CausalTransferMass-v0")
+    twin.reset(seed=5)
+    np.testing.assert_array_equal(obs, twin.reset()[0])  # the episode after the experiments is unchanged
