@@ -114,6 +114,9 @@ CANDIDATES = {
     "sil. - rest sil. - bal.": lambda o, rest, c: (
         _silhouette(o, rest, c) - _rest_charge(o, rest, c, "silhouette") - imbalance(o.labels)
     ),
+    "sil. - rest groups - bal.": lambda o, rest, c: (
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - imbalance(o.labels)
+    ),
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""
 

@@ -170,6 +170,46 @@ def test_neighbour_agreement_measures_how_well_distances_predict_labels() -> Non
         neighbour_agreement(d, np.zeros(15, dtype=np.int64), 4)
 
 
+def test_group_dependence_judges_only_envs_the_distances_show_identically() -> None:
+    from cc_envs.curiosity.scores import group_dependence, identical_groups, neighbourhood_dependence
+
+    # A grid (three sizes x five masses): the groups are the sizes, and the measure is the
+    # neighbourhood dependence with those neighbourhoods (exact 0, moved threshold, middle size 1).
+    position = np.repeat([0.0, 1.0, 2.0], 5)
+    d = np.abs(position[:, None] - position[None, :])
+    mass = np.tile([0, 1, 2, 3, 4], 3)
+    exact = (mass >= 2).astype(np.int64)
+    moved = exact.copy()
+    moved[position == 2.0] = (mass[position == 2.0] >= 3).astype(np.int64)
+    middle = (position == 1.0).astype(np.int64)
+    assert sorted(sorted(g.tolist()) for g in identical_groups(d)) == [
+        [0, 1, 2, 3, 4],
+        [5, 6, 7, 8, 9],
+        [10, 11, 12, 13, 14],
+    ]
+    for labels in (exact, moved, middle):
+        assert group_dependence(d, labels, 4) == pytest.approx(neighbourhood_dependence(d, labels, 4))
+    assert group_dependence(d, moved, 4) == pytest.approx(np.sqrt(1 / 28))
+    # Sampled sizes (all distinct): a split that happens to be a band of sizes, which the
+    # neighbourhoods charge as much as a size threshold, is not charged; nor is anything.
+    sizes = np.array([0.0647, 0.0685, 0.0699, 0.0759, 0.0764, 0.0784, 0.0785, 0.0831, 0.0834])
+    ds = np.abs(sizes[:, None] - sizes[None, :])
+    band = np.array([0, 0, 0, 0, 1, 1, 1, 0, 0])
+    assert neighbourhood_dependence(ds, band, 3) > 0.7
+    assert group_dependence(ds, band, 3) == 0.0
+    # Ties that only chain (a ~ b ~ c, a and c apart) form no group; a group smaller than
+    # min_group does not count.
+    chain = np.abs(
+        np.array([0.0, 0.5, 1.0, 3.0, 3.0])[:, None] - np.array([0.0, 0.5, 1.0, 3.0, 3.0])[None, :]
+    )
+    chain[chain <= 0.6] = 0.0
+    assert [len(g) for g in identical_groups(chain)] == [2, 1, 1, 1]
+    assert group_dependence(chain, np.array([0, 1, 0, 1, 1]), 2) == 0.0  # one pure group: no variance between
+    assert group_dependence(chain, np.array([0, 1, 0, 1, 1]), 3) == 0.0
+    with pytest.raises(ValueError, match="min_group"):
+        group_dependence(d, exact, 1)
+
+
 def test_neighbourhood_dependence_charges_a_threshold_that_moves_with_what_distances_show() -> None:
     from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence
 

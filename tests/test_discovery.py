@@ -411,6 +411,8 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     own = silhouette_score(outcome.distances, outcome.labels, 4)
     assert novelty_score(outcome, [ancestor], 1.0, 4, "neighbours") == own
     assert novelty_score(outcome, [ancestor], 1.0, 4, "dependence") == pytest.approx(own - np.sqrt(1 / 28))
+    # "groups" charges the moved threshold like the dependence where the reference ties the sizes.
+    assert novelty_score(outcome, [ancestor], 1.0, 4, "groups") == pytest.approx(own - np.sqrt(1 / 28))
     with pytest.raises(ValueError, match="unknown novelty_measure 'knn'"):
         novelty_score(outcome, [ancestor], 1.0, 4, "knn")
     # A residue far below what the experiment shows (a cube and a sphere of one size settle 0.15 mm

@@ -8,7 +8,12 @@ import numpy as np
 
 from cc_agents.discovery.settings import NOVELTY_MEASURES, NOVELTY_RESOLUTION
 from cc_envs.curiosity.curiosity import CuriosityResult
-from cc_envs.curiosity.scores import neighbour_agreement, neighbourhood_dependence, silhouette_score
+from cc_envs.curiosity.scores import (
+    group_dependence,
+    neighbour_agreement,
+    neighbourhood_dependence,
+    silhouette_score,
+)
 
 
 def novelty_score(
@@ -54,6 +59,11 @@ def novelty_score(
         seen = max(neighbourhood_dependence(d, outcome.labels, min_size) for d in references)
     elif measure == "silhouette":
         seen = max(silhouette_score(d, outcome.labels, 1) for d in references)
+    elif measure == "groups":
+        seen = max(
+            max(silhouette_score(d, outcome.labels, 1), group_dependence(d, outcome.labels, max(min_size, 2)))
+            for d in references
+        )
     else:
         raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
     return own - weight * max(seen, 0.0)

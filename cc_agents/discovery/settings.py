@@ -16,7 +16,7 @@ NOVELTY_RESOLUTION = 1e-5
 experiment does is not something the reference shows. At rest a cube and a sphere of one size
 settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart in height
 (8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
-NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette")
+NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette", "groups")
 NOVELTY_REFERENCES = ("rest", "rest_shown", "ancestors")
 REST_SHOWN = 0.5
 """``novelty_reference="rest_shown"`` charges the rest reference below an ancestor whose split
@@ -80,7 +80,11 @@ class DiscoverySettings:
     env's bit with its ``min_size`` nearest neighbours' - 1 (see ``neighbour_agreement``), which
     sees splits the reference determines but not a moving threshold. ``"silhouette"``: the split's
     silhouette on the reference's distances, which only sees a split that forms two clusters there
-    (not e.g. the middle of three sizes against the other two)."""
+    (not e.g. the middle of three sizes against the other two, nor a moving threshold).
+    ``"groups"``: the larger of that silhouette and the correlation ratio of the split over the
+    groups of at least ``min_size`` envs that the reference shows identically (see
+    ``group_dependence``): the dependence where the reference ties envs (a grid's sizes at rest),
+    without charging a split that among sampled factors happens to follow the reference."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):

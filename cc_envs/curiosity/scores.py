@@ -155,3 +155,52 @@ def neighbourhood_dependence(distances: np.ndarray, labels: np.ndarray, k: int) 
     size = near.sum(axis=1)
     excess = (n * (near @ labels.astype(np.int64)) - ones * size) / size
     return float(np.sqrt(np.sum(excess**2) / (n * ones * (n - ones))))
+
+
+def identical_groups(distances: np.ndarray) -> list[np.ndarray]:
+    """The groups of trajectories that ``distances`` (N, N) show identically: each group's members
+    are at distance 0 from each other and from the same others (equal zero patterns), so ties that
+    only chain (a ~ b ~ c with a, c apart) do not merge. Index arrays, largest first."""
+    d = np.asarray(distances, dtype=np.float64)
+    zero = d == 0.0
+    np.fill_diagonal(zero, True)
+    _, inverse = np.unique(zero, axis=0, return_inverse=True)
+    groups = [np.flatnonzero(inverse.ravel() == g) for g in range(inverse.max() + 1)]
+    return sorted(groups, key=len, reverse=True)
+
+
+def group_dependence(distances: np.ndarray, labels: np.ndarray, min_group: int) -> float:
+    """How strongly a labelling depends on what ``distances`` show, judged only where they show
+    several trajectories identically: the correlation ratio of the labels over the
+    :func:`identical_groups` of at least ``min_group`` members, in [0, 1].
+
+    On a grid, where the resting heights show one value per size, the groups are the sizes and
+    this is :func:`neighbourhood_dependence` with those neighbourhoods: 0 for a mass split that
+    takes the same masses at every size, 0.19 for one whose threshold moves by one mass at one of
+    three sizes, 1 for a split by size (the middle size against the other two too). Among sampled
+    factors nearly every trajectory is its own group, so a labelling that happens to follow the
+    sizes (a few light blocks of middle size) is not charged; 0 when no group is large enough.
+
+    Parameters
+    ----------
+    distances
+        (N, N) symmetric distances (apply the resolution first: only exact zeros tie).
+    labels
+        (N,) 0/1 labels.
+    min_group
+        Smallest group that counts, >= 2.
+    """
+    d, labels = _check(distances, labels)
+    if min_group < 2:
+        raise ValueError(f"min_group must be >= 2, got {min_group}")
+    groups = [g for g in identical_groups(d) if len(g) >= min_group]
+    if not groups:
+        return 0.0
+    members = np.concatenate(groups)
+    x = labels[members].astype(np.float64)
+    mean = x.mean()
+    total = float(np.sum((x - mean) ** 2))
+    if total == 0.0:
+        return 0.0
+    between = sum(len(g) * (labels[g].mean() - mean) ** 2 for g in groups)
+    return float(np.sqrt(between / total))
