@@ -1,0 +1,224 @@
+"""Stable-Baselines3 callbacks for training on causal envs (needs the ``rl`` extra).
+
+Each is a ``BaseCallback``; SB3 calls ``_on_training_start`` once, ``_on_step`` after every vector
+step (``self.num_timesteps`` counts steps x sub-envs; returning False stops training),
+``_on_rollout_end`` before every policy update and ``_on_training_end`` once. They log through
+SB3's logger (``self.logger.record``: stdout, CSV, TensorBoard as configured) and, given a
+``log_path``, write their records as JSON (atomically) at every evaluation or at the training end.
+
+- :class:`ZeroShotEvalCallback`: the policy on held-out factor sets every ``eval_freq`` steps (like
+  SB3's ``EvalCallback``, grouped by factor set).
+- :class:`FactorStatsCallback`: the training episodes' returns grouped by ``info["factors"]``.
+- :class:`CuriosityLogCallback`: the population's score and split under ``CuriosityReward``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from cc_agents.io import write_json_atomic
+
+
+def factor_key(factors: Mapping[str, Any]) -> str:
+    """A factor set as a log key: ``"mass=0.1,size=0.05"`` (names sorted)."""
+    return ",".join(f"{name}={factors[name]}" for name in sorted(factors))
+
+
+class ZeroShotEvalCallback(BaseCallback):
+    """Evaluate the policy zero-shot on held-out factor sets every ``eval_freq`` steps.
+
+    For every factor set of every test set, ``n_episodes`` episodes are run in ``eval_env`` (reset
+    with ``options={"factors": ...}`` and seeds ``seed, seed + 1, ...``, so every evaluation sees
+    the same start states and goals). Logged per test set: ``zero_shot/<set>/mean_return`` and
+    ``zero_shot/<set>/success_rate`` (where the env reports ``info["is_success"]``).
+    :attr:`evaluations` holds one record per evaluation: ``timesteps`` and, per set and factor
+    set, the episodes' returns and successes, and ``final`` (the evaluation of the trained policy
+    at the training end); written to ``<log_path>/zero_shot.json``.
+
+    Parameters
+    ----------
+    eval_env
+        A single (not vectorised) env with the policy's observation space, e.g.
+        ``CausalCode(gym.make("CausalTransferMass-v0"), tree)``; its factors change per episode.
+    test_sets
+        Set name -> factor dicts, e.g. ``{"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}``.
+    eval_freq
+        Evaluate when at least this many steps (``num_timesteps``) passed since the last one.
+    n_episodes
+        Episodes per factor set.
+    seed
+        Seed of the first evaluation episode of every factor set.
+    deterministic
+        Use the policy's deterministic actions.
+    log_path
+        Folder for ``zero_shot.json`` (None: in memory only).
+    final
+        Also evaluate at the end of training.
+    """
+
+    def __init__(
+        self,
+        eval_env: gym.Env,
+        test_sets: Mapping[str, Sequence[Mapping[str, Any]]],
+        eval_freq: int = 10_000,
+        n_episodes: int = 5,
+        seed: int = 0,
+        deterministic: bool = True,
+        log_path: str | os.PathLike | None = None,
+        final: bool = True,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if not test_sets or any(not sets for sets in test_sets.values()):
+            raise ValueError("test_sets must map each set name to at least one factor dict")
+        for name, value in (("eval_freq", eval_freq), ("n_episodes", n_episodes)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        self.eval_env = eval_env
+        self.test_sets = {name: [dict(f) for f in sets] for name, sets in test_sets.items()}
+        self.eval_freq, self.n_episodes, self.seed = eval_freq, n_episodes, seed
+        self.deterministic, self.final = deterministic, final
+        self.log_path = None if log_path is None else Path(log_path)
+        self.evaluations: list[dict[str, Any]] = []
+        self._last = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last >= self.eval_freq:
+            self.evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        # An evaluation from _on_step at the last step ran before the last policy update.
+        if self.final:
+            self.evaluate(final=True)
+
+    def episode(self, factors: Mapping[str, Any], seed: int) -> tuple[float, bool | None]:
+        """One episode of the current policy on ``factors``: its return and final ``is_success``."""
+        obs, info = self.eval_env.reset(seed=seed, options={"factors": dict(factors)})
+        total, done = 0.0, False
+        while not done:
+            action, _ = self.model.predict(obs, deterministic=self.deterministic)
+            obs, reward, terminated, truncated, info = self.eval_env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        success = info.get("is_success")
+        return total, None if success is None else bool(success)
+
+    def evaluate(self, final: bool = False) -> dict[str, Any]:
+        """Evaluate now; logs, appends to :attr:`evaluations` and writes the JSON."""
+        self._last = self.num_timesteps
+        record: dict[str, Any] = {"timesteps": int(self.num_timesteps), "final": final, "sets": {}}
+        for name, sets in self.test_sets.items():
+            rows = []
+            for factors in sets:
+                episodes = [self.episode(factors, self.seed + e) for e in range(self.n_episodes)]
+                rows.append(
+                    {
+                        "factors": factors,
+                        "returns": [r for r, _ in episodes],
+                        "successes": [s for _, s in episodes],
+                    }
+                )
+            returns = [r for row in rows for r in row["returns"]]
+            successes = [s for row in rows for s in row["successes"] if s is not None]
+            self.logger.record(f"zero_shot/{name}/mean_return", float(np.mean(returns)))
+            if successes:
+                self.logger.record(f"zero_shot/{name}/success_rate", float(np.mean(successes)))
+            record["sets"][name] = rows
+        self.evaluations.append(record)
+        if self.log_path is not None:
+            write_json_atomic(self.log_path / "zero_shot.json", {"evaluations": self.evaluations})
+        return record
+
+
+class FactorStatsCallback(BaseCallback):
+    """Training episodes' returns, lengths and successes grouped by their ``info["factors"]``.
+
+    Episodes are followed per sub-env from ``rewards`` and ``dones``; an episode is filed under
+    the factors in its last info (the ended episode's, with SB3's own vec envs and
+    :class:`~cc_agents.sb3_bridge.SB3VecEnv`). At every rollout end each factor set's mean return
+    over the rollout's finished episodes is logged as ``factors/<key>/mean_return``
+    (:func:`factor_key`). :attr:`episodes` maps each key to its episodes
+    (``return``, ``length``, ``success``, ``timesteps``); written to
+    ``<log_path>/factor_stats.json`` at the training end.
+    """
+
+    def __init__(self, log_path: str | os.PathLike | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.log_path = None if log_path is None else Path(log_path)
+        self.episodes: dict[str, list[dict[str, Any]]] = {}
+        self._returns: np.ndarray | None = None
+        self._lengths: np.ndarray | None = None
+        self._rollout: dict[str, list[float]] = {}
+
+    def _on_training_start(self) -> None:
+        n = self.training_env.num_envs
+        self._returns, self._lengths = np.zeros(n), np.zeros(n, dtype=np.int64)
+
+    def _on_step(self) -> bool:
+        rewards = np.asarray(self.locals["rewards"], dtype=np.float64)
+        dones = np.asarray(self.locals["dones"], dtype=bool)
+        self._returns += rewards
+        self._lengths += 1
+        for i in np.flatnonzero(dones):
+            info = self.locals["infos"][i]
+            factors = info.get("factors")
+            if factors is not None:
+                key = factor_key(factors)
+                success = info.get("is_success")
+                self.episodes.setdefault(key, []).append(
+                    {
+                        "return": float(self._returns[i]),
+                        "length": int(self._lengths[i]),
+                        "success": None if success is None else bool(success),
+                        "timesteps": int(self.num_timesteps),
+                    }
+                )
+                self._rollout.setdefault(key, []).append(float(self._returns[i]))
+            self._returns[i], self._lengths[i] = 0.0, 0
+        return True
+
+    def _on_rollout_end(self) -> None:
+        for key, returns in self._rollout.items():
+            self.logger.record(f"factors/{key}/mean_return", float(np.mean(returns)))
+        self._rollout = {}
+
+    def _on_training_end(self) -> None:
+        if self.log_path is not None:
+            write_json_atomic(self.log_path / "factor_stats.json", {"episodes": self.episodes})
+
+
+class CuriosityLogCallback(BaseCallback):
+    """The curiosity under :class:`~cc_envs.curiosity.CuriosityReward`, one record per episode.
+
+    At each synchronised episode end the infos carry every sub-env's ``curiosity_score`` and
+    ``curiosity_label``; this logs ``curiosity/score`` and ``curiosity/fraction_in_cluster_1`` and
+    keeps :attr:`history` (``timesteps``, ``score``, ``labels``), written to
+    ``<log_path>/curiosity.json`` at the training end.
+    """
+
+    def __init__(self, log_path: str | os.PathLike | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.log_path = None if log_path is None else Path(log_path)
+        self.history: list[dict[str, Any]] = []
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        if "curiosity_score" in infos[0]:
+            labels = [int(info["curiosity_label"]) for info in infos]
+            score = float(infos[0]["curiosity_score"])
+            self.history.append({"timesteps": int(self.num_timesteps), "score": score, "labels": labels})
+            self.logger.record("curiosity/score", score)
+            self.logger.record("curiosity/fraction_in_cluster_1", float(np.mean(labels)))
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.log_path is not None:
+            write_json_atomic(self.log_path / "curiosity.json", {"history": self.history})

@@ -1,0 +1,110 @@
+"""The SB3 callbacks under real PPO runs, their logs read back."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor
+
+import cc_envs  # noqa: F401
+from cc_agents.callbacks import CuriosityLogCallback, FactorStatsCallback, ZeroShotEvalCallback, factor_key
+from cc_agents.sb3_bridge import SB3VecEnv
+from cc_envs import make_population
+from cc_envs.curiosity import CuriosityReward
+
+torch.set_num_threads(1)
+
+
+def _ppo(venv: object, tmp_path: Path, n_steps: int) -> PPO:
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=n_steps, n_epochs=1, seed=0, device="cpu")
+    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
+    return model
+
+
+def _progress(tmp_path: Path) -> list[dict[str, str]]:
+    with open(tmp_path / "log" / "progress.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _population() -> VecMonitor:
+    population = make_population("CausalTransferMass-v0", factors=[{"mass": 0.1}, {"mass": 0.5}], workers=1)
+    return VecMonitor(SB3VecEnv(population))
+
+
+def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
+    eval_env = gym.make("CausalTransferMass-v0")
+    test_sets = {"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}
+    callback = ZeroShotEvalCallback(
+        eval_env, test_sets, eval_freq=300, n_episodes=1, seed=9, log_path=tmp_path
+    )
+    venv = _population()
+    model = _ppo(venv, tmp_path, 150)
+    model.learn(600, callback=callback)
+    venv.close()
+    saved = json.loads((tmp_path / "zero_shot.json").read_text())["evaluations"]
+    # At 300 and 600 steps (before the last update), then the trained policy at the end.
+    assert [(e["timesteps"], e["final"]) for e in saved] == [(300, False), (600, False), (600, True)]
+    last = saved[-1]["sets"]["unseen_mass"]
+    assert [row["factors"] for row in last] == test_sets["unseen_mass"]
+    assert all(len(row["returns"]) == 1 and row["successes"][0] in (True, False) for row in last)
+    # The record is the trained policy's: rerunning an episode with the final model gives it again.
+    assert callback.episode({"mass": 0.75}, 9)[0] == pytest.approx(last[1]["returns"][0])
+    logged = [
+        float(r["zero_shot/unseen_mass/mean_return"])
+        for r in _progress(tmp_path)
+        if r.get("zero_shot/unseen_mass/mean_return")
+    ]
+    assert logged and logged[-1] == pytest.approx(
+        np.mean([row["returns"][0] for row in saved[-2]["sets"]["unseen_mass"]])
+    )
+    with pytest.raises(ValueError, match="test_sets"):
+        ZeroShotEvalCallback(eval_env, {"empty": []})
+    with pytest.raises(ValueError, match="eval_freq"):
+        ZeroShotEvalCallback(eval_env, test_sets, eval_freq=0)
+
+
+def test_factor_stats_group_the_training_episodes_by_factors(tmp_path: Path) -> None:
+    callback = FactorStatsCallback(log_path=tmp_path)
+    venv = _population()
+    model = _ppo(venv, tmp_path, 150)
+    model.learn(600, callback=callback)
+    venv.close()
+    saved = json.loads((tmp_path / "factor_stats.json").read_text())["episodes"]
+    assert (
+        sorted(saved)
+        == ["mass=0.1", "mass=0.5"]
+        == sorted(factor_key(f) for f in ({"mass": 0.5}, {"mass": 0.1}))
+    )
+    assert all(len(eps) == 2 and all(e["length"] == 150 for e in eps) for eps in saved.values())
+    # The same returns as SB3's own episode monitor (sub-env 0 is mass 0.1).
+    # (SB3 and the bridge carry rewards as float32.)
+    monitored = sorted(e["r"] for e in model.ep_info_buffer)
+    ours = sorted(e["return"] for eps in saved.values() for e in eps)
+    assert ours == pytest.approx(monitored, rel=1e-6)
+    rows = _progress(tmp_path)
+    assert any(r.get("factors/mass=0.1/mean_return") for r in rows)
+
+
+def test_curiosity_log_records_each_synchronised_episode(tmp_path: Path) -> None:
+    experiment = make_population(
+        "CausalMass-v0", factors=[{"mass": m} for m in (0.1, 0.2, 0.4, 0.5)], workers=1
+    )
+    venv = VecMonitor(SB3VecEnv(CuriosityReward(experiment)))
+    callback = CuriosityLogCallback(log_path=tmp_path)
+    model = _ppo(venv, tmp_path, 198)
+    model.learn(2 * 198 * 4, callback=callback)
+    venv.close()
+    history = json.loads((tmp_path / "curiosity.json").read_text())["history"]
+    assert [h["timesteps"] for h in history] == [198 * 4, 2 * 198 * 4]
+    assert all(len(h["labels"]) == 4 and set(h["labels"]) <= {0, 1} for h in history)
+    # Every sub-env's return of an episode is that episode's score.
+    returns = [e["r"] for e in model.ep_info_buffer]
+    assert returns == pytest.approx([history[0]["score"]] * 4 + [history[1]["score"]] * 4, abs=1e-5)
