@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cc_agents.context import causal_base
 from cc_agents.discovery import ExperimentTree
 from cc_agents.inference import infer
 
@@ -57,11 +58,7 @@ class CausalCode(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env, tree: ExperimentTree) -> None:
         super().__init__(env)
-        base = env.unwrapped
-        if not hasattr(base, "factors") or not hasattr(base, "factor_space"):
-            raise ValueError(
-                f"CausalCode needs a causal env (factors, factor_space), got {type(base).__name__}"
-            )
+        base = causal_base(env, "CausalCode")
         if not isinstance(tree, ExperimentTree):
             raise ValueError(f"tree must be an ExperimentTree, got {type(tree).__name__}")
         self.tree = tree

@@ -16,13 +16,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cc_envs.core import CausalEnv
+
 SCHEDULES = ("round_robin", "random")
 
 
-def _causal_base(env: gym.Env, who: str) -> Any:
+def causal_base(env: gym.Env, who: str) -> CausalEnv:
+    """``env.unwrapped``, checked to be a causal env (else a ``ValueError`` naming ``who``)."""
     base = env.unwrapped
-    if not hasattr(base, "factors") or not hasattr(base, "factor_space"):
-        raise ValueError(f"{who} needs a causal env (factors, factor_space), got {type(base).__name__}")
+    if not isinstance(base, CausalEnv):
+        raise ValueError(f"{who} needs a causal env (a cc_envs.core.CausalEnv), got {type(base).__name__}")
     return base
 
 
@@ -50,7 +53,7 @@ class FactorSchedule(gym.Wrapper):
         start: int = 0,
     ) -> None:
         super().__init__(env)
-        base = _causal_base(env, "FactorSchedule")
+        base = causal_base(env, "FactorSchedule")
         if schedule not in SCHEDULES:
             raise ValueError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}")
         if not factor_sets:
@@ -86,7 +89,7 @@ class VisibleFactors(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        base = _causal_base(env, "VisibleFactors")
+        base = causal_base(env, "VisibleFactors")
         space = env.observation_space
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise ValueError(f"VisibleFactors needs a flat Box observation space, got {space}")

@@ -115,9 +115,7 @@ if __name__ == "__main__":
     digests = compute()
     stored = json.loads(DIGEST_FILE.read_text()) if DIGEST_FILE.exists() else {}
     if args.write or args.add:
-        record = (
-            digests if args.write else {**{k: v for k, v in digests.items() if k not in stored}, **stored}
-        )
+        record = digests if args.write else {**digests, **stored}
         DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
         DIGEST_FILE.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
         stored = record

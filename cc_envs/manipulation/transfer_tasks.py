@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from cc_envs.factors import FactorValue
-from cc_envs.manipulation.tasks import BlockTask, SceneState
+from cc_envs.manipulation.tasks import BLOCK_FACTORS, BlockTask, SceneState
 
 FRAME_SKIP = 10
 """Physics steps per env step (40 ms): the paper's repeated control signal."""
@@ -134,11 +134,8 @@ REWARDS = {"dense": dense_reward, "shaped": shaped_reward}
 
 
 def _factors(**columns: tuple[FactorValue, ...]) -> tuple[dict[str, FactorValue], ...]:
-    """The full-factorial factor sets of ``columns`` (the first varies slowest)."""
-    grid: list[dict[str, FactorValue]] = [{}]
-    for name, values in columns.items():
-        grid = [{**g, name: v} for g in grid for v in values]
-    return tuple(grid)
+    """The full-factorial factor sets of ``columns`` (validated; the first varies slowest)."""
+    return tuple(BLOCK_FACTORS.subspace(tuple(columns)).grid(columns))
 
 
 SPLITS: dict[str, dict[str, tuple[dict[str, FactorValue], ...]]] = {
