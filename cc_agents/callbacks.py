@@ -40,7 +40,9 @@ class ZeroShotEvalCallback(BaseCallback):
     ``zero_shot/<set>/success_rate`` (where the env reports ``info["is_success"]``).
     :attr:`evaluations` holds one record per evaluation: ``timesteps`` and, per set and factor
     set, the episodes' returns and successes, and ``final`` (the evaluation of the trained policy
-    at the training end); written to ``<log_path>/zero_shot.json``.
+    at the training end); written to ``<log_path>/zero_shot.json``. Records put in
+    :attr:`evaluations` before training (a resumed run's) are kept, and the next evaluation comes
+    ``eval_freq`` steps after the last of them.
 
     Parameters
     ----------
@@ -88,6 +90,10 @@ class ZeroShotEvalCallback(BaseCallback):
         self.log_path = None if log_path is None else Path(log_path)
         self.evaluations: list[dict[str, Any]] = []
         self._last = 0
+
+    def _on_training_start(self) -> None:
+        # A resumed run keeps its earlier evaluations: count from the last one.
+        self._last = max((int(e["timesteps"]) for e in self.evaluations), default=self.num_timesteps)
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self._last >= self.eval_freq:
@@ -222,3 +228,65 @@ class CuriosityLogCallback(BaseCallback):
     def _on_training_end(self) -> None:
         if self.log_path is not None:
             write_json_atomic(self.log_path / "curiosity.json", {"history": self.history})
+
+
+class ReturnProgressBar(BaseCallback):
+    """A tqdm bar over the training steps, with the mean return of the last ``window`` episodes.
+
+    Episode returns come from SB3's ``Monitor``/``VecMonitor`` (``info["episode"]["r"]``). The bar
+    counts from the model's ``num_timesteps`` at the training start (a resumed run's) to ``total``.
+    """
+
+    def __init__(self, total: int, window: int = 20, description: str = "training", verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.total, self.window, self.description = int(total), int(window), description
+        self._bar: Any = None
+        self._returns: list[float] = []
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self._bar = tqdm(
+            total=self.total, initial=int(self.num_timesteps), desc=self.description, unit="step"
+        )
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            episode = info.get("episode")
+            if episode is not None:
+                self._returns = (self._returns + [float(episode["r"])])[-self.window :]
+        self._bar.update(self.training_env.num_envs)
+        if self._returns:
+            self._bar.set_postfix_str(f"return {np.mean(self._returns):.1f}", refresh=False)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+class PeriodicCheckpoint(BaseCallback):
+    """Call ``save(model)`` after the first policy update that follows every ``every`` steps.
+
+    It saves at a rollout's start, so the saved model has trained on every step it counts. The
+    training loop of :mod:`cc_agents.transfer` saves the model and its callbacks' records here, so
+    that a run cut off (killed, or a session's end) resumes from its last checkpoint.
+    """
+
+    def __init__(self, every: int, save: Any, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be an int >= 1, got {every!r}")
+        self.every, self.save = every, save
+        self._last = 0
+
+    def _on_training_start(self) -> None:
+        self._last = int(self.num_timesteps)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps - self._last >= self.every:
+            self._last = int(self.num_timesteps)
+            self.save(self.model)

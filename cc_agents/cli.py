@@ -7,6 +7,8 @@ Sub-commands:
   write ``tree.json``, ``report.json``, a plot of the clustered trajectories and GIFs of the
   discovered behaviour.
 - ``infer``: the binary code of unseen envs (given factor dicts) under a saved tree.
+- ``transfer``: train a PPO transfer agent on a setup and test it zero-shot
+  (:mod:`cc_agents.transfer.cli`; needs the ``rl`` extra).
 """
 
 from __future__ import annotations
@@ -246,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="a JSON factor dict or list of dicts, e.g. '{\"mass\": 0.25}' (default: env defaults)",
     )
     inf.set_defaults(func=_infer)
+    from cc_agents.transfer.cli import add_parser as add_transfer
+
+    add_transfer(sub)
     return parser
 
 
@@ -258,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args))
-    except ValueError as error:  # bad input: a clear message, no traceback
+    except (ValueError, FileNotFoundError) as error:  # bad input: a clear message, no traceback
         parser.exit(2, f"causal-curiosity: error: {error}\n")
 
 

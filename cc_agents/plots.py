@@ -1,4 +1,5 @@
-"""Pictures of discovered experiments: clustered trajectories and videos of the behaviour.
+"""Pictures of discovered experiments and trained policies: clustered trajectories, trees, learning
+curves and videos of the behaviour.
 
 Matplotlib runs headless (Agg); every picture is rendered in memory and written with
 :func:`cc_agents.io.write_atomic`.
@@ -166,7 +167,6 @@ def record_behaviour(
     if every is None:
         every = max(1, len(plan) * action_repeat // 66)
     import gymnasium as gym
-    import imageio.v3 as iio
 
     env = gym.make(
         env_id,
@@ -186,7 +186,64 @@ def record_behaviour(
     finally:
         env.close()
     fps = max(1, round(1.0 / (every * env.unwrapped.dt))) if hasattr(env.unwrapped, "dt") else 20
+    return write_video(frames, fps, path)
+
+
+def write_video(frames: Sequence[np.ndarray], fps: float, path: str | os.PathLike) -> Path:
+    """Write RGB ``frames`` (H, W, 3) as an animation in the format of ``path``'s suffix (GIF)."""
+    import imageio.v3 as iio
+
     path = Path(path)
-    frames = np.stack(frames)
-    video = iio.imwrite("<bytes>", frames, extension=path.suffix, duration=1000 / min(fps, 50), loop=0)
+    video = iio.imwrite(
+        "<bytes>", np.stack(frames), extension=path.suffix, duration=1000 / min(fps, 50), loop=0
+    )
     return write_atomic(path, video)
+
+
+def record_policy(
+    policy: Any, env: Any, factors: Mapping[str, Any], path: str | os.PathLike, seed: int = 0, every: int = 1
+) -> tuple[Path, float]:
+    """One episode of ``policy`` (``predict(obs, deterministic=True)``, an SB3 model) in ``env``
+    (made with ``render_mode="rgb_array"``) with ``factors``, as an animation; returns the path and
+    the episode's return."""
+    obs, _ = env.reset(seed=seed, options={"factors": dict(factors)})
+    frames, total, done, k = [env.render()], 0.0, False, 0
+    while not done:
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total += float(reward)
+        done, k = terminated or truncated, k + 1
+        if k % every == 0 or done:
+            frames.append(env.render())
+    dt = getattr(env.unwrapped, "dt", 0.05)
+    return write_video(frames, max(1.0, 1.0 / (every * dt)), path), total
+
+
+def plot_learning_curves(
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    path: str | os.PathLike,
+    title: str = "",
+    ylabel: str = "episode return",
+    window: int = 20,
+) -> Path:
+    """Learning curves: label -> (timesteps, returns) of every episode, smoothed over ``window`` episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for label, (steps, returns) in curves.items():
+        steps, returns = np.asarray(steps, float), np.asarray(returns, float)
+        if len(returns) == 0:
+            continue
+        k = max(1, min(window, len(returns)))
+        smooth = np.convolve(returns, np.ones(k) / k, mode="valid")
+        ax.plot(steps[k - 1 :], smooth, label=label)
+    ax.set_xlabel("training steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if len(curves) > 1:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -21,6 +21,16 @@ import cc_envs
 import registrations
 
 DIGEST_FILE = Path(__file__).parent / "data" / "digests.json"
+ALTERNATIVES_FILE = Path(__file__).parent / "data" / "digests_alternatives.json"
+"""Case -> digests that another build of the physics engines gives for the same code (see its ``_note``)."""
+ENGINE_PACKAGES = ("mujoco", "mujoco-core", "dm-control", "pybullet", "numpy", "gymnasium")
+
+
+def accepted() -> dict[str, set[str]]:
+    """Case -> every digest accepted for it: the recorded one and its alternatives."""
+    stored = json.loads(DIGEST_FILE.read_text())
+    alternatives = json.loads(ALTERNATIVES_FILE.read_text()) if ALTERNATIVES_FILE.exists() else {}
+    return {k: {v, *alternatives.get(k, [])} for k, v in stored.items()}
 
 # Extra kwargs per case beyond the registered defaults: the options that change the block scene.
 BLOCK_VARIANTS: dict[str, list[dict]] = {
@@ -111,13 +121,30 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--write", action="store_true", help="record the digests (reference code only)")
     parser.add_argument("--add", action="store_true", help="record only the cases missing from the file")
+    parser.add_argument(
+        "--alternative",
+        action="store_true",
+        help="accept the digests that differ as another engine build's (only after checking that the "
+        "recording commit's code gives them too)",
+    )
     args = parser.parse_args()
     digests = compute()
+    if args.alternative:
+        from importlib.metadata import version
+
+        known = accepted()
+        record = json.loads(ALTERNATIVES_FILE.read_text()) if ALTERNATIVES_FILE.exists() else {}
+        for k, v in digests.items():
+            if k in known and v not in known[k]:
+                record.setdefault(k, []).append(v)
+        record["_versions"] = {p: version(p) for p in ENGINE_PACKAGES}
+        ALTERNATIVES_FILE.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     stored = json.loads(DIGEST_FILE.read_text()) if DIGEST_FILE.exists() else {}
     if args.write or args.add:
         record = digests if args.write else {**digests, **stored}
         DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
         DIGEST_FILE.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
         stored = record
-    changed = sorted(k for k in digests if stored.get(k) != digests[k])
+    known = accepted() if DIGEST_FILE.exists() else {}
+    changed = sorted(k for k in digests if digests[k] not in known.get(k, ()))
     print(f"{len(digests)} cases, {len(changed)} differ from {DIGEST_FILE.name}: {changed}")

@@ -108,3 +108,38 @@ def test_curiosity_log_records_each_synchronised_episode(tmp_path: Path) -> None
     # Every sub-env's return of an episode is that episode's score.
     returns = [e["r"] for e in model.ep_info_buffer]
     assert returns == pytest.approx([history[0]["score"]] * 4 + [history[1]["score"]] * 4, abs=1e-5)
+
+
+def _hopper(n_steps: int) -> tuple[object, PPO]:
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: Monitor(gym.make("CausalHopper-v0", terminate_when_unhealthy=True))])
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=n_steps, n_epochs=1, seed=0, device="cpu")
+    return venv, model
+
+
+def test_return_progress_bar_counts_steps_and_shows_the_return() -> None:
+    from cc_agents.callbacks import ReturnProgressBar
+
+    venv, model = _hopper(64)
+    bar = ReturnProgressBar(256, window=5)
+    model.learn(256, callback=bar)
+    venv.close()
+    assert bar._bar.n == 256 and bar._bar.total == 256
+    # The mean of the last 5 Monitor episodes (the Hopper falls within 256 random steps).
+    assert 1 <= len(bar._returns) <= 5
+    assert f"return {np.mean(bar._returns):.1f}" in bar._bar.postfix
+
+
+def test_periodic_checkpoint_saves_after_the_updates_it_covers() -> None:
+    from cc_agents.callbacks import PeriodicCheckpoint
+
+    venv, model = _hopper(64)
+    saved: list[int] = []
+    model.learn(512, callback=PeriodicCheckpoint(128, lambda m: saved.append(m.num_timesteps)))
+    venv.close()
+    # At the rollout starts after 128, 256 and 384 steps: each saved model was updated on all it counts.
+    assert saved == [128, 256, 384]
+    with pytest.raises(ValueError, match="every"):
+        PeriodicCheckpoint(0, print)

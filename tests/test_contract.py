@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import json
 import pickle
 
 import gymnasium as gym
@@ -14,7 +13,7 @@ import pytest
 import cc_envs
 import registrations
 from cc_envs.core import CausalEnv, CEMSettings
-from tests.digests import DIGEST_FILE, compute
+from tests.digests import accepted, compute
 
 ALL_IDS = list(registrations.ENV_TABLE)
 COPIES = {"pickle": lambda env: pickle.loads(pickle.dumps(env)), "deepcopy": copy.deepcopy}
@@ -43,11 +42,12 @@ def _simulator(env: gym.Env) -> object:
 
 def test_digests_of_todays_ids_are_unchanged() -> None:
     """Observations, rewards and episode ends of every ID, for fixed plans and seeds, are
-    bit-identical to those recorded before the contract, the multi-block scene and the engine."""
-    stored = json.loads(DIGEST_FILE.read_text())
+    bit-identical to those recorded before the contract, the multi-block scene and the engine
+    (or to another engine build's digests of that same code, ``digests_alternatives.json``)."""
+    known = accepted()
     got = compute()
-    assert set(got) == set(stored)
-    assert {k for k in got if got[k] != stored[k]} == set()
+    assert set(got) == set(known)
+    assert {k for k in got if got[k] not in known[k]} == set()
 
 
 @pytest.mark.parametrize("how", sorted(COPIES))

@@ -1,0 +1,34 @@
+"""PPO transfer with causal codes (the paper's §4.4): setups, the four agents, PPO presets and runs.
+
+- :mod:`~cc_agents.transfer.setups`: :class:`TransferSetup` and :data:`SETUPS` (TransferMass,
+  TransferSizeMass, Hopper): training factors, test sets, the tree that codes them.
+- :mod:`~cc_agents.transfer.agents`: :data:`AGENTS` (causal, generalist, specialist, oracle) and
+  the envs each sees.
+- :mod:`~cc_agents.transfer.ppo`: :class:`PPOSettings` and :data:`PPO_PRESETS` (the paper's mapped
+  to SB3 2.x).
+- :mod:`~cc_agents.transfer.run`: :func:`train_agent`, one run with checkpoints, curves, zero-shot
+  results and a video (``causal-curiosity transfer``).
+
+Needs the ``rl`` extra (stable-baselines3, torch).
+"""
+
+from cc_agents.transfer.agents import AGENTS, make_agent_env, make_training_vec_env
+from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
+from cc_agents.transfer.run import TransferConfig, load_model, setup_tree, train_agent
+from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
+
+__all__ = [
+    "AGENTS",
+    "PPO_PRESETS",
+    "PPOSettings",
+    "SETUPS",
+    "TransferConfig",
+    "TransferSetup",
+    "get_setup",
+    "load_model",
+    "make_agent_env",
+    "make_training_vec_env",
+    "ppo_preset",
+    "setup_tree",
+    "train_agent",
+]

@@ -1,0 +1,121 @@
+"""The four transfer agents and the envs they see.
+
+All four are SB3 PPO with the same network; they differ in their training factors and their input:
+
+========================  ==============================  ===================================
+agent                     trains on                       observation
+========================  ==============================  ===================================
+``"causal"``              the setup's training factors    obs ⊕ z (:class:`~cc_agents.CausalCode`)
+``"generalist"``          the setup's training factors    obs
+``"specialist"``          the test factors (all sets)     obs
+``"oracle"``              the setup's training factors    obs ⊕ true factors in [-1, 1]
+========================  ==============================  ===================================
+
+Training sub-envs change factors at every reset by a :class:`~cc_agents.context.FactorSchedule`
+(``"round_robin"`` by default, sub-env i starting at i x len(sets) / n_envs, or ``"random"`` from a
+seeded generator). The Oracle (CARL's visible context, beyond the paper) is the upper reference:
+what the policy gains from knowing the factors exactly. No ground-truth factor reaches the
+causally-curious or the Generalist policy.
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Sequence
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+
+from cc_agents.code_wrapper import CausalCode
+from cc_agents.context import SCHEDULES, FactorSchedule, VisibleFactors
+from cc_agents.discovery import ExperimentTree
+from cc_agents.transfer.setups import FactorSet, TransferSetup
+
+AGENTS = ("causal", "generalist", "specialist", "oracle")
+"""The agents: causally-curious (z), Generalist, Specialist and Oracle (true factors)."""
+
+
+def check_agent(agent: str) -> str:
+    """``agent``, or a ``ValueError`` naming the known agents."""
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; choose one of {AGENTS}")
+    return agent
+
+
+def training_sets(setup: TransferSetup, agent: str) -> tuple[FactorSet, ...]:
+    """The factor sets ``agent`` trains on: the test sets for the Specialist, else the training sets."""
+    return setup.specialist_train if check_agent(agent) == "specialist" else setup.train
+
+
+def make_agent_env(
+    setup: TransferSetup,
+    agent: str,
+    tree: ExperimentTree | None = None,
+    factor_sets: Sequence[FactorSet] | None = None,
+    schedule: str = "round_robin",
+    seed: int | None = None,
+    start: int = 0,
+    **make_kwargs: Any,
+) -> gym.Env:
+    """One env as ``agent`` sees it: the setup's task, its factors scheduled, z or the factors appended.
+
+    Parameters
+    ----------
+    factor_sets
+        Factors per reset (a :class:`FactorSchedule`); None: no schedule (set the factors with
+        ``reset(options={"factors": ...})``, as the zero-shot evaluation does).
+    tree
+        The causally-curious agent's tree (required for it, ignored otherwise).
+    **make_kwargs
+        More ``gym.make`` kwargs (e.g. ``render_mode="rgb_array"``).
+    """
+    check_agent(agent)
+    if agent == "causal" and tree is None:
+        raise ValueError("the causal agent needs the experiment tree that codes its factors")
+    if schedule not in SCHEDULES:
+        raise ValueError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}")
+    env = gym.make(setup.env_id, **{**setup.env_kwargs, **make_kwargs})
+    if factor_sets is not None:
+        env = FactorSchedule(env, factor_sets, schedule=schedule, seed=seed, start=start)
+    if agent == "causal":
+        env = CausalCode(env, tree)
+    elif agent == "oracle":
+        env = VisibleFactors(env)
+    return env
+
+
+def _monitored_env(
+    setup: TransferSetup, agent: str, tree: Any, sets: Any, schedule: str, seed: int, start: int, worker: bool
+) -> gym.Env:
+    from stable_baselines3.common.monitor import Monitor
+
+    if worker:  # Ctrl-C is the main process's to handle: it checkpoints, then closes the workers
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return Monitor(make_agent_env(setup, agent, tree, sets, schedule=schedule, seed=seed, start=start))
+
+
+def make_training_vec_env(
+    setup: TransferSetup,
+    agent: str,
+    tree: ExperimentTree | None,
+    n_envs: int,
+    seed: int,
+    schedule: str = "round_robin",
+) -> Any:
+    """SB3's vec env of ``n_envs`` training sub-envs of ``agent``: one process each (``SubprocVecEnv``,
+    so scripts need a main guard) when ``n_envs > 1``, else in this process (``DummyVecEnv``).
+
+    Every sub-env is wrapped in SB3's ``Monitor`` (``info["episode"]``); sub-env i's schedule starts
+    at set ``i x len(sets) // n_envs`` (round robin) or is seeded ``seed + i`` (random).
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    sets = training_sets(setup, agent)
+    fns = [
+        partial(
+            _monitored_env, setup, agent, tree, sets, schedule, seed + i, i * len(sets) // n_envs, n_envs > 1
+        )
+        for i in range(n_envs)
+    ]
+    return SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)

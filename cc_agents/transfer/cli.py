@@ -1,0 +1,111 @@
+"""``causal-curiosity transfer``: train one agent on one transfer setup (:mod:`cc_agents.transfer.run`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from cc_agents.transfer.agents import AGENTS
+from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
+from cc_agents.transfer.setups import SETUPS
+
+
+def setup_name(env: str) -> str:
+    """A setup name, from itself or from its task's env ID (``CausalTransferMass-v0``)."""
+    if env in SETUPS:
+        return env
+    by_env = {s.env_id: name for name, s in SETUPS.items()}
+    if env in by_env:
+        return by_env[env]
+    raise ValueError(
+        f"no transfer setup for {env!r}; choose a setup {sorted(SETUPS)} or an env {sorted(by_env)}"
+    )
+
+
+def _ppo_override(text: str) -> tuple[str, Any]:
+    name, sep, value = text.partition("=")
+    known = PPOSettings.__dataclass_fields__
+    if not sep or name not in known:
+        raise argparse.ArgumentTypeError(
+            f"--ppo takes NAME=VALUE with NAME one of {sorted(known)}, got {text!r}"
+        )
+    kind = type(getattr(PPOSettings(), name))
+    try:
+        parsed = tuple(int(u) for u in value.split(",")) if kind is tuple else kind(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"--ppo {name}: {error}") from None
+    return name, parsed
+
+
+def add_parser(sub: Any) -> None:
+    """Add the ``transfer`` sub-command to an argparse sub-parser group."""
+    p = sub.add_parser(
+        "transfer",
+        help="train a transfer agent (causal, generalist, specialist, oracle) and test it zero-shot",
+        description="Train SB3 PPO on a transfer setup's training factors (the causal agent sees the "
+        "code z from a discovered tree) and evaluate it zero-shot on unseen factors. Writes model.zip, "
+        "curve.csv/png, zero_shot.json, result.json and policy.gif. Ctrl-C saves a checkpoint; "
+        "--resume continues it.",
+    )
+    p.add_argument("--env", default="transfer_mass", help=f"setup or its env ID: {sorted(SETUPS)}")
+    p.add_argument("--agent", default="causal", help=f"one of {AGENTS}")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", type=int, default=None, help="training steps (default: the setup's)")
+    p.add_argument(
+        "--out", default=None, help="output folder (default: runs/transfer/<setup>_<agent>_<seed>)"
+    )
+    p.add_argument("--preset", default=None, help=f"PPO preset {sorted(PPO_PRESETS)} (default: the setup's)")
+    p.add_argument(
+        "--ppo", type=_ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
+    )
+    p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
+    p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
+    p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
+    p.add_argument("--checkpoint-freq", type=int, default=20_000)
+    p.add_argument("--tree", default=None, help="tree.json for the causal agent (default: discover one)")
+    p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--no-video", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cc_agents.transfer.run import TransferConfig, train_agent
+    from cc_agents.transfer.setups import get_setup
+
+    name = setup_name(args.env)
+    overrides = dict(args.ppo)
+    ppo = (
+        ppo_preset(args.preset or get_setup(name).ppo_preset, **overrides)
+        if args.preset or overrides
+        else None
+    )
+    config = TransferConfig(
+        setup=name,
+        agent=args.agent,
+        seed=args.seed,
+        timesteps=args.timesteps,
+        ppo=ppo,
+        schedule=args.schedule,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        tree=args.tree,
+        video=not args.no_video,
+    )
+    out = args.out or f"runs/transfer/{name}_{args.agent}_{args.seed}"
+    try:
+        result = train_agent(config, out, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: checkpoint saved in {out}; continue with --resume", file=sys.stderr)
+        return 130
+    steps, wall = result["timesteps"], result["wall_s"]
+    print(f"{args.agent} on {result['env_id']}, seed {args.seed}: {steps} steps in {wall:.0f} s")
+    trained, random = result["final_training_return"], result["random_return"]
+    print(f"training return (last 20 episodes) {trained:.1f}; random policy {random:.1f}")
+    for test, row in result["zero_shot"].items():
+        success = "" if row["success_rate"] is None else f", success {row['success_rate']:.2f}"
+        print(f"zero-shot {test}: return {row['mean_return']:.1f}{success}")
+    print(f"wrote {out}/model.zip, curve.png, zero_shot.json, result.json")
+    return 0

@@ -1,0 +1,388 @@
+"""One transfer run: train one agent on one setup with one seed, evaluate it zero-shot, save everything.
+
+:func:`train_agent` writes into its output folder:
+
+- ``config.json``: the run's settings, every default filled in (a resumed run must match it);
+- ``tree.json``: the causally-curious agent's tree (discovered on the setup's experiment env over
+  the training factors with the run's seed, unless one is given);
+- ``model.zip``: the trained SB3 PPO model (``stable_baselines3.PPO.load``);
+- ``curve.csv`` and ``curve.png``: every training episode (steps, return, length, success,
+  factors) and the smoothed learning curve;
+- ``zero_shot.json``: the evaluations on the test sets during and after training
+  (:class:`~cc_agents.callbacks.ZeroShotEvalCallback`); ``factor_stats.json``: training episodes
+  by factor set;
+- ``result.json``: the summary (final zero-shot return and success per test set and factor set,
+  the random policy's return on the training factors, the codes, the wall time and steps/s);
+- ``policy.gif``: an episode of the trained policy on the first test factor set;
+- ``logs/``: SB3's logger (``progress.csv``; TensorBoard events where ``tensorboard`` is installed),
+  a new ``logs_resumed_<k>/`` for every resume.
+
+While training, ``checkpoint.zip`` and ``state.json`` are saved every ``checkpoint_freq`` steps and
+when the run is interrupted (Ctrl-C, or any error); ``resume=True`` continues from them to the
+configured budget. A resumed run is not bitwise the uninterrupted one (its sub-envs restart their
+episodes), but it counts every step once.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_agents.callbacks import (
+    FactorStatsCallback,
+    PeriodicCheckpoint,
+    ReturnProgressBar,
+    ZeroShotEvalCallback,
+    factor_key,
+)
+from cc_agents.context import SCHEDULES
+from cc_agents.discovery import ExperimentTree, discover
+from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.transfer.agents import check_agent, make_agent_env, make_training_vec_env, training_sets
+from cc_agents.transfer.ppo import PPOSettings, ppo_preset
+from cc_agents.transfer.setups import TREE_CURIOSITY, TREE_SETTINGS, TransferSetup, get_setup
+
+RANDOM_EPISODES = 20
+"""Episodes of the random policy whose mean return ``result.json`` reports (``random_return``)."""
+FILES = ("config.json", "model.zip", "curve.csv", "curve.png", "zero_shot.json", "result.json")
+"""What a finished run's folder always holds (plus ``tree.json`` for the causal agent)."""
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """The settings of one run; None fields take the setup's defaults (:meth:`resolve`)."""
+
+    setup: str
+    """A name of :data:`~cc_agents.transfer.setups.SETUPS`."""
+    agent: str
+    """One of :data:`~cc_agents.transfer.agents.AGENTS`."""
+    seed: int = 0
+    """Seeds PPO, the sub-envs' resets and the tree's discovery."""
+    timesteps: int | None = None
+    ppo: PPOSettings | None = None
+    schedule: str = "round_robin"
+    eval_freq: int | None = None
+    """Zero-shot evaluation every this many steps (default: a tenth of the budget)."""
+    eval_episodes: int | None = None
+    checkpoint_freq: int = 20_000
+    tree: str | None = None
+    """A saved tree for the causal agent (default: discover one)."""
+    video: bool = True
+
+    def resolve(self) -> TransferConfig:
+        """Every default filled in, every value checked (``ValueError`` naming the bad one)."""
+        setup = get_setup(self.setup)
+        check_agent(self.agent)
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"unknown schedule {self.schedule!r}; choose one of {SCHEDULES}")
+        timesteps = setup.timesteps if self.timesteps is None else self.timesteps
+        for name, value in (("timesteps", timesteps), ("checkpoint_freq", self.checkpoint_freq)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        if self.tree is not None and self.agent != "causal":
+            raise ValueError(f"--tree is for the causal agent, not {self.agent!r}")
+        return TransferConfig(
+            setup=self.setup,
+            agent=self.agent,
+            seed=int(self.seed),
+            timesteps=timesteps,
+            ppo=self.ppo or ppo_preset(setup.ppo_preset),
+            schedule=self.schedule,
+            eval_freq=self.eval_freq or max(1, timesteps // 10),
+            eval_episodes=self.eval_episodes or setup.eval_episodes,
+            checkpoint_freq=self.checkpoint_freq,
+            tree=self.tree,
+            video=self.video,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["ppo"] = None if self.ppo is None else self.ppo.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TransferConfig:
+        data = dict(data)
+        if data.get("ppo") is not None:
+            data["ppo"] = PPOSettings.from_dict(data["ppo"])
+        return cls(**data)
+
+
+def setup_tree(setup: TransferSetup, seed: int, progress: bool = True) -> ExperimentTree:
+    """Discover the setup's tree: its experiment env over the training factors, ``setup.levels`` deep,
+    with :data:`~cc_agents.transfer.setups.TREE_CURIOSITY` and ``TREE_SETTINGS``."""
+    from cc_envs import make_population
+    from cc_envs.curiosity import CausalCuriosity
+
+    population = make_population(setup.experiment_env_id, factors=[dict(f) for f in setup.train])
+    try:
+        return discover(
+            population,
+            levels=setup.levels,
+            seed=seed,
+            progress=progress,
+            curiosity=CausalCuriosity(**TREE_CURIOSITY),
+            **TREE_SETTINGS,
+        )
+    finally:
+        population.close()
+
+
+def random_policy_return(setup: TransferSetup, agent: str, episodes: int, seed: int) -> float:
+    """Mean return of uniformly random actions on ``agent``'s training factors (episode e on set e mod n)."""
+    sets = training_sets(setup, agent)
+    env = make_agent_env(setup, "generalist")
+    env.action_space.seed(seed)
+    try:
+        totals = []
+        for e in range(episodes):
+            env.reset(seed=seed + e, options={"factors": dict(sets[e % len(sets)])})
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                total, done = total + float(reward), terminated or truncated
+            totals.append(total)
+    finally:
+        env.close()
+    return float(np.mean(totals))
+
+
+def load_model(out: str | os.PathLike, name: str = "model.zip") -> Any:
+    """The PPO model saved in a run folder (``FileNotFoundError`` naming the path if there is none)."""
+    from stable_baselines3 import PPO
+
+    path = Path(out) / name
+    if not path.is_file():
+        raise FileNotFoundError(f"no model at {path}: train one with `causal-curiosity transfer --out {out}`")
+    return PPO.load(path, device="cpu")
+
+
+def _log_formats() -> list[str]:
+    """SB3 logger outputs: CSV, and TensorBoard where it is installed."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return ["csv"]
+    return ["csv", "tensorboard"]
+
+
+def _log_folder(out: Path, resume: bool) -> Path:
+    """``logs/``, and for every resume a new ``logs_resumed_<k>/`` (SB3's CSV writer truncates)."""
+    if not resume:
+        return out / "logs"
+    k = 1
+    while (out / f"logs_resumed_{k}").exists():
+        k += 1
+    return out / f"logs_resumed_{k}"
+
+
+def _save_model(model: Any, path: Path) -> None:
+    buffer = io.BytesIO()
+    model.save(buffer)
+    write_atomic(path, buffer.getvalue())
+
+
+def _curve_rows(episodes: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    rows = [{**e, "factors": key} for key, runs in episodes.items() for e in runs]
+    return sorted(rows, key=lambda r: r["timesteps"])
+
+
+def _write_curve(out: Path, episodes: dict[str, list[dict[str, Any]]], title: str) -> list[dict[str, Any]]:
+    from cc_agents.plots import plot_learning_curves
+
+    rows = _curve_rows(episodes)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, ["timesteps", "return", "length", "success", "factors"])
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(out / "curve.csv", text.getvalue())
+    steps = np.array([r["timesteps"] for r in rows])
+    returns = np.array([r["return"] for r in rows])
+    plot_learning_curves({"training": (steps, returns)}, out / "curve.png", title=title)
+    return rows
+
+
+def summarise(evaluation: dict[str, Any]) -> dict[str, Any]:
+    """Per test set of one zero-shot evaluation: mean return, success rate, and per factor set."""
+    out = {}
+    for name, rows in evaluation["sets"].items():
+        returns = [r for row in rows for r in row["returns"]]
+        successes = [s for row in rows for s in row["successes"] if s is not None]
+        out[name] = {
+            "mean_return": float(np.mean(returns)),
+            "success_rate": float(np.mean(successes)) if successes else None,
+            "per_factors": {
+                factor_key(row["factors"]): {
+                    "mean_return": float(np.mean(row["returns"])),
+                    "success_rate": float(np.mean(row["successes"]))
+                    if row["successes"][0] is not None
+                    else None,
+                }
+                for row in rows
+            },
+        }
+    return out
+
+
+def train_agent(
+    config: TransferConfig, out: str | os.PathLike, resume: bool = False, progress: bool = True
+) -> dict[str, Any]:
+    """Train, evaluate and save one run (see the module doc); returns ``result.json``'s content.
+
+    Raises
+    ------
+    ValueError
+        For bad settings, an out folder that holds another run (without ``resume``), or a resume
+        whose settings differ from the saved ones.
+    FileNotFoundError
+        For ``resume`` without a checkpoint, or a ``tree`` path that does not exist.
+    KeyboardInterrupt
+        Re-raised after saving the checkpoint when the run is interrupted.
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+
+    config = config.resolve()
+    setup = get_setup(config.setup)
+    out = Path(out)
+    saved_config = out / "config.json"
+    if resume:
+        if not (out / "checkpoint.zip").is_file():
+            raise FileNotFoundError(f"nothing to resume in {out}: no checkpoint.zip")
+        saved = TransferConfig.from_dict(json.loads(saved_config.read_text()))
+        if saved != config:
+            raise ValueError(f"{out} holds a run with other settings ({saved.to_dict()}); cannot resume it")
+    elif saved_config.exists():
+        raise ValueError(f"{out} already holds a run: pass resume=True (--resume) or another out folder")
+    write_json_atomic(saved_config, config.to_dict())
+
+    tree = None
+    if config.agent == "causal":
+        if resume:
+            tree = ExperimentTree.load(out / "tree.json")
+        elif config.tree is not None:
+            if not Path(config.tree).is_file():
+                raise FileNotFoundError(f"no tree at {config.tree}")
+            tree = ExperimentTree.load(config.tree)
+            tree.save(out / "tree.json")
+        else:
+            tree = setup_tree(setup, config.seed, progress=progress)
+            tree.save(out / "tree.json")
+
+    torch.set_num_threads(1)
+    ppo = config.ppo
+    assert ppo is not None and config.timesteps is not None
+    venv = make_training_vec_env(setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule)
+    eval_env = make_agent_env(setup, config.agent, tree)
+    try:
+        state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
+        if resume:
+            model = PPO.load(out / "checkpoint.zip", env=venv, device="cpu")
+            state = json.loads((out / "state.json").read_text())
+        else:
+            model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **ppo.sb3_kwargs())
+        model.set_logger(configure(str(_log_folder(out, resume)), _log_formats()))
+
+        stats = FactorStatsCallback(log_path=out)
+        stats.episodes = state["episodes"]
+        zero_shot = ZeroShotEvalCallback(
+            eval_env,
+            setup.test,
+            eval_freq=config.eval_freq,
+            n_episodes=config.eval_episodes,
+            seed=10_000,
+            log_path=out,
+        )
+        zero_shot.evaluations = state["evaluations"]
+        start = time.perf_counter()
+
+        def save_checkpoint(m: Any) -> None:
+            _save_model(m, out / "checkpoint.zip")
+            wall = state["wall_s"] + time.perf_counter() - start
+            write_json_atomic(
+                out / "state.json",
+                {"episodes": stats.episodes, "evaluations": zero_shot.evaluations, "wall_s": wall},
+            )
+
+        callbacks = [stats, zero_shot, PeriodicCheckpoint(config.checkpoint_freq, save_checkpoint)]
+        if progress:
+            callbacks.append(
+                ReturnProgressBar(config.timesteps, description=f"{config.agent} {config.setup}")
+            )
+        remaining = config.timesteps - model.num_timesteps
+        try:
+            if remaining > 0:
+                model.learn(remaining, callback=callbacks, reset_num_timesteps=not resume)
+        except BaseException:
+            save_checkpoint(model)
+            raise
+        wall = state["wall_s"] + time.perf_counter() - start
+        _save_model(model, out / "model.zip")
+        result = _finish(config, setup, out, model, stats, zero_shot, eval_env, tree, wall)
+    finally:
+        venv.close()
+        eval_env.close()
+    for name in ("checkpoint.zip", "state.json"):
+        (out / name).unlink(missing_ok=True)
+    return result
+
+
+def _finish(
+    config: TransferConfig,
+    setup: TransferSetup,
+    out: Path,
+    model: Any,
+    stats: FactorStatsCallback,
+    zero_shot: ZeroShotEvalCallback,
+    eval_env: Any,
+    tree: ExperimentTree | None,
+    wall: float,
+) -> dict[str, Any]:
+    """Curve, final evaluation, summary and video of a trained run; writes ``result.json``."""
+    rows = _write_curve(out, stats.episodes, f"{config.agent} on {setup.env_id}, seed {config.seed}")
+    final = next((e for e in reversed(zero_shot.evaluations) if e["final"]), None)
+    if final is None:  # the budget was spent before this (resumed) run's last step
+        zero_shot.init_callback(model)
+        final = zero_shot.evaluate(final=True)
+    result: dict[str, Any] = {
+        "config": config.to_dict(),
+        "env_id": setup.env_id,
+        "timesteps": int(model.num_timesteps),
+        "wall_s": wall,
+        "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
+        "episodes": len(rows),
+        "final_training_return": float(np.mean([r["return"] for r in rows[-20:]])) if rows else None,
+        "random_return": random_policy_return(setup, config.agent, RANDOM_EPISODES, config.seed),
+        "zero_shot": summarise(final),
+    }
+    if tree is not None:
+        code_of = eval_env.code_of
+        sets = {name: list(s) for name, s in setup.test.items()} | {"train": list(setup.train)}
+        result["codes"] = {
+            name: {factor_key(f): code_of(dict(f)).tolist() for f in s} for name, s in sets.items()
+        }
+    if config.video:
+        from cc_agents.plots import record_policy
+
+        first = next(iter(setup.test.values()))[0]
+        video_env = make_agent_env(
+            setup, config.agent, tree, render_mode="rgb_array", render_width=240, render_height=180
+        )
+        try:
+            every = 3 if setup.env_id.startswith("CausalTransfer") else 4
+            _, result["video_return"] = record_policy(
+                model, video_env, first, out / "policy.gif", every=every
+            )
+        finally:
+            video_env.close()
+    write_json_atomic(out / "result.json", result)
+    return result

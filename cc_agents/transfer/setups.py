@@ -1,0 +1,116 @@
+"""Transfer setups: which env the agents train on, with which factors, tested on which, coded by which tree.
+
+A :class:`TransferSetup` names the task env (with its RL kwargs), the training factor sets, the
+zero-shot test sets, and the experiment env and depth of the tree whose codes z the causally-curious
+agent sees. :data:`SETUPS` holds the paper's two TriFinger setups and one walker:
+
+- ``"transfer_mass"``: ``CausalTransferMass-v0``; trains on 10 masses 0.1-0.5 kg, tests on 0.7 and
+  0.75 kg; z from a one-level tree on ``CausalMass-v0`` over the training masses.
+- ``"transfer_size_mass"``: ``CausalTransferSizeMass-v0``; trains on sizes {0.03, 0.05} m x masses
+  0.1-0.5 kg, tests on unseen masses, an unseen size and both (``cc_envs.manipulation.SPLITS``);
+  z from a two-level tree on ``CausalSizeMass-v0`` over the training factors.
+- ``"hopper"``: ``CausalHopper-v0`` with Gymnasium's Hopper-v5 RL settings (reset noise 5e-3,
+  termination when unhealthy, 1000-step episodes); trains on whole-body mass scales 0.5-1.0
+  (nine, 0.05 apart, without 0.65 and 0.85), tests on 0.65 and 0.85 (interpolation) and 1.2-1.5
+  (extrapolation); z from a two-level tree (up to four mass bins) on ``CausalHopper-v0`` over the
+  training masses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from cc_envs.factors import FactorValue
+from cc_envs.manipulation import SPLITS
+
+FactorSet = dict[str, FactorValue]
+
+TREE_CURIOSITY = {"score": "silhouette", "resolution": 1e-3}
+"""The curiosity (``CausalCuriosity`` fields) the setups' trees are discovered with."""
+TREE_SETTINGS = {"balance": 1.0, "novelty_reference": "rest_shown", "novelty_measure": "groups"}
+"""The discovery settings of the setups' trees: those that hold on populations beyond the paper's
+grids (docs/method.md#beyond-the-papers-grids). The 10 training masses of TransferMass are such a
+population: with the paper's score the root split them 0,0,1,1,0,0,1,1,1,1."""
+
+
+@dataclass(frozen=True)
+class TransferSetup:
+    """One transfer experiment: training factors, test factors and the tree that codes them."""
+
+    name: str
+    env_id: str
+    """The task the agents are trained and tested on."""
+    train: tuple[FactorSet, ...]
+    """Factor sets the causally-curious, Generalist and Oracle agents train on."""
+    test: Mapping[str, tuple[FactorSet, ...]]
+    """Zero-shot test sets by name; the Specialist trains on all of them together."""
+    experiment_env_id: str
+    """The env the tree is discovered on (the same scene as ``env_id``)."""
+    levels: int
+    """Depth of the tree, i.e. the length of the code z."""
+    ppo_preset: str
+    """The default PPO preset (:data:`~cc_agents.transfer.ppo.PPO_PRESETS`)."""
+    timesteps: int
+    """The default training budget (env steps)."""
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    """``gym.make`` kwargs of the task env."""
+    eval_episodes: int = 5
+    """Zero-shot episodes per test factor set."""
+
+    @property
+    def specialist_train(self) -> tuple[FactorSet, ...]:
+        """The Specialist's training sets: every test factor set, once."""
+        out: list[FactorSet] = []
+        for sets in self.test.values():
+            out.extend(f for f in sets if f not in out)
+        return tuple(out)
+
+
+def _mass_scales(*values: float) -> tuple[FactorSet, ...]:
+    return tuple({"mass_scale": float(v)} for v in values)
+
+
+SETUPS: dict[str, TransferSetup] = {
+    "transfer_mass": TransferSetup(
+        name="transfer_mass",
+        env_id="CausalTransferMass-v0",
+        train=SPLITS["transfer_mass"]["train"],
+        test={"unseen_mass": SPLITS["transfer_mass"]["unseen_mass"]},
+        experiment_env_id="CausalMass-v0",
+        levels=1,
+        ppo_preset="trifinger",
+        timesteps=150_000,
+    ),
+    "transfer_size_mass": TransferSetup(
+        name="transfer_size_mass",
+        env_id="CausalTransferSizeMass-v0",
+        train=SPLITS["transfer_size_mass"]["train"],
+        test={k: v for k, v in SPLITS["transfer_size_mass"].items() if k != "train"},
+        experiment_env_id="CausalSizeMass-v0",
+        levels=2,
+        ppo_preset="trifinger",
+        timesteps=150_000,
+        eval_episodes=3,
+    ),
+    "hopper": TransferSetup(
+        name="hopper",
+        env_id="CausalHopper-v0",
+        env_kwargs={"reset_noise_scale": 5e-3, "terminate_when_unhealthy": True},
+        train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
+        test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
+        experiment_env_id="CausalHopper-v0",
+        levels=2,
+        ppo_preset="mujoco",
+        timesteps=500_000,
+    ),
+}
+"""The transfer setups by name."""
+
+
+def get_setup(name: str) -> TransferSetup:
+    """The setup ``name`` (a clear error naming the known ones otherwise)."""
+    if name not in SETUPS:
+        raise ValueError(f"unknown transfer setup {name!r}; choose one of {sorted(SETUPS)}")
+    return SETUPS[name]

@@ -1,0 +1,230 @@
+"""The transfer campaign: every agent x seed on a setup, saved run by run, and its tables.
+
+Each (agent, seed) run is :func:`cc_agents.transfer.train_agent` in ``<runs>/<setup>/<agent>_<seed>``;
+a finished run (``result.json``) is skipped, an interrupted one (``checkpoint.zip``) resumed, so the
+campaign can be stopped and restarted at will and span sessions. The causal agent of seed S uses the
+tree discovered with seed S (``<runs>/<setup>/trees/tree_<S>.json``, discovered once). After every
+run its result is added to ``--records`` (JSON, written atomically).
+
+``--tabulate`` reads the records and writes ``docs/transfer.md``'s block of the setup: zero-shot
+return and success per test set and agent (mean and 95 % t-interval over seeds), the paired
+differences causal - generalist and causal - specialist (per seed, same interval), the random
+policy's return, and the learning curves (``docs/figures/transfer_<setup>.png``).
+
+Usage::
+
+    python experiments/transfer_campaign.py --setup hopper --seeds 0 1 2 3 4
+    python experiments/transfer_campaign.py --setup hopper --tabulate --doc
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.transfer import AGENTS, TransferConfig, get_setup, ppo_preset, setup_tree, train_agent
+
+RUNS = Path("runs/campaign")
+DOC = Path("docs/transfer.md")
+FIGURES = Path("docs/figures")
+
+
+def records_path(setup: str, tag: str) -> Path:
+    return Path("experiments/records") / f"transfer_{setup}{'_' + tag if tag else ''}.json"
+
+
+def load_records(path: Path) -> list[dict[str, Any]]:
+    return json.loads(path.read_text())["runs"] if path.exists() else []
+
+
+def run_campaign(args: argparse.Namespace) -> None:
+    setup = get_setup(args.setup)
+    root = args.runs / (setup.name + (f"_{args.tag}" if args.tag else ""))
+    records = records_path(setup.name, args.tag)
+    done = {(r["config"]["agent"], r["config"]["seed"]) for r in load_records(records)}
+    ppo = ppo_preset(args.preset) if args.preset else None
+    for seed in args.seeds:
+        for agent in args.agents:
+            if (agent, seed) in done:
+                continue
+            out = root / f"{agent}_{seed}"
+            tree = None
+            if agent == "causal":
+                tree = root / "trees" / f"tree_{seed}.json"
+                if not tree.exists():
+                    setup_tree(setup, seed, progress=not args.quiet).save(tree)
+            config = TransferConfig(
+                setup=setup.name,
+                agent=agent,
+                seed=seed,
+                timesteps=args.timesteps,
+                ppo=ppo,
+                tree=None if tree is None else str(tree),
+                video=seed == args.seeds[0],
+            )
+            if (out / "result.json").exists():
+                result = json.loads((out / "result.json").read_text())
+            else:
+                resume = (out / "checkpoint.zip").exists()
+                result = train_agent(config, out, resume=resume, progress=not args.quiet)
+            result["run_dir"] = str(out)
+            runs = load_records(records)
+            runs.append(result)
+            write_json_atomic(records, {"setup": setup.name, "runs": runs})
+            summary = {k: round(v["mean_return"], 1) for k, v in result["zero_shot"].items()}
+            print(
+                f"{setup.name} {agent} seed {seed}: {result['wall_s']:.0f} s, zero-shot {summary}", flush=True
+            )
+
+
+def interval(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t-interval (0 for one value)."""
+    a = np.asarray(values, float)
+    if len(a) < 2:
+        return float(a.mean()), 0.0
+    return float(a.mean()), float(stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / np.sqrt(len(a)))
+
+
+def _fmt(values: list[float], digits: int = 0) -> str:
+    mean, half = interval(values)
+    return f"{mean:.{digits}f} ± {half:.{digits}f}"
+
+
+def curves_of(run_dir: str) -> tuple[np.ndarray, np.ndarray]:
+    with open(Path(run_dir) / "curve.csv") as f:
+        rows = list(csv.DictReader(f))
+    return np.array([int(r["timesteps"]) for r in rows]), np.array([float(r["return"]) for r in rows])
+
+
+def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray, window: int = 20) -> np.ndarray:
+    """Every run's smoothed return interpolated on ``grid``, averaged over runs."""
+    out = []
+    for r in runs:
+        steps, returns = curves_of(r["run_dir"])
+        k = max(1, min(window, len(returns)))
+        smooth = np.convolve(returns, np.ones(k) / k, mode="valid")
+        out.append(np.interp(grid, steps[k - 1 :], smooth))
+    return np.mean(out, axis=0)
+
+
+def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None) -> str:
+    setup = get_setup(setup_name)
+    by_agent = {
+        a: sorted([r for r in records if r["config"]["agent"] == a], key=lambda r: r["config"]["seed"])
+        for a in AGENTS
+    }
+    by_agent = {a: rs for a, rs in by_agent.items() if rs}
+    any_run = next(iter(by_agent.values()))[0]
+    steps = any_run["config"]["timesteps"]
+    seeds = sorted({r["config"]["seed"] for rs in by_agent.values() for r in rs})
+    lines = [
+        f"### `{setup.env_id}` ({setup.name})",
+        "",
+        f"{steps:,} training steps per run, PPO preset `{_preset_name(any_run)}`; seeds {seeds}. "
+        "Mean ± 95 % t-interval over seeds.",
+        "",
+        "| agent | seeds | training return (last 20 episodes) | random policy | "
+        + " | ".join(f"zero-shot `{t}`" for t in setup.test)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(setup.test),
+    ]
+    for agent, runs in by_agent.items():
+        cells = [
+            agent,
+            str(len(runs)),
+            _fmt([r["final_training_return"] for r in runs]),
+            _fmt([r["random_return"] for r in runs]),
+        ]
+        for test in setup.test:
+            cell = _fmt([r["zero_shot"][test]["mean_return"] for r in runs])
+            rates = [r["zero_shot"][test]["success_rate"] for r in runs]
+            if rates[0] is not None:
+                cell += f" (success {_fmt(rates, 2)})"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Paired differences of zero-shot return (same seed):", ""]
+    lines += [
+        "| difference | " + " | ".join(f"`{t}`" for t in setup.test) + " |",
+        "|---|" + "---|" * len(setup.test),
+    ]
+    for other in ("generalist", "specialist", "oracle"):
+        if "causal" not in by_agent or other not in by_agent:
+            continue
+        seeds = sorted(
+            {r["config"]["seed"] for r in by_agent["causal"]} & {r["config"]["seed"] for r in by_agent[other]}
+        )
+        cells = []
+        for test in setup.test:
+            c = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent["causal"]}
+            o = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent[other]}
+            cells.append(_fmt([c[s] - o[s] for s in seeds]) + f" (n={len(seeds)})")
+        lines.append(f"| causal − {other} | " + " | ".join(cells) + " |")
+    if figure is not None:
+        from cc_agents.plots import plot_learning_curves
+
+        grid = np.linspace(0, steps, 100)
+        curves = {a: (grid, mean_curve(rs, grid)) for a, rs in by_agent.items()}
+        plot_learning_curves(
+            curves, figure, title=f"{setup.env_id}: training return, mean over seeds", window=1
+        )
+        lines += ["", f"![learning curves]({figure.relative_to(DOC.parent).as_posix()})"]
+    return "\n".join(lines) + "\n"
+
+
+def _preset_name(run: dict[str, Any]) -> str:
+    from cc_agents.transfer import PPO_PRESETS, PPOSettings
+
+    ppo = PPOSettings.from_dict(run["config"]["ppo"])
+    return next((name for name, p in PPO_PRESETS.items() if p == ppo), "custom")
+
+
+def write_block(doc: Path, name: str, text: str) -> None:
+    """Replace (or append) the block between ``<!-- transfer:NAME -->`` markers in ``doc``."""
+    start, end = f"<!-- transfer:{name} -->", f"<!-- /transfer:{name} -->"
+    body = doc.read_text() if doc.exists() else "# Transfer results\n"
+    block = f"{start}\n{text}{end}"
+    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
+    body = (
+        pattern.sub(lambda _: block, body)
+        if pattern.search(body)
+        else body.rstrip("\n") + "\n\n" + block + "\n"
+    )
+    write_atomic(doc, body)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--setup", default="hopper")
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--timesteps", type=int, default=None, help="steps per run (default: the setup's)")
+    parser.add_argument("--preset", default=None, help="PPO preset (default: the setup's)")
+    parser.add_argument("--tag", default="", help="a name for a variant campaign (its own records and runs)")
+    parser.add_argument("--runs", type=Path, default=RUNS)
+    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--tabulate", action="store_true", help="print the tables from the records")
+    parser.add_argument("--doc", action="store_true", help="with --tabulate: update docs/transfer.md")
+    args = parser.parse_args()
+    if args.tabulate:
+        records = load_records(records_path(args.setup, args.tag))
+        if not records:
+            raise SystemExit(f"no records for {args.setup} yet: run the campaign first")
+        name = args.setup + (f"_{args.tag}" if args.tag else "")
+        text = tabulate(records, args.setup, FIGURES / f"transfer_{name}.png" if args.doc else None)
+        print(text)
+        if args.doc:
+            write_block(DOC, name, text)
+        return
+    run_campaign(args)
+
+
+if __name__ == "__main__":
+    main()

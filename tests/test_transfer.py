@@ -1,0 +1,254 @@
+"""The transfer agents: PPO presets, the envs each agent sees, and whole runs (real PPO, short)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+import cc_envs  # noqa: F401
+from cc_agents import discover, infer
+from cc_agents.discovery import ExperimentTree
+from cc_agents.transfer import (
+    AGENTS,
+    PPO_PRESETS,
+    SETUPS,
+    PPOSettings,
+    TransferConfig,
+    get_setup,
+    load_model,
+    make_agent_env,
+    ppo_preset,
+    train_agent,
+)
+from cc_agents.transfer.agents import training_sets
+from cc_agents.transfer.cli import setup_name
+from cc_envs import make_population
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[1]
+TINY = {"n_envs": 1, "n_steps": 64, "n_minibatches": 2, "n_epochs": 1}
+
+
+@pytest.fixture(scope="module")
+def hopper_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A one-level tree on the Hopper setup's training masses (a small CEM budget)."""
+    setup = get_setup("hopper")
+    population = make_population(setup.experiment_env_id, factors=list(setup.train), workers=1)
+    try:
+        tree = discover(population, levels=1, seed=0, num_plans=6, iterations=1, progress=False)
+    finally:
+        population.close()
+    return tree.save(tmp_path_factory.mktemp("tree") / "tree.json")
+
+
+def test_paper_preset_maps_ppo2_to_sb3() -> None:
+    paper = PPO_PRESETS["paper"]
+    kwargs = paper.sb3_kwargs()
+    # PPO2: n_steps per env x 10 envs, split into 1000 minibatches -> SB3's minibatch size 50.
+    assert (paper.n_envs, kwargs["n_steps"], kwargs["batch_size"], kwargs["n_epochs"]) == (10, 5000, 50, 4)
+    assert (kwargs["gamma"], kwargs["ent_coef"], kwargs["learning_rate"]) == (0.9995, 0.0, 2.5e-4)
+    assert (kwargs["vf_coef"], kwargs["max_grad_norm"]) == (0.5, 10.0)
+    assert kwargs["policy_kwargs"] == {"net_arch": [256, 128]}
+    assert PPOSettings.from_dict(paper.to_dict()) == paper
+
+
+def test_ppo_settings_reject_bad_values() -> None:
+    with pytest.raises(ValueError, match="multiple of n_minibatches"):
+        PPOSettings(n_envs=1, n_steps=100, n_minibatches=3)
+    with pytest.raises(ValueError, match="n_steps"):
+        PPOSettings(n_steps=0)
+    with pytest.raises(ValueError, match="unknown PPO preset"):
+        ppo_preset("fast")
+    with pytest.raises(ValueError, match="unknown PPO setting"):
+        ppo_preset("paper", n_step=10)
+
+
+def test_sb3_builds_the_preset_network() -> None:
+    env = make_agent_env(get_setup("hopper"), "generalist")
+    model = PPO("MlpPolicy", env, device="cpu", **ppo_preset("mujoco").sb3_kwargs())
+    layers = [m.out_features for m in model.policy.mlp_extractor.policy_net if hasattr(m, "out_features")]
+    assert layers == [256, 128]
+    assert model.batch_size == 64 and model.n_steps == 2048
+    env.close()
+
+
+def test_setups_and_agents_see_the_right_inputs(hopper_tree: Path) -> None:
+    tree = ExperimentTree.load(hopper_tree)
+    setup = get_setup("hopper")
+    dims = {}
+    for agent in AGENTS:
+        env = make_agent_env(setup, agent, tree)
+        dims[agent] = env.observation_space.shape[0]
+        env.close()
+    assert dims == {"causal": 12, "generalist": 11, "specialist": 11, "oracle": 12}
+    # The Specialist trains on every test set, the others on the training sets; none overlap.
+    assert training_sets(setup, "specialist") == setup.test["interpolation"] + setup.test["extrapolation"]
+    assert training_sets(setup, "causal") == setup.train
+    assert not set(map(str, setup.train)) & set(map(str, setup.specialist_train))
+    # The paper's 57-D and 58-D inputs on the TriFinger tasks.
+    for name, levels in (("transfer_mass", 1), ("transfer_size_mass", 2)):
+        env = make_agent_env(SETUPS[name], "generalist")
+        assert env.observation_space.shape == (56,)
+        assert SETUPS[name].levels == levels
+        env.close()
+
+
+def test_no_ground_truth_reaches_the_causal_or_generalist_policy(hopper_tree: Path) -> None:
+    """With the same seed, two masses give the same observation except for the code (which is
+    infer's on a twin); the Oracle's differs in its factor entry."""
+    tree = ExperimentTree.load(hopper_tree)
+    setup = get_setup("hopper")
+    light, heavy = {"mass_scale": 0.5}, {"mass_scale": 1.4}
+    obs = {}
+    for agent in ("causal", "generalist", "oracle"):
+        env = make_agent_env(setup, agent, tree)
+        obs[agent] = [env.reset(seed=3, options={"factors": f})[0] for f in (light, heavy)]
+        if agent == "causal":
+            twin_codes = []
+            for f in (light, heavy):
+                twin = __import__("gymnasium").make(tree.env_id, factors=f, **tree.env_kwargs)
+                twin_codes.append(infer(twin, tree))
+                twin.close()
+        env.close()
+    np.testing.assert_array_equal(obs["generalist"][0], obs["generalist"][1])
+    np.testing.assert_array_equal(obs["causal"][0][:-1], obs["causal"][1][:-1])
+    assert [o[-1] for o in obs["causal"]] == [float(c[0]) for c in twin_codes]
+    assert obs["oracle"][0][-1] != obs["oracle"][1][-1]
+
+
+def test_bad_input_gives_clear_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown agent"):
+        TransferConfig("hopper", "expert").resolve()
+    with pytest.raises(ValueError, match="unknown transfer setup"):
+        TransferConfig("cartpole", "causal").resolve()
+    with pytest.raises(ValueError, match="no transfer setup"):
+        setup_name("CausalMass-v0")
+    assert setup_name("CausalTransferSizeMass-v0") == "transfer_size_mass"
+    with pytest.raises(ValueError, match="needs the experiment tree"):
+        make_agent_env(get_setup("hopper"), "causal")
+    with pytest.raises(FileNotFoundError, match="no model"):
+        load_model(tmp_path)
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        train_agent(TransferConfig("hopper", "generalist"), tmp_path, resume=True, progress=False)
+    # Factors outside the validity bounds are refused by the schedule before anything runs.
+    with pytest.raises(ValueError, match="mass_scale"):
+        make_agent_env(get_setup("hopper"), "generalist", factor_sets=[{"mass_scale": 3.0}])
+
+
+def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Path, hopper_tree: Path) -> None:
+    config = TransferConfig(
+        "hopper",
+        "causal",
+        seed=1,
+        timesteps=256,
+        ppo=ppo_preset("mujoco", **TINY),
+        eval_episodes=1,
+        eval_freq=128,
+        tree=str(hopper_tree),
+        video=True,
+    )
+    result = train_agent(config, tmp_path, progress=False)
+    for name in (
+        "config.json",
+        "model.zip",
+        "curve.csv",
+        "curve.png",
+        "zero_shot.json",
+        "result.json",
+        "factor_stats.json",
+        "tree.json",
+        "policy.gif",
+        "logs/progress.csv",
+    ):
+        assert (tmp_path / name).is_file(), name
+    assert not (tmp_path / "checkpoint.zip").exists()
+    assert result["timesteps"] == 256
+    assert set(result["zero_shot"]) == {"interpolation", "extrapolation"}
+    assert set(result["zero_shot"]["extrapolation"]["per_factors"]) == {
+        f"mass_scale={m}" for m in (1.2, 1.3, 1.4, 1.5)
+    }
+    # The codes in the record are infer's, and the saved curve holds every training episode.
+    tree = ExperimentTree.load(hopper_tree)
+    for key, code in result["codes"]["train"].items():
+        env = __import__("gymnasium").make(tree.env_id, factors={"mass_scale": float(key.split("=")[1])})
+        assert infer(env, tree).tolist() == code
+        env.close()
+    with open(tmp_path / "curve.csv") as f:
+        rows = list(csv.DictReader(f))
+    stats = json.loads((tmp_path / "factor_stats.json").read_text())["episodes"]
+    assert len(rows) == result["episodes"] == sum(len(v) for v in stats.values())
+    steps = [int(r["timesteps"]) for r in rows]
+    assert steps == sorted(steps) and steps[-1] <= 256
+    # Training factors come round robin from the setup's training sets.
+    assert {r["factors"] for r in rows} <= {
+        f"mass_scale={f['mass_scale']}" for f in get_setup("hopper").train
+    }
+    model = load_model(tmp_path)
+    assert model.observation_space.shape == (12,)
+    evaluations = json.loads((tmp_path / "zero_shot.json").read_text())["evaluations"]
+    assert [e["timesteps"] for e in evaluations] == [128, 256, 256] and evaluations[-1]["final"]
+    with pytest.raises(ValueError, match="already holds a run"):
+        train_agent(config, tmp_path, progress=False)
+
+
+def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    command = [
+        sys.executable,
+        "-m",
+        "cc_agents.cli",
+        "transfer",
+        "--env",
+        "CausalHopper-v0",
+        "--agent",
+        "generalist",
+        "--timesteps",
+        "3000",
+        "--checkpoint-freq",
+        "64",
+        "--eval-episodes",
+        "1",
+        "--no-video",
+        "--quiet",
+        "--out",
+        str(out),
+        "--ppo",
+        "n_steps=64",
+        "--ppo",
+        "n_minibatches=2",
+        "--ppo",
+        "n_epochs=1",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    process = subprocess.Popen(command, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint.zip").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "--resume" in stderr
+    interrupted = PPO.load(out / "checkpoint.zip", device="cpu")
+    assert 0 < interrupted.num_timesteps < 3000
+    state = json.loads((out / "state.json").read_text())
+    assert set(state) == {"episodes", "evaluations", "wall_s"}
+    # Resuming with other settings is refused; with the same ones it finishes the budget.
+    other = [c if c != "3000" else "4000" for c in command]
+    assert subprocess.run(other + ["--resume"], cwd=REPO, env=env, capture_output=True).returncode == 2
+    done = subprocess.run(command + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert 3000 <= result["timesteps"] < 3000 + 64
+    assert (out / "logs_resumed_1" / "progress.csv").is_file()
+    assert not (out / "checkpoint.zip").exists()
