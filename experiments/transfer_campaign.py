@@ -31,14 +31,15 @@ from scipy import stats
 
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer import AGENTS, TransferConfig, get_setup, ppo_preset, setup_tree, train_agent
+from cc_agents.transfer.cli import ppo_override
 
 RUNS = Path("runs/campaign")
 DOC = Path("docs/transfer.md")
 FIGURES = Path("docs/figures")
 
 
-def records_path(setup: str, tag: str) -> Path:
-    return Path("experiments/records") / f"transfer_{setup}{'_' + tag if tag else ''}.json"
+def records_path(folder: Path, setup: str, tag: str) -> Path:
+    return folder / f"transfer_{setup}{'_' + tag if tag else ''}.json"
 
 
 def load_records(path: Path) -> list[dict[str, Any]]:
@@ -48,41 +49,74 @@ def load_records(path: Path) -> list[dict[str, Any]]:
 def run_campaign(args: argparse.Namespace) -> None:
     setup = get_setup(args.setup)
     root = args.runs / (setup.name + (f"_{args.tag}" if args.tag else ""))
-    records = records_path(setup.name, args.tag)
-    done = {(r["config"]["agent"], r["config"]["seed"]) for r in load_records(records)}
-    ppo = ppo_preset(args.preset) if args.preset else None
-    for seed in args.seeds:
-        for agent in args.agents:
-            if (agent, seed) in done:
-                continue
-            out = root / f"{agent}_{seed}"
-            tree = None
-            if agent == "causal":
-                tree = root / "trees" / f"tree_{seed}.json"
-                if not tree.exists():
-                    setup_tree(setup, seed, progress=not args.quiet).save(tree)
-            config = TransferConfig(
-                setup=setup.name,
-                agent=agent,
-                seed=seed,
-                timesteps=args.timesteps,
-                ppo=ppo,
-                tree=None if tree is None else str(tree),
-                video=seed == args.seeds[0],
-            )
-            if (out / "result.json").exists():
-                result = json.loads((out / "result.json").read_text())
-            else:
-                resume = (out / "checkpoint.zip").exists()
-                result = train_agent(config, out, resume=resume, progress=not args.quiet)
-            result["run_dir"] = str(out)
-            runs = load_records(records)
-            runs.append(result)
-            write_json_atomic(records, {"setup": setup.name, "runs": runs})
-            summary = {k: round(v["mean_return"], 1) for k, v in result["zero_shot"].items()}
-            print(
-                f"{setup.name} {agent} seed {seed}: {result['wall_s']:.0f} s, zero-shot {summary}", flush=True
-            )
+    records = records_path(args.records, setup.name, args.tag)
+    done = {_key(r) for r in load_records(records)}
+    overrides = dict(args.ppo)
+    ppo = ppo_preset(args.preset or setup.ppo_preset, **overrides) if args.preset or overrides else None
+    jobs = [(agent, seed, False) for seed in args.seeds for agent in args.agents]
+    if args.adapt:
+        # Fine-tune every trained agent but the Specialist on the test factors (the paper's Fig. D).
+        jobs += [(agent, seed, True) for seed in args.seeds for agent in args.agents if agent != "specialist"]
+    for agent, seed, adapt in jobs:
+        if (agent, seed, adapt) in done:
+            continue
+        out = root / f"{agent}_{seed}{'_adapt' if adapt else ''}"
+        config = job_config(setup.name, agent, seed, adapt, root, args, ppo)
+        if (out / "result.json").exists():
+            result = json.loads((out / "result.json").read_text())
+        else:
+            resume = (out / "checkpoint.zip").exists()
+            result = train_agent(config, out, resume=resume, progress=not args.quiet)
+        result["run_dir"] = str(out)
+        result["evaluations"] = json.loads((out / "zero_shot.json").read_text())["evaluations"]
+        runs = load_records(records)
+        runs.append(result)
+        write_json_atomic(records, {"setup": setup.name, "runs": runs})
+        summary = {k: round(v["mean_return"], 1) for k, v in result["zero_shot"].items()}
+        what = f"{agent}{' adapted' if adapt else ''} seed {seed}"
+        print(f"{setup.name} {what}: {result['wall_s']:.0f} s, zero-shot {summary}", flush=True)
+
+
+def job_config(
+    setup: str, agent: str, seed: int, adapt: bool, root: Path, args: argparse.Namespace, ppo: Any
+) -> TransferConfig:
+    """One run's config: the causal agent of seed S with tree S (discovered once), or an adaptation."""
+    if adapt:
+        # Evaluated as often as the runs from scratch, so the Specialist's curve has the same steps.
+        source = root / f"{agent}_{seed}"
+        eval_freq = json.loads((source / "config.json").read_text())["eval_freq"]
+        return TransferConfig(
+            setup,
+            agent,
+            seed,
+            timesteps=args.adapt,
+            ppo=ppo,
+            eval_freq=eval_freq,
+            eval_episodes=args.eval_episodes,
+            adapt_from=str(source),
+            video=False,
+        )
+    tree = None
+    if agent == "causal":
+        tree = root / "trees" / f"tree_{seed}.json"
+        if not tree.exists():
+            setup_tree(get_setup(setup), seed, progress=not args.quiet).save(tree)
+    return TransferConfig(
+        setup,
+        agent,
+        seed,
+        timesteps=args.timesteps,
+        ppo=ppo,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        tree=None if tree is None else str(tree),
+        video=seed == args.seeds[0],
+    )
+
+
+def _key(record: dict[str, Any]) -> tuple[str, int, bool]:
+    config = record["config"]
+    return config["agent"], config["seed"], config.get("adapt_from") is not None
 
 
 def interval(values: list[float]) -> tuple[float, float]:
@@ -117,8 +151,9 @@ def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray, window: int = 20) -
 
 def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None) -> str:
     setup = get_setup(setup_name)
+    trained = [r for r in records if r["config"].get("adapt_from") is None]
     by_agent = {
-        a: sorted([r for r in records if r["config"]["agent"] == a], key=lambda r: r["config"]["seed"])
+        a: sorted([r for r in trained if r["config"]["agent"] == a], key=lambda r: r["config"]["seed"])
         for a in AGENTS
     }
     by_agent = {a: rs for a, rs in by_agent.items() if rs}
@@ -176,7 +211,58 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
             curves, figure, title=f"{setup.env_id}: training return, mean over seeds", window=1
         )
         lines += ["", f"![learning curves]({figure.relative_to(DOC.parent).as_posix()})"]
+    adapted = [r for r in records if r["config"].get("adapt_from") is not None]
+    if adapted and "specialist" in by_agent:
+        lines += ["", *adaptation(adapted, by_agent["specialist"], setup_name, figure)]
     return "\n".join(lines) + "\n"
+
+
+def pooled_curve(run: dict[str, Any]) -> dict[int, float]:
+    """Steps -> mean zero-shot return over every test episode, per evaluation during training."""
+    out = {}
+    for e in run["evaluations"]:
+        if not e["final"]:
+            out[int(e["timesteps"])] = float(
+                np.mean([x for rows in e["sets"].values() for row in rows for x in row["returns"]])
+            )
+    return out
+
+
+def adaptation(
+    adapted: list[dict[str, Any]], specialist: list[dict[str, Any]], setup_name: str, figure: Path | None
+) -> list[str]:
+    """The adaptation table: test return at every evaluation of each fine-tuned agent and of the
+    Specialist from scratch (mean ± 95 % interval over seeds), and its figure."""
+    curves = {"specialist (from scratch)": [pooled_curve(r) for r in specialist]}
+    for agent in AGENTS:
+        runs = [pooled_curve(r) for r in adapted if r["config"]["agent"] == agent]
+        if runs:
+            curves[f"{agent} (fine-tuned)"] = runs
+    steps = sorted(set.intersection(*(set(c) for runs in curves.values() for c in runs)))
+    lines = [
+        "Adaptation: each trained agent fine-tuned on the test factors, against the Specialist trained "
+        "on them from scratch; zero-shot return over all test sets at each evaluation:",
+        "",
+        "| agent | " + " | ".join(f"{s:,} steps" for s in steps) + " |",
+        "|---|" + "---|" * len(steps),
+    ]
+    for label, runs in curves.items():
+        lines.append(
+            f"| {label} (n={len(runs)}) | " + " | ".join(_fmt([c[s] for c in runs]) for s in steps) + " |"
+        )
+    if figure is not None:
+        from cc_agents.plots import plot_learning_curves
+
+        path = figure.with_name(figure.stem + "_adaptation.png")
+        mean = {
+            k: (np.array(steps), np.array([np.mean([c[s] for c in runs]) for s in steps]))
+            for k, runs in curves.items()
+        }
+        plot_learning_curves(
+            mean, path, title=f"{setup_name}: adapting on the test factors", ylabel="test return", window=1
+        )
+        lines += ["", f"![adaptation]({path.relative_to(DOC.parent).as_posix()})"]
+    return lines
 
 
 def _preset_name(run: dict[str, Any]) -> str:
@@ -207,14 +293,28 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--timesteps", type=int, default=None, help="steps per run (default: the setup's)")
     parser.add_argument("--preset", default=None, help="PPO preset (default: the setup's)")
+    parser.add_argument(
+        "--ppo", type=ppo_override, action="append", default=[], help="a PPO setting: NAME=VALUE"
+    )
+    parser.add_argument(
+        "--adapt",
+        type=int,
+        default=0,
+        help="then fine-tune each trained agent this many steps on the test factors",
+    )
+    parser.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
     parser.add_argument("--tag", default="", help="a name for a variant campaign (its own records and runs)")
     parser.add_argument("--runs", type=Path, default=RUNS)
+    parser.add_argument(
+        "--records", type=Path, default=Path("experiments/records"), help="folder of the records"
+    )
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--tabulate", action="store_true", help="print the tables from the records")
     parser.add_argument("--doc", action="store_true", help="with --tabulate: update docs/transfer.md")
     args = parser.parse_args()
     if args.tabulate:
-        records = load_records(records_path(args.setup, args.tag))
+        records = load_records(records_path(args.records, args.setup, args.tag))
         if not records:
             raise SystemExit(f"no records for {args.setup} yet: run the campaign first")
         name = args.setup + (f"_{args.tag}" if args.tag else "")

@@ -32,6 +32,7 @@ def accepted() -> dict[str, set[str]]:
     alternatives = json.loads(ALTERNATIVES_FILE.read_text()) if ALTERNATIVES_FILE.exists() else {}
     return {k: {v, *alternatives.get(k, [])} for k, v in stored.items()}
 
+
 # Extra kwargs per case beyond the registered defaults: the options that change the block scene.
 BLOCK_VARIANTS: dict[str, list[dict]] = {
     "CausalMass-v0": [

@@ -141,6 +141,12 @@ def test_bad_input_gives_clear_errors(tmp_path: Path) -> None:
         load_model(tmp_path)
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         train_agent(TransferConfig("hopper", "generalist"), tmp_path, resume=True, progress=False)
+    with pytest.raises(FileNotFoundError, match="no model to adapt"):
+        train_agent(
+            TransferConfig("hopper", "generalist", adapt_from=str(tmp_path)), tmp_path / "a", progress=False
+        )
+    with pytest.raises(ValueError, match="takes the tree of the run it adapts"):
+        TransferConfig("hopper", "causal", tree="t.json", adapt_from=str(tmp_path)).resolve()
     # Factors outside the validity bounds are refused by the schedule before anything runs.
     with pytest.raises(ValueError, match="mass_scale"):
         make_agent_env(get_setup("hopper"), "generalist", factor_sets=[{"mass_scale": 3.0}])
@@ -200,6 +206,10 @@ def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Pat
     assert [e["timesteps"] for e in evaluations] == [128, 256, 256] and evaluations[-1]["final"]
     with pytest.raises(ValueError, match="already holds a run"):
         train_agent(config, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="cannot adapt"):
+        train_agent(
+            TransferConfig("hopper", "generalist", adapt_from=str(tmp_path)), tmp_path / "x", progress=False
+        )
 
 
 def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> None:
@@ -252,3 +262,81 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     assert 3000 <= result["timesteps"] < 3000 + 64
     assert (out / "logs_resumed_1" / "progress.csv").is_file()
     assert not (out / "checkpoint.zip").exists()
+
+
+def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> None:
+    """Three agents x two seeds and the adaptations on the Hopper (tiny budget): one record per run,
+    a rerun does nothing new, and the table's paired differences are the records'."""
+    script = REPO / "experiments" / "transfer_campaign.py"
+    tiny = ["--ppo", "n_steps=64", "--ppo", "n_minibatches=2", "--ppo", "n_epochs=1"]
+    command = [
+        sys.executable,
+        str(script),
+        "--setup",
+        "hopper",
+        "--agents",
+        "generalist",
+        "specialist",
+        "oracle",
+        "--seeds",
+        "0",
+        "1",
+        "--timesteps",
+        "128",
+        "--adapt",
+        "128",
+        "--eval-freq",
+        "64",
+        "--eval-episodes",
+        "1",
+        "--quiet",
+        *tiny,
+        "--runs",
+        str(tmp_path / "runs"),
+        "--records",
+        str(tmp_path / "records"),
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    first = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    records = json.loads((tmp_path / "records" / "transfer_hopper.json").read_text())["runs"]
+    keys = [
+        (r["config"]["agent"], r["config"]["seed"], r["config"]["adapt_from"] is not None) for r in records
+    ]
+    assert sorted(keys) == sorted(
+        [(a, s, False) for a in ("generalist", "specialist", "oracle") for s in (0, 1)]
+        + [(a, s, True) for a in ("generalist", "oracle") for s in (0, 1)]
+    )
+    # An adaptation starts from its trained run and trains on the test factors.
+    adapted = next(r for r in records if r["config"]["adapt_from"] and r["config"]["agent"] == "oracle")
+    assert adapted["config"]["adapt_from"].endswith("oracle_" + str(adapted["config"]["seed"]))
+    with open(Path(adapted["run_dir"]) / "curve.csv") as f:
+        factors = {row["factors"] for row in csv.DictReader(f)}
+    assert factors <= {f"mass_scale={f['mass_scale']}" for f in get_setup("hopper").specialist_train}
+    again = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
+    assert again.returncode == 0 and again.stdout == ""
+    table = subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            "--setup",
+            "hopper",
+            "--tabulate",
+            "--records",
+            str(tmp_path / "records"),
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert table.returncode == 0, table.stderr
+    assert "| generalist | 2 |" in table.stdout and "Adaptation" in table.stdout
+    # No causal runs here, so no paired difference rows; the per-agent means are the records'.
+    gen = [
+        r["zero_shot"]["extrapolation"]["mean_return"]
+        for r in records
+        if r["config"]["agent"] == "generalist" and not r["config"]["adapt_from"]
+    ]
+    row = next(line for line in table.stdout.splitlines() if line.startswith("| generalist |"))
+    assert f"{np.mean(gen):.0f} ±" in row

@@ -102,16 +102,18 @@ def make_training_vec_env(
     n_envs: int,
     seed: int,
     schedule: str = "round_robin",
+    factor_sets: Sequence[FactorSet] | None = None,
 ) -> Any:
     """SB3's vec env of ``n_envs`` training sub-envs of ``agent``: one process each (``SubprocVecEnv``,
     so scripts need a main guard) when ``n_envs > 1``, else in this process (``DummyVecEnv``).
 
     Every sub-env is wrapped in SB3's ``Monitor`` (``info["episode"]``); sub-env i's schedule starts
-    at set ``i x len(sets) // n_envs`` (round robin) or is seeded ``seed + i`` (random).
+    at set ``i x len(sets) // n_envs`` (round robin) or is seeded ``seed + i`` (random). ``factor_sets``
+    replaces the agent's training sets (:func:`training_sets`), e.g. the test sets to adapt on.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    sets = training_sets(setup, agent)
+    sets = training_sets(setup, agent) if factor_sets is None else tuple(factor_sets)
     fns = [
         partial(
             _monitored_env, setup, agent, tree, sets, schedule, seed + i, i * len(sets) // n_envs, n_envs > 1

@@ -23,7 +23,8 @@ def setup_name(env: str) -> str:
     )
 
 
-def _ppo_override(text: str) -> tuple[str, Any]:
+def ppo_override(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of a :class:`PPOSettings` field, parsed to the field's type (argparse type)."""
     name, sep, value = text.partition("=")
     known = PPOSettings.__dataclass_fields__
     if not sep or name not in known:
@@ -57,7 +58,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--preset", default=None, help=f"PPO preset {sorted(PPO_PRESETS)} (default: the setup's)")
     p.add_argument(
-        "--ppo", type=_ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
+        "--ppo", type=ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
     )
     p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")

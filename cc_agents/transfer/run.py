@@ -14,6 +14,7 @@
 - ``result.json``: the summary (final zero-shot return and success per test set and factor set,
   the random policy's return on the training factors, the codes, the wall time and steps/s);
 - ``policy.gif``: an episode of the trained policy on the first test factor set;
+- with ``adapt_from``: the same, for the source run's model fine-tuned on the test factors;
 - ``logs/``: SB3's logger (``progress.csv``; TensorBoard events where ``tensorboard`` is installed),
   a new ``logs_resumed_<k>/`` for every resume.
 
@@ -76,6 +77,10 @@ class TransferConfig:
     tree: str | None = None
     """A saved tree for the causal agent (default: discover one)."""
     video: bool = True
+    adapt_from: str | None = None
+    """A finished run folder of the same setup and agent: fine-tune its model on every test factor
+    set (the Specialist's training sets) instead of training from scratch -- the paper's adaptation
+    curves. The causal agent keeps the source run's tree."""
 
     def resolve(self) -> TransferConfig:
         """Every default filled in, every value checked (``ValueError`` naming the bad one)."""
@@ -89,6 +94,8 @@ class TransferConfig:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         if self.tree is not None and self.agent != "causal":
             raise ValueError(f"--tree is for the causal agent, not {self.agent!r}")
+        if self.adapt_from is not None and self.tree is not None:
+            raise ValueError("an adaptation run takes the tree of the run it adapts (adapt_from), not --tree")
         return TransferConfig(
             setup=self.setup,
             agent=self.agent,
@@ -101,6 +108,7 @@ class TransferConfig:
             checkpoint_freq=self.checkpoint_freq,
             tree=self.tree,
             video=self.video,
+            adapt_from=self.adapt_from,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -153,6 +161,20 @@ def random_policy_return(setup: TransferSetup, agent: str, episodes: int, seed: 
     finally:
         env.close()
     return float(np.mean(totals))
+
+
+def _adaptation_source(config: TransferConfig) -> Path:
+    """The finished run an adaptation starts from, checked to be of the same setup and agent."""
+    source = Path(str(config.adapt_from))
+    if not (source / "model.zip").is_file():
+        raise FileNotFoundError(f"no model to adapt at {source / 'model.zip'}")
+    trained = TransferConfig.from_dict(json.loads((source / "config.json").read_text()))
+    if (trained.setup, trained.agent) != (config.setup, config.agent):
+        raise ValueError(
+            f"{source} holds a {trained.agent} run on {trained.setup}; cannot adapt it as {config.agent} "
+            f"on {config.setup}"
+        )
+    return source
 
 
 def load_model(out: str | os.PathLike, name: str = "model.zip") -> Any:
@@ -265,10 +287,14 @@ def train_agent(
         raise ValueError(f"{out} already holds a run: pass resume=True (--resume) or another out folder")
     write_json_atomic(saved_config, config.to_dict())
 
+    source = None if config.adapt_from is None else _adaptation_source(config)
     tree = None
     if config.agent == "causal":
         if resume:
             tree = ExperimentTree.load(out / "tree.json")
+        elif source is not None:
+            tree = ExperimentTree.load(source / "tree.json")
+            tree.save(out / "tree.json")
         elif config.tree is not None:
             if not Path(config.tree).is_file():
                 raise FileNotFoundError(f"no tree at {config.tree}")
@@ -281,13 +307,17 @@ def train_agent(
     torch.set_num_threads(1)
     ppo = config.ppo
     assert ppo is not None and config.timesteps is not None
-    venv = make_training_vec_env(setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule)
+    sets = setup.specialist_train if source is not None else None
+    venv = make_training_vec_env(setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule, sets)
     eval_env = make_agent_env(setup, config.agent, tree)
     try:
         state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
         if resume:
             model = PPO.load(out / "checkpoint.zip", env=venv, device="cpu")
             state = json.loads((out / "state.json").read_text())
+        elif source is not None:
+            model = PPO.load(source / "model.zip", env=venv, device="cpu")
+            model.set_random_seed(config.seed)
         else:
             model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **ppo.sb3_kwargs())
         model.set_logger(configure(str(_log_folder(out, resume)), _log_formats()))
@@ -318,7 +348,7 @@ def train_agent(
             callbacks.append(
                 ReturnProgressBar(config.timesteps, description=f"{config.agent} {config.setup}")
             )
-        remaining = config.timesteps - model.num_timesteps
+        remaining = config.timesteps - (model.num_timesteps if resume else 0)
         try:
             if remaining > 0:
                 model.learn(remaining, callback=callbacks, reset_num_timesteps=not resume)
