@@ -139,8 +139,10 @@ def main() -> None:
         results = [curiosity.evaluate(x[p]) for p in range(len(x))]
         align = [factor_alignment(o.labels, factors, MIN_SIDE_FRACTION) for o in results]
         clean = [isolated_factor(a, ISOLATION_THRESHOLD) for a in align]
-        print(f"\n== {name}: {len(factors)} envs, {sum(c is not None for c in clean)} of {len(x)} plans "
-              f"isolate a factor ({', '.join(sorted({c for c in clean if c}))})")
+        print(
+            f"\n== {name}: {len(factors)} envs, {sum(c is not None for c in clean)} of {len(x)} plans "
+            f"isolate a factor ({', '.join(sorted({c for c in clean if c}))})"
+        )
         for cname, fn in CANDIDATES.items():
             s = np.array([fn(o, rest, curiosity) for o in results])
             order = np.argsort(-np.where(np.isfinite(s), s, -np.inf), kind="stable")[: args.top]

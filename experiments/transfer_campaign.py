@@ -2,7 +2,8 @@
 
 Each (agent, seed) run is :func:`cc_agents.transfer.train_agent` in ``<runs>/<setup>/<agent>_<seed>``;
 a finished run (``result.json``) is skipped, an interrupted one (``checkpoint.zip``) resumed, so the
-campaign can be stopped and restarted at will and span sessions. The causal agent of seed S uses the
+campaign can be stopped and restarted at will and span sessions; two campaigns on different seeds
+can run side by side (one per core) and share the records file. The causal agent of seed S uses the
 tree discovered with seed S (``<runs>/<setup>/trees/tree_<S>.json``, discovered once). After every
 run its result is added to ``--records`` (JSON, written atomically).
 
@@ -21,8 +22,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import fcntl
 import json
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +44,18 @@ FIGURES = Path("docs/figures")
 
 def records_path(folder: Path, setup: str, tag: str) -> Path:
     return folder / f"transfer_{setup}{'_' + tag if tag else ''}.json"
+
+
+@contextmanager
+def locked(path: Path) -> Iterator[None]:
+    """An exclusive lock on ``<path>.lock`` while the block runs (other campaign processes wait)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def load_records(path: Path) -> list[dict[str, Any]]:
@@ -69,9 +85,10 @@ def run_campaign(args: argparse.Namespace) -> None:
             result = train_agent(config, out, resume=resume, progress=not args.quiet)
         result["run_dir"] = str(out)
         result["evaluations"] = json.loads((out / "zero_shot.json").read_text())["evaluations"]
-        runs = load_records(records)
-        runs.append(result)
-        write_json_atomic(records, {"setup": setup.name, "runs": runs})
+        with locked(records):  # campaigns on other seeds may share the records file
+            runs = load_records(records)
+            runs.append(result)
+            write_json_atomic(records, {"setup": setup.name, "runs": runs})
         summary = {k: round(v["mean_return"], 1) for k, v in result["zero_shot"].items()}
         what = f"{agent}{' adapted' if adapt else ''} seed {seed}"
         print(f"{setup.name} {what}: {result['wall_s']:.0f} s, zero-shot {summary}", flush=True)

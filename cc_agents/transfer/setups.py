@@ -104,6 +104,7 @@ SETUPS: dict[str, TransferSetup] = {
         levels=2,
         ppo_preset="mujoco",
         timesteps=500_000,
+        eval_episodes=3,
     ),
 }
 """The transfer setups by name."""
