@@ -23,12 +23,17 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from cc_agents.context import factor_key
 from cc_agents.io import write_json_atomic
 
-
-def factor_key(factors: Mapping[str, Any]) -> str:
-    """A factor set as a log key: ``"mass=0.1,size=0.05"`` (names sorted)."""
-    return ",".join(f"{name}={factors[name]}" for name in sorted(factors))
+__all__ = [
+    "CuriosityLogCallback",
+    "FactorStatsCallback",
+    "PeriodicCheckpoint",
+    "ReturnProgressBar",
+    "ZeroShotEvalCallback",
+    "factor_key",
+]
 
 
 class ZeroShotEvalCallback(BaseCallback):

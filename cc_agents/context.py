@@ -21,6 +21,11 @@ from cc_envs.core import CausalEnv
 SCHEDULES = ("round_robin", "random")
 
 
+def factor_key(factors: Mapping[str, Any]) -> str:
+    """A factor set as a log key: ``"mass=0.1,size=0.05"`` (names sorted)."""
+    return ",".join(f"{name}={factors[name]}" for name in sorted(factors))
+
+
 def causal_base(env: gym.Env, who: str) -> CausalEnv:
     """``env.unwrapped``, checked to be a causal env (else a ``ValueError`` naming ``who``)."""
     base = env.unwrapped

@@ -340,3 +340,14 @@ def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> No
     ]
     row = next(line for line in table.stdout.splitlines() if line.startswith("| generalist |"))
     assert f"{np.mean(gen):.0f} ±" in row
+
+
+def test_importing_the_packages_and_the_cli_loads_neither_sb3_nor_torch() -> None:
+    """The rl extra is optional: only training imports it."""
+    code = (
+        "import sys, cc_envs, cc_agents, cc_agents.transfer, cc_agents.cli;"
+        "cc_agents.cli.build_parser();"
+        "print(sorted(m for m in ('stable_baselines3', 'torch') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -33,23 +33,19 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cc_agents.callbacks import (
-    FactorStatsCallback,
-    PeriodicCheckpoint,
-    ReturnProgressBar,
-    ZeroShotEvalCallback,
-    factor_key,
-)
-from cc_agents.context import SCHEDULES
+from cc_agents.context import SCHEDULES, factor_key
 from cc_agents.discovery import ExperimentTree, discover
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer.agents import check_agent, make_agent_env, make_training_vec_env, training_sets
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
 from cc_agents.transfer.setups import TREE_CURIOSITY, TREE_SETTINGS, TransferSetup, get_setup
+
+if TYPE_CHECKING:  # SB3 and torch load only when a run trains (the rl extra)
+    from cc_agents.callbacks import FactorStatsCallback, ZeroShotEvalCallback
 
 RANDOM_EPISODES = 20
 """Episodes of the random policy whose mean return ``result.json`` reports (``random_return``)."""
@@ -272,6 +268,13 @@ def train_agent(
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
+
+    from cc_agents.callbacks import (
+        FactorStatsCallback,
+        PeriodicCheckpoint,
+        ReturnProgressBar,
+        ZeroShotEvalCallback,
+    )
 
     config = config.resolve()
     setup = get_setup(config.setup)
