@@ -110,6 +110,7 @@ def job_config(
             ppo=ppo,
             eval_freq=eval_freq,
             eval_episodes=args.eval_episodes,
+            env_kwargs=args.env_kwargs,
             adapt_from=str(source),
             video=False,
         )
@@ -126,6 +127,7 @@ def job_config(
         ppo=ppo,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
+        env_kwargs=args.env_kwargs,
         tree=None if tree is None else str(tree),
         video=seed == args.seeds[0],
     )
@@ -177,11 +179,13 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
     any_run = next(iter(by_agent.values()))[0]
     steps = any_run["config"]["timesteps"]
     seeds = sorted({r["config"]["seed"] for rs in by_agent.values() for r in rs})
+    kwargs = any_run["config"].get("env_kwargs") or {}
     lines = [
         f"### `{setup.env_id}` ({setup.name})",
         "",
-        f"{steps:,} training steps per run, PPO preset `{_preset_name(any_run)}`; seeds {seeds}. "
-        "Mean ± 95 % t-interval over seeds.",
+        f"{steps:,} training steps per run, PPO preset `{_preset_name(any_run)}`"
+        + (f", env kwargs `{json.dumps(kwargs)}`" if kwargs else "")
+        + f"; seeds {seeds}. Mean ± 95 % t-interval over seeds.",
         "",
         "| agent | seeds | training return (last 20 episodes) | random policy | "
         + " | ".join(f"zero-shot `{t}`" for t in setup.test)
@@ -318,6 +322,9 @@ def main() -> None:
         type=int,
         default=0,
         help="then fine-tune each trained agent this many steps on the test factors",
+    )
+    parser.add_argument(
+        "--env-kwargs", type=json.loads, default={}, help="JSON gym.make kwargs, e.g. a reward"
     )
     parser.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")

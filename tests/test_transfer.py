@@ -351,3 +351,24 @@ def test_importing_the_packages_and_the_cli_loads_neither_sb3_nor_torch() -> Non
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_env_kwargs_reach_every_env_of_a_run(tmp_path: Path) -> None:
+    """CausalWorld's shaped reward on TransferMass: training, evaluation and the random baseline all
+    use it (the dense reward is about -1000 x 0.1 m per step, the shaped one near 0 for random play)."""
+    config = TransferConfig(
+        "transfer_mass",
+        "generalist",
+        timesteps=150,
+        eval_episodes=1,
+        eval_freq=150,
+        video=False,
+        ppo=ppo_preset("trifinger", n_envs=1, n_steps=150, n_minibatches=2, n_epochs=1),
+        env_kwargs={"reward": "shaped"},
+    )
+    result = train_agent(config, tmp_path, progress=False)
+    assert result["config"]["env_kwargs"] == {"reward": "shaped"}
+    assert abs(result["random_return"]) < 1000
+    assert abs(result["zero_shot"]["unseen_mass"]["mean_return"]) < 1000
+    with open(tmp_path / "curve.csv") as f:
+        assert all(abs(float(r["return"])) < 1000 for r in csv.DictReader(f))

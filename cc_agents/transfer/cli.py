@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -60,6 +61,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--ppo", type=ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
     )
+    p.add_argument(
+        "--env-kwargs",
+        type=json.loads,
+        default={},
+        help='JSON gym.make kwargs over the setup\'s, e.g. \'{"reward": "shaped"}\'',
+    )
     p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
@@ -94,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_freq=args.checkpoint_freq,
         tree=args.tree,
         video=not args.no_video,
+        env_kwargs=args.env_kwargs,
     )
     out = args.out or f"runs/transfer/{name}_{args.agent}_{args.seed}"
     try:

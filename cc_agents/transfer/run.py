@@ -31,7 +31,7 @@ import io
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -73,6 +73,8 @@ class TransferConfig:
     tree: str | None = None
     """A saved tree for the causal agent (default: discover one)."""
     video: bool = True
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """``gym.make`` kwargs over the setup's, e.g. ``{"reward": "shaped"}`` on the TriFinger tasks."""
     adapt_from: str | None = None
     """A finished run folder of the same setup and agent: fine-tune its model on every test factor
     set (the Specialist's training sets) instead of training from scratch -- the paper's adaptation
@@ -104,6 +106,7 @@ class TransferConfig:
             checkpoint_freq=self.checkpoint_freq,
             tree=self.tree,
             video=self.video,
+            env_kwargs=dict(self.env_kwargs),
             adapt_from=self.adapt_from,
         )
 
@@ -277,7 +280,8 @@ def train_agent(
     )
 
     config = config.resolve()
-    setup = get_setup(config.setup)
+    base = get_setup(config.setup)
+    setup = replace(base, env_kwargs={**base.env_kwargs, **config.env_kwargs})
     out = Path(out)
     saved_config = out / "config.json"
     if resume:
