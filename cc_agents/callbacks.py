@@ -152,7 +152,8 @@ class ZeroShotEvalCallback(BaseCallback):
 class FactorStatsCallback(BaseCallback):
     """Training episodes' returns, lengths and successes grouped by their ``info["factors"]``.
 
-    Episodes are followed per sub-env from ``rewards`` and ``dones``; an episode is filed under
+    Episodes are followed per sub-env from ``rewards`` and ``dones`` (or taken from SB3's
+    ``Monitor`` record, ``info["episode"]``, where there is one); an episode is filed under
     the factors in its last info (the ended episode's, with SB3's own vec envs and
     :class:`~cc_agents.sb3_bridge.SB3VecEnv`). At every rollout end each factor set's mean return
     over the rollout's finished episodes is logged as ``factors/<key>/mean_return``
@@ -184,15 +185,17 @@ class FactorStatsCallback(BaseCallback):
             if factors is not None:
                 key = factor_key(factors)
                 success = info.get("is_success")
+                # A Monitor's record is the env's own reward, also under a reward-normalising VecEnv.
+                episode = info.get("episode", {"r": self._returns[i], "l": self._lengths[i]})
                 self.episodes.setdefault(key, []).append(
                     {
-                        "return": float(self._returns[i]),
-                        "length": int(self._lengths[i]),
+                        "return": float(episode["r"]),
+                        "length": int(episode["l"]),
                         "success": None if success is None else bool(success),
                         "timesteps": int(self.num_timesteps),
                     }
                 )
-                self._rollout.setdefault(key, []).append(float(self._returns[i]))
+                self._rollout.setdefault(key, []).append(float(episode["r"]))
             self._returns[i], self._lengths[i] = 0.0, 0
         return True
 

@@ -143,3 +143,18 @@ def test_periodic_checkpoint_saves_after_the_updates_it_covers() -> None:
     assert saved == [128, 256, 384]
     with pytest.raises(ValueError, match="every"):
         PeriodicCheckpoint(0, print)
+
+
+def test_factor_stats_keep_the_envs_own_returns_under_reward_normalisation() -> None:
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    monitor = Monitor(gym.make("CausalHopper-v0", terminate_when_unhealthy=True))
+    venv = VecNormalize(DummyVecEnv([lambda: monitor]), norm_obs=False, norm_reward=True)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    stats = FactorStatsCallback()
+    model.learn(256, callback=stats)
+    venv.close()
+    returns = [e["return"] for e in stats.episodes["mass_scale=1.0"]]
+    assert len(returns) >= 3
+    np.testing.assert_allclose(returns, monitor.get_episode_rewards()[: len(returns)], rtol=1e-6)

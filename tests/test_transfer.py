@@ -239,6 +239,8 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
         "n_minibatches=2",
         "--ppo",
         "n_epochs=1",
+        "--ppo",
+        "normalize_reward=true",
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     process = subprocess.Popen(command, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
@@ -253,6 +255,7 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     assert 0 < interrupted.num_timesteps < 3000
     state = json.loads((out / "state.json").read_text())
     assert set(state) == {"episodes", "evaluations", "wall_s"}
+    assert (out / "reward_norm.pkl").is_file()  # the reward normaliser's running statistics
     # Resuming with other settings is refused; with the same ones it finishes the budget.
     other = [c if c != "3000" else "4000" for c in command]
     assert subprocess.run(other + ["--resume"], cwd=REPO, env=env, capture_output=True).returncode == 2
@@ -261,7 +264,7 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     result = json.loads((out / "result.json").read_text())
     assert 3000 <= result["timesteps"] < 3000 + 64
     assert (out / "logs_resumed_1" / "progress.csv").is_file()
-    assert not (out / "checkpoint.zip").exists()
+    assert not (out / "checkpoint.zip").exists() and not (out / "reward_norm.pkl").exists()
 
 
 def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> None:

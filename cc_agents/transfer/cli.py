@@ -33,6 +33,10 @@ def ppo_override(text: str) -> tuple[str, Any]:
             f"--ppo takes NAME=VALUE with NAME one of {sorted(known)}, got {text!r}"
         )
     kind = type(getattr(PPOSettings(), name))
+    if kind is bool:
+        if value.lower() not in ("true", "false", "1", "0"):
+            raise argparse.ArgumentTypeError(f"--ppo {name} takes true or false, got {value!r}")
+        return name, value.lower() in ("true", "1")
     try:
         parsed = tuple(int(u) for u in value.split(",")) if kind is tuple else kind(value)
     except ValueError as error:

@@ -45,6 +45,9 @@ class PPOSettings:
     max_grad_norm: float = 0.5
     net_arch: tuple[int, ...] = (256, 128)
     """Hidden layers of the actor and of the critic (the paper's 256, 128)."""
+    normalize_reward: bool = False
+    """Train on rewards scaled by a running estimate of the return's spread (SB3's ``VecNormalize``,
+    rewards only); logged returns, curves and evaluations stay in the env's own units."""
 
     def __post_init__(self) -> None:
         for name in ("n_envs", "n_steps", "n_minibatches", "n_epochs"):

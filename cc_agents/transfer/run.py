@@ -30,6 +30,7 @@ import csv
 import io
 import json
 import os
+import pickle
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -316,6 +317,15 @@ def train_agent(
     assert ppo is not None and config.timesteps is not None
     sets = setup.specialist_train if source is not None else None
     venv = make_training_vec_env(setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule, sets)
+    if ppo.normalize_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        if resume and (out / "reward_norm.pkl").is_file():
+            normalised = pickle.loads((out / "reward_norm.pkl").read_bytes())
+            normalised.set_venv(venv)
+            venv = normalised
+        else:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
     eval_env = make_agent_env(setup, config.agent, tree)
     try:
         state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
@@ -344,6 +354,8 @@ def train_agent(
 
         def save_checkpoint(m: Any) -> None:
             _save_model(m, out / "checkpoint.zip")
+            if ppo.normalize_reward:  # the running return statistics (the sub-envs are not pickled)
+                write_atomic(out / "reward_norm.pkl", pickle.dumps(venv))
             wall = state["wall_s"] + time.perf_counter() - start
             write_json_atomic(
                 out / "state.json",
@@ -368,7 +380,7 @@ def train_agent(
     finally:
         venv.close()
         eval_env.close()
-    for name in ("checkpoint.zip", "state.json"):
+    for name in ("checkpoint.zip", "state.json", "reward_norm.pkl"):
         (out / name).unlink(missing_ok=True)
     return result
 
