@@ -21,7 +21,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import csv
 import fcntl
 import json
 import re
@@ -151,21 +150,9 @@ def _fmt(values: list[float], digits: int = 0) -> str:
     return f"{mean:.{digits}f} ± {half:.{digits}f}"
 
 
-def curves_of(run_dir: str) -> tuple[np.ndarray, np.ndarray]:
-    with open(Path(run_dir) / "curve.csv") as f:
-        rows = list(csv.DictReader(f))
-    return np.array([int(r["timesteps"]) for r in rows]), np.array([float(r["return"]) for r in rows])
-
-
-def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray, window: int = 20) -> np.ndarray:
-    """Every run's smoothed return interpolated on ``grid``, averaged over runs."""
-    out = []
-    for r in runs:
-        steps, returns = curves_of(r["run_dir"])
-        k = max(1, min(window, len(returns)))
-        smooth = np.convolve(returns, np.ones(k) / k, mode="valid")
-        out.append(np.interp(grid, steps[k - 1 :], smooth))
-    return np.mean(out, axis=0)
+def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray) -> np.ndarray:
+    """Every run's binned learning curve (``result["curve"]``) interpolated on ``grid``, averaged."""
+    return np.mean([np.interp(grid, r["curve"]["steps"], r["curve"]["returns"]) for r in runs], axis=0)
 
 
 def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None) -> str:

@@ -375,3 +375,13 @@ def test_env_kwargs_reach_every_env_of_a_run(tmp_path: Path) -> None:
     assert abs(result["zero_shot"]["unseen_mass"]["mean_return"]) < 1000
     with open(tmp_path / "curve.csv") as f:
         assert all(abs(float(r["return"])) < 1000 for r in csv.DictReader(f))
+
+
+def test_binned_curve_averages_the_episodes_of_each_span() -> None:
+    from cc_agents.transfer.run import binned_curve
+
+    rows = [{"timesteps": t, "return": r} for t, r in ((5, 1.0), (10, 3.0), (20, 5.0), (95, 7.0), (100, 9.0))]
+    curve = binned_curve(rows, 100, bins=10)
+    # Episodes ending at 5 and 10 fall in (0, 10], 20 in (10, 20], 95 and 100 in (90, 100].
+    assert curve == {"steps": [10.0, 20.0, 100.0], "returns": [2.0, 5.0, 8.0]}
+    assert binned_curve([], 100) == {"steps": [], "returns": []}

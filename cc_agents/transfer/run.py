@@ -12,7 +12,8 @@
   (:class:`~cc_agents.callbacks.ZeroShotEvalCallback`); ``factor_stats.json``: training episodes
   by factor set;
 - ``result.json``: the summary (final zero-shot return and success per test set and factor set,
-  the random policy's return on the training factors, the codes, the wall time and steps/s);
+  the random policy's return on the training factors, the learning curve in :data:`CURVE_BINS`
+  spans, the codes, the wall time and steps/s);
 - ``policy.gif``: an episode of the trained policy on the first test factor set;
 - with ``adapt_from``: the same, for the source run's model fine-tuned on the test factors;
 - ``logs/``: SB3's logger (``progress.csv``; TensorBoard events where ``tensorboard`` is installed),
@@ -232,6 +233,26 @@ def _write_curve(out: Path, episodes: dict[str, list[dict[str, Any]]], title: st
     return rows
 
 
+CURVE_BINS = 50
+"""``result.json``'s ``curve``: the training returns averaged in this many equal spans of steps."""
+
+
+def binned_curve(rows: list[dict[str, Any]], total: int, bins: int = CURVE_BINS) -> dict[str, list[float]]:
+    """Mean return of the episodes that ended in each of ``bins`` equal spans of the training steps
+    (``steps``: each span's end; spans without an episode are left out)."""
+    edges = np.linspace(0, max(total, 1), bins + 1)
+    steps = np.array([r["timesteps"] for r in rows], float)
+    returns = np.array([r["return"] for r in rows], float)
+    which = np.clip(np.searchsorted(edges, steps, side="left") - 1, 0, bins - 1)
+    out: dict[str, list[float]] = {"steps": [], "returns": []}
+    for b in range(bins):
+        mask = which == b
+        if mask.any():
+            out["steps"].append(float(edges[b + 1]))
+            out["returns"].append(float(returns[mask].mean()))
+    return out
+
+
 def summarise(evaluation: dict[str, Any]) -> dict[str, Any]:
     """Per test set of one zero-shot evaluation: mean return, success rate, and per factor set."""
     out = {}
@@ -410,6 +431,7 @@ def _finish(
         "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
         "episodes": len(rows),
         "final_training_return": float(np.mean([r["return"] for r in rows[-20:]])) if rows else None,
+        "curve": binned_curve(rows, int(model.num_timesteps)),
         "random_return": random_policy_return(setup, config.agent, RANDOM_EPISODES, config.seed),
         "zero_shot": summarise(final),
     }
