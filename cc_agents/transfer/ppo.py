@@ -118,7 +118,10 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         max_grad_norm=10.0,
     ),
     # TriFinger tasks at a few 10^5 steps: 10 policy updates per 10^5 steps, episodes of 150 steps
-    # (gamma 0.99 looks 100 steps ahead), the paper's lr, vf_coef, max_grad_norm and ent_coef.
+    # (gamma 0.99 looks 100 steps ahead), the paper's lr, vf_coef, max_grad_norm and ent_coef. The
+    # dense reward's returns are about -1.5e4: without normalised rewards the critic's explained
+    # variance stayed at 0 (value loss 2e6-3e6) over 60k steps; with them it reached 0.7-0.9
+    # (experiments/records/transfer_pilots.json).
     "trifinger": PPOSettings(
         n_envs=2,
         n_steps=1500,
@@ -129,6 +132,7 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         ent_coef=0.0,
         vf_coef=0.5,
         max_grad_norm=10.0,
+        normalize_reward=True,
     ),
     # SB3's defaults (RL Zoo's PPO on the MuJoCo walkers runs close to them) with the paper's net.
     "mujoco": PPOSettings(n_envs=1, n_steps=2048, n_minibatches=32, n_epochs=10),
