@@ -193,6 +193,10 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
                 cell += f" (success {_fmt(rates, 2)})"
             cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
+    every = [r for rs in by_agent.values() for r in rs]
+    cells = ["random policy (the zero-shot episodes)", str(len(every)), "", ""]
+    cells += [_fmt([r["random_zero_shot"][t] for r in every]) for t in setup.test]
+    lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Paired differences of zero-shot return (same seed):", ""]
     lines += [
         "| difference | " + " | ".join(f"`{t}`" for t in setup.test) + " |",

@@ -180,7 +180,7 @@ def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Pat
         assert (tmp_path / name).is_file(), name
     assert not (tmp_path / "checkpoint.zip").exists()
     assert result["timesteps"] == 256
-    assert set(result["zero_shot"]) == {"interpolation", "extrapolation"}
+    assert set(result["zero_shot"]) == set(result["random_zero_shot"]) == {"interpolation", "extrapolation"}
     assert set(result["zero_shot"]["extrapolation"]["per_factors"]) == {
         f"mass_scale={m}" for m in (1.2, 1.3, 1.4, 1.5)
     }

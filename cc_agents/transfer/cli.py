@@ -119,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"training return (last 20 episodes) {trained:.1f}; random policy {random:.1f}")
     for test, row in result["zero_shot"].items():
         success = "" if row["success_rate"] is None else f", success {row['success_rate']:.2f}"
-        print(f"zero-shot {test}: return {row['mean_return']:.1f}{success}")
+        random = result["random_zero_shot"][test]
+        print(f"zero-shot {test}: return {row['mean_return']:.1f}{success} (random policy {random:.1f})")
     print(f"wrote {out}/model.zip, curve.png, zero_shot.json, result.json")
     return 0

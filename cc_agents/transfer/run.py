@@ -12,8 +12,8 @@
   (:class:`~cc_agents.callbacks.ZeroShotEvalCallback`); ``factor_stats.json``: training episodes
   by factor set;
 - ``result.json``: the summary (final zero-shot return and success per test set and factor set,
-  the random policy's return on the training factors, the learning curve in :data:`CURVE_BINS`
-  spans, the codes, the wall time and steps/s);
+  the random policy's return on the training factors and on the zero-shot episodes, the learning
+  curve in :data:`CURVE_BINS` spans, the codes, the wall time and steps/s);
 - ``policy.gif``: an episode of the trained policy on the first test factor set;
 - with ``adapt_from``: the same, for the source run's model fine-tuned on the test factors;
 - ``logs/``: SB3's logger (``progress.csv``; TensorBoard events where ``tensorboard`` is installed),
@@ -44,11 +44,13 @@ from cc_agents.discovery import ExperimentTree, discover
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer.agents import check_agent, make_agent_env, make_training_vec_env, training_sets
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
-from cc_agents.transfer.setups import TREE_CURIOSITY, TREE_SETTINGS, TransferSetup, get_setup
+from cc_agents.transfer.setups import TREE_CURIOSITY, TREE_SETTINGS, FactorSet, TransferSetup, get_setup
 
 if TYPE_CHECKING:  # SB3 and torch load only when a run trains (the rl extra)
     from cc_agents.callbacks import FactorStatsCallback, ZeroShotEvalCallback
 
+EVAL_SEED = 10_000
+"""Reset seed of every zero-shot evaluation's first episode per factor set (then +1, +2, ...)."""
 RANDOM_EPISODES = 20
 """Episodes of the random policy whose mean return ``result.json`` reports (``random_return``)."""
 FILES = ("config.json", "model.zip", "curve.csv", "curve.png", "zero_shot.json", "result.json")
@@ -145,15 +147,14 @@ def setup_tree(setup: TransferSetup, seed: int, progress: bool = True) -> Experi
         population.close()
 
 
-def random_policy_return(setup: TransferSetup, agent: str, episodes: int, seed: int) -> float:
-    """Mean return of uniformly random actions on ``agent``'s training factors (episode e on set e mod n)."""
-    sets = training_sets(setup, agent)
+def random_returns(setup: TransferSetup, episodes: list[tuple[FactorSet, int]], seed: int) -> list[float]:
+    """Returns of uniformly random actions (drawn from ``seed``), one per ``(factors, reset seed)``."""
     env = make_agent_env(setup, "generalist")
     env.action_space.seed(seed)
     try:
         totals = []
-        for e in range(episodes):
-            env.reset(seed=seed + e, options={"factors": dict(sets[e % len(sets)])})
+        for factors, reset_seed in episodes:
+            env.reset(seed=reset_seed, options={"factors": dict(factors)})
             total, done = 0.0, False
             while not done:
                 _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
@@ -161,7 +162,24 @@ def random_policy_return(setup: TransferSetup, agent: str, episodes: int, seed: 
             totals.append(total)
     finally:
         env.close()
-    return float(np.mean(totals))
+    return totals
+
+
+def random_baselines(setup: TransferSetup, agent: str, eval_episodes: int, seed: int) -> dict[str, Any]:
+    """The random policy's mean return on ``agent``'s training factors (:data:`RANDOM_EPISODES`
+    episodes, set e mod n with reset seed ``seed + e``) and on every test set, on exactly the
+    zero-shot evaluation's episodes (the same factors and reset seeds)."""
+    sets = training_sets(setup, agent)
+    train = [(sets[e % len(sets)], seed + e) for e in range(RANDOM_EPISODES)]
+    out: dict[str, Any] = {"train": float(np.mean(random_returns(setup, train, seed)))}
+    for name, test in setup.test.items():
+        episodes = [(f, EVAL_SEED + e) for f in test for e in range(eval_episodes)]
+        out[name] = float(np.mean(random_returns(setup, episodes, seed)))
+    return out
+
+
+def _random_fields(baselines: dict[str, Any]) -> dict[str, Any]:
+    return {"random_return": baselines.pop("train"), "random_zero_shot": baselines}
 
 
 def _adaptation_source(config: TransferConfig) -> Path:
@@ -367,7 +385,7 @@ def train_agent(
             setup.test,
             eval_freq=config.eval_freq,
             n_episodes=config.eval_episodes,
-            seed=10_000,
+            seed=EVAL_SEED,
             log_path=out,
         )
         zero_shot.evaluations = state["evaluations"]
@@ -432,7 +450,7 @@ def _finish(
         "episodes": len(rows),
         "final_training_return": float(np.mean([r["return"] for r in rows[-20:]])) if rows else None,
         "curve": binned_curve(rows, int(model.num_timesteps)),
-        "random_return": random_policy_return(setup, config.agent, RANDOM_EPISODES, config.seed),
+        **_random_fields(random_baselines(setup, config.agent, int(config.eval_episodes or 1), config.seed)),
         "zero_shot": summarise(final),
     }
     if tree is not None:
