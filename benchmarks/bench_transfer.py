@@ -2,8 +2,9 @@
 
 - ``plain SB3``: ``PPO("MlpPolicy", gym.make("CausalTransferMass-v0"))`` in this process, torch's
   default threads;
-- ``ours``: :func:`cc_agents.transfer.make_training_vec_env` (the generalist's sub-envs, one process
-  each, ``--envs`` of them) with one torch thread, as ``causal-curiosity transfer`` trains.
+- ``ours``: :func:`cc_agents.transfer.make_training_vec_env` (the generalist's ``--envs`` sub-envs
+  in one process per core, ``ChunkedSubprocVecEnv``) with one torch thread, as
+  ``causal-curiosity transfer`` trains.
 
 Both use the same PPO settings (the ``trifinger`` preset's, with the rollout of ``n_steps x n_envs``
 steps split into the same minibatches) and train ``--steps`` env steps per run; each pair of runs is
@@ -13,7 +14,7 @@ new factor set (the experiment run in the twin and the tree walked).
 
 Usage::
 
-    python benchmarks/bench_transfer.py [--steps 6000] [--repeats 3] [--envs 2]
+    python benchmarks/bench_transfer.py [--steps 6000] [--repeats 3] [--envs 4]
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--envs", type=int, default=2)
+    parser.add_argument("--envs", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON")
     args = parser.parse_args()
@@ -108,7 +109,7 @@ def main() -> None:
         f"\nPPO on CausalTransferMass-v0, {args.steps} steps per run, median of {args.repeats} paired runs:"
     )
     print(f"| setup | env steps/s |\n|---|---|\n| plain SB3 (1 env, default threads) | {plain:.0f} |")
-    print(f"| ours ({args.envs} sub-env processes, 1 torch thread) | {fast:.0f} |")
+    print(f"| ours ({args.envs} sub-envs in one process per core, 1 torch thread) | {fast:.0f} |")
     print(f"speed-up (median of paired ratios): {ratio:.2f}x")
     print(f"coding one env (CausalCode.code_of, new factors): {code_s * 1000:.0f} ms")
     if args.out:

@@ -103,15 +103,19 @@ def make_training_vec_env(
     seed: int,
     schedule: str = "round_robin",
     factor_sets: Sequence[FactorSet] | None = None,
+    workers: int | None = None,
 ) -> Any:
-    """SB3's vec env of ``n_envs`` training sub-envs of ``agent``: one process each (``SubprocVecEnv``,
-    so scripts need a main guard) when ``n_envs > 1``, else in this process (``DummyVecEnv``).
+    """SB3's vec env of ``n_envs`` training sub-envs of ``agent``: in ``workers`` processes (default one
+    per core; :class:`~cc_agents.chunked_vec_env.ChunkedSubprocVecEnv`, so scripts need a main guard)
+    when ``n_envs > 1``, else in this process (``DummyVecEnv``).
 
     Every sub-env is wrapped in SB3's ``Monitor`` (``info["episode"]``); sub-env i's schedule starts
     at set ``i x len(sets) // n_envs`` (round robin) or is seeded ``seed + i`` (random). ``factor_sets``
     replaces the agent's training sets (:func:`training_sets`), e.g. the test sets to adapt on.
     """
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cc_agents.chunked_vec_env import ChunkedSubprocVecEnv
 
     sets = training_sets(setup, agent) if factor_sets is None else tuple(factor_sets)
     fns = [
@@ -120,4 +124,4 @@ def make_training_vec_env(
         )
         for i in range(n_envs)
     ]
-    return SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+    return ChunkedSubprocVecEnv(fns, workers=workers) if n_envs > 1 else DummyVecEnv(fns)

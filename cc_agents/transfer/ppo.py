@@ -121,10 +121,11 @@ PPO_PRESETS: dict[str, PPOSettings] = {
     # (gamma 0.99 looks 100 steps ahead), the paper's lr, vf_coef, max_grad_norm and ent_coef. The
     # dense reward's returns are about -1.5e4: without normalised rewards the critic's explained
     # variance stayed at 0 (value loss 2e6-3e6) over 60k steps; with them it reached 0.7-0.9
-    # (experiments/records/transfer_pilots.json).
+    # (experiments/records/transfer_pilots.json). Four sub-envs in two processes (two per core) step
+    # faster than two (benchmarks/bench_transfer.py).
     "trifinger": PPOSettings(
-        n_envs=2,
-        n_steps=1500,
+        n_envs=4,
+        n_steps=750,
         n_minibatches=30,
         n_epochs=10,
         learning_rate=2.5e-4,

@@ -1,0 +1,208 @@
+"""An SB3 ``VecEnv`` that runs its sub-envs in a few processes, several per process.
+
+SB3's ``SubprocVecEnv`` gives every sub-env a process of its own. On a machine with fewer cores
+than sub-envs, that is one pipe round trip and one context switch per sub-env and step, and with
+one sub-env per core the policy's forward pass (in the main process) is amortised over only that
+many observations. :class:`ChunkedSubprocVecEnv` splits the sub-envs into ``workers`` contiguous
+chunks; each worker process steps its chunk as SB3's ``DummyVecEnv`` does (same autoreset: the
+next episode's first observation, ``terminal_observation`` and ``TimeLimit.truncated`` in the
+info), so it behaves as a ``DummyVecEnv`` of all the sub-envs, in ``workers`` processes.
+
+Scripts that use it need a main guard (``forkserver`` or ``spawn`` start method, as SB3's).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
+
+
+def _worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper) -> None:
+    parent_remote.close()
+    venv = DummyVecEnv(env_fns.var)
+    try:
+        while True:
+            command, data = remote.recv()
+            if command == "step":
+                obs, rewards, dones, infos = venv.step(data)
+                remote.send((obs, rewards, dones, infos, venv.reset_infos))
+            elif command == "reset":
+                seeds, options = data
+                if seeds[0] is not None:
+                    venv.seed(seeds[0])  # DummyVecEnv seeds its sub-env i with seeds[0] + i
+                venv.set_options(list(options))
+                obs = venv.reset()
+                remote.send((obs, venv.reset_infos))
+            elif command == "spaces":
+                remote.send((venv.observation_space, venv.action_space, venv.render_mode))
+            elif command == "has_attr":
+                try:
+                    venv.get_attr(data)
+                    remote.send(True)
+                except AttributeError:
+                    remote.send(False)
+            elif command == "get_attr":
+                remote.send(venv.get_attr(data[0], data[1]))
+            elif command == "set_attr":
+                remote.send(venv.set_attr(data[0], data[1], data[2]))
+            elif command == "env_method":
+                name, args, kwargs, indices = data
+                remote.send(venv.env_method(name, *args, indices=indices, **kwargs))
+            elif command == "is_wrapped":
+                remote.send(venv.env_is_wrapped(data[0], data[1]))
+            elif command == "render":
+                remote.send(venv.get_images())
+            elif command == "close":
+                venv.close()
+                remote.close()
+                break
+            else:
+                raise NotImplementedError(f"unknown command {command!r}")
+    except (EOFError, KeyboardInterrupt):
+        venv.close()
+
+
+class ChunkedSubprocVecEnv(VecEnv):
+    """Sub-envs ``env_fns`` in ``workers`` processes (default: one per core, at most one per sub-env).
+
+    Sub-env i lives in the worker of the chunk holding i (chunks are contiguous and as even as
+    possible). Observation spaces must be ``Box`` or ``Discrete``.
+    """
+
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], gym.Env]],
+        workers: int | None = None,
+        start_method: str | None = None,
+    ) -> None:
+        n = len(env_fns)
+        if n < 1:
+            raise ValueError("ChunkedSubprocVecEnv needs at least one env function")
+        workers = min(n, workers or os.cpu_count() or 1)
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        if start_method is None:
+            start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(start_method)
+        edges = np.linspace(0, n, workers + 1).round().astype(int)
+        self.chunks = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+        self.remotes, self.processes = [], []
+        self.waiting = self.closed = False
+        for a, b in self.chunks:
+            remote, work_remote = ctx.Pipe()
+            process = ctx.Process(
+                target=_worker,
+                args=(work_remote, remote, CloudpickleWrapper(list(env_fns[a:b]))),
+                daemon=True,
+            )
+            process.start()
+            work_remote.close()
+            self.remotes.append(remote)
+            self.processes.append(process)
+        self.remotes[0].send(("spaces", None))
+        observation_space, action_space, render_mode = self.remotes[0].recv()
+        if not isinstance(observation_space, (spaces.Box, spaces.Discrete)):
+            self.close()
+            raise ValueError(
+                f"ChunkedSubprocVecEnv needs a Box or Discrete observation space, got {observation_space}"
+            )
+        super().__init__(n, observation_space, action_space)
+        self.render_mode = render_mode
+
+    def step_async(self, actions: np.ndarray) -> None:
+        for remote, (a, b) in zip(self.remotes, self.chunks):
+            remote.send(("step", actions[a:b]))
+        self.waiting = True
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        results = [remote.recv() for remote in self.remotes]
+        self.waiting = False
+        obs, rewards, dones, infos, reset_infos = zip(*results)
+        self.reset_infos = [info for chunk in reset_infos for info in chunk]
+        flat_infos = [info for chunk in infos for info in chunk]
+        return np.concatenate(obs), np.concatenate(rewards), np.concatenate(dones), flat_infos
+
+    def reset(self) -> np.ndarray:
+        for remote, (a, b) in zip(self.remotes, self.chunks):
+            remote.send(("reset", (self._seeds[a:b], self._options[a:b])))
+        results = [remote.recv() for remote in self.remotes]
+        obs, reset_infos = zip(*results)
+        self.reset_infos = [info for chunk in reset_infos for info in chunk]
+        self._reset_seeds()
+        self._reset_options()
+        return np.concatenate(obs)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        if self.waiting:
+            for remote in self.remotes:
+                remote.recv()
+        for remote in self.remotes:
+            remote.send(("close", None))
+        for process in self.processes:
+            process.join()
+        for remote in self.remotes:
+            remote.close()
+        self.closed = True
+
+    def _targets(self, indices: Any) -> tuple[list[int], list[tuple[Any, list[int], list[int]]]]:
+        """The sub-envs ``indices`` names, and per worker: (remote, chunk-local indices, their
+        positions in that list)."""
+        wanted = list(self._get_indices(indices))
+        out = []
+        for remote, (a, b) in zip(self.remotes, self.chunks):
+            positions = [p for p, i in enumerate(wanted) if a <= i < b]
+            if positions:
+                out.append((remote, [wanted[p] - a for p in positions], positions))
+        return wanted, out
+
+    def _gather(self, command: str, make: Callable[[list[int]], Any], indices: Any) -> list[Any]:
+        """Send ``(command, make(local indices))`` to every worker concerned; the replies in the order
+        of ``indices``."""
+        wanted, targets = self._targets(indices)
+        for remote, local, _ in targets:
+            remote.send((command, make(local)))
+        out: list[Any] = [None] * len(wanted)
+        for remote, _, positions in targets:
+            for p, value in zip(positions, remote.recv()):
+                out[p] = value
+        return out
+
+    def has_attr(self, attr_name: str) -> bool:
+        for remote in self.remotes:
+            remote.send(("has_attr", attr_name))
+        return all([remote.recv() for remote in self.remotes])
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return self._gather("get_attr", lambda local: (attr_name, local), indices)
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        _, targets = self._targets(indices)
+        for remote, local, _ in targets:
+            remote.send(("set_attr", (attr_name, value, local)))
+        for remote, _, _ in targets:
+            remote.recv()
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+    ) -> list[Any]:
+        return self._gather(
+            "env_method", lambda local: (method_name, method_args, method_kwargs, local), indices
+        )
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return self._gather("is_wrapped", lambda local: (wrapper_class, local), indices)
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        for remote in self.remotes:
+            remote.send(("render", None))
+        return [image for remote in self.remotes for image in remote.recv()]

@@ -1,0 +1,80 @@
+"""ChunkedSubprocVecEnv: a DummyVecEnv of all the sub-envs, run in a few processes."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import cc_envs  # noqa: F401
+from cc_agents.chunked_vec_env import ChunkedSubprocVecEnv
+
+
+def _hopper(mass: float) -> gym.Env:
+    return Monitor(
+        gym.make(
+            "CausalHopper-v0",
+            factors={"mass_scale": mass},
+            terminate_when_unhealthy=True,
+            max_episode_steps=30,
+        )
+    )
+
+
+def _fns() -> list:
+    return [lambda m=m: _hopper(m) for m in (0.5, 0.8, 1.1, 1.4, 1.5)]
+
+
+def test_it_steps_exactly_as_a_dummy_vec_env() -> None:
+    """Same seeds and actions: the same observations, rewards, ends, terminal observations and
+    infos, sub-env by sub-env, across episode ends (30-step time limits and falls)."""
+    chunked, dummy = ChunkedSubprocVecEnv(_fns(), workers=2), DummyVecEnv(_fns())
+    try:
+        assert chunked.chunks == [(0, 2), (2, 5)] or chunked.chunks == [(0, 3), (3, 5)]
+        for venv in (chunked, dummy):
+            venv.seed(7)
+        obs = [chunked.reset(), dummy.reset()]
+        np.testing.assert_array_equal(*obs)
+        rng = np.random.default_rng(0)
+        ends = 0
+        for _ in range(70):
+            actions = rng.uniform(-1, 1, size=(5, 3)).astype(np.float32)
+            a, b = chunked.step(actions), dummy.step(actions)
+            for x, y in zip(a[:3], b[:3]):
+                np.testing.assert_array_equal(x, y)
+            for ia, ib in zip(a[3], b[3]):
+                assert ia.keys() == ib.keys()
+                if "terminal_observation" in ia:
+                    np.testing.assert_array_equal(ia["terminal_observation"], ib["terminal_observation"])
+                    assert ia["TimeLimit.truncated"] == ib["TimeLimit.truncated"]
+                    assert (ia["episode"]["r"], ia["episode"]["l"]) == (
+                        ib["episode"]["r"],
+                        ib["episode"]["l"],
+                    )
+                    ends += 1
+        assert ends >= 10
+        # Attributes and methods reach the right sub-envs, in the order asked for.
+        masses = chunked.env_method("get_wrapper_attr", "factors", indices=[4, 0, 3])
+        assert [f["mass_scale"] for f in masses] == [1.5, 0.5, 1.4]
+        assert chunked.get_attr("render_mode") == [None] * 5
+        assert chunked.env_is_wrapped(Monitor) == [True] * 5
+    finally:
+        chunked.close()
+        dummy.close()
+
+
+def test_it_rejects_what_it_cannot_run() -> None:
+    with pytest.raises(ValueError, match="at least one"):
+        ChunkedSubprocVecEnv([])
+
+
+def test_set_attr_reaches_only_the_named_sub_envs() -> None:
+    venv = ChunkedSubprocVecEnv(_fns(), workers=2)
+    try:
+        venv.set_attr("tag", "x", indices=[1, 4])
+        assert venv.env_method("get_wrapper_attr", "tag", indices=[4, 1]) == ["x", "x"]
+        assert venv.has_attr("tag") is False  # the others have none
+    finally:
+        venv.close()
