@@ -68,14 +68,23 @@ def run_campaign(args: argparse.Namespace) -> None:
     done = {_key(r) for r in load_records(records)}
     overrides = dict(args.ppo)
     ppo = ppo_preset(args.preset or setup.ppo_preset, **overrides) if args.preset or overrides else None
-    jobs = [(agent, seed, False) for seed in args.seeds for agent in args.agents]
-    if args.adapt:
-        # Fine-tune every trained agent but the Specialist on the test factors (the paper's Fig. D).
-        jobs += [(agent, seed, True) for seed in args.seeds for agent in args.agents if agent != "specialist"]
+    jobs = []
+    for seed in args.seeds:
+        for agent in args.agents:
+            jobs.append((agent, seed, False))
+            # Fine-tune every trained agent but the Specialist on the test factors (the paper's Fig. D),
+            # right after its training: run folders are not kept from one machine to the next.
+            if args.adapt and agent != "specialist":
+                jobs.append((agent, seed, True))
     for agent, seed, adapt in jobs:
         if (agent, seed, adapt) in done:
             continue
         out = root / f"{agent}_{seed}{'_adapt' if adapt else ''}"
+        if adapt and not (root / f"{agent}_{seed}" / "model.zip").exists():
+            print(
+                f"skipping the adaptation of {agent} seed {seed}: its trained model is not here", flush=True
+            )
+            continue
         config = job_config(setup.name, agent, seed, adapt, root, args, ppo)
         if (out / "result.json").exists():
             result = json.loads((out / "result.json").read_text())
