@@ -33,8 +33,8 @@ import numpy as np
 from scipy import stats
 
 from cc_agents.io import write_atomic, write_json_atomic
-from cc_agents.transfer import AGENTS, TransferConfig, get_setup, ppo_preset, setup_tree, train_agent
-from cc_agents.transfer.cli import ppo_override
+from cc_agents.transfer import AGENTS, TransferConfig, get_setup, setup_tree, train_agent
+from cc_agents.transfer.cli import ppo_from_flags, ppo_override
 
 RUNS = Path("runs/campaign")
 DOC = Path("docs/transfer.md")
@@ -66,8 +66,7 @@ def run_campaign(args: argparse.Namespace) -> None:
     root = args.runs / (setup.name + (f"_{args.tag}" if args.tag else ""))
     records = records_path(args.records, setup.name, args.tag)
     done = {_key(r) for r in load_records(records)}
-    overrides = dict(args.ppo)
-    ppo = ppo_preset(args.preset or setup.ppo_preset, **overrides) if args.preset or overrides else None
+    ppo = ppo_from_flags(setup.name, args.preset, args.ppo)
     jobs = []
     for seed in args.seeds:
         for agent in args.agents:

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -117,7 +118,7 @@ def test_no_ground_truth_reaches_the_causal_or_generalist_policy(hopper_tree: Pa
         if agent == "causal":
             twin_codes = []
             for f in (light, heavy):
-                twin = __import__("gymnasium").make(tree.env_id, factors=f, **tree.env_kwargs)
+                twin = gym.make(tree.env_id, factors=f, **tree.env_kwargs)
                 twin_codes.append(infer(twin, tree))
                 twin.close()
         env.close()
@@ -187,7 +188,7 @@ def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Pat
     # The codes in the record are infer's, and the saved curve holds every training episode.
     tree = ExperimentTree.load(hopper_tree)
     for key, code in result["codes"]["train"].items():
-        env = __import__("gymnasium").make(tree.env_id, factors={"mass_scale": float(key.split("=")[1])})
+        env = gym.make(tree.env_id, factors={"mass_scale": float(key.split("=")[1])})
         assert infer(env, tree).tolist() == code
         env.close()
     with open(tmp_path / "curve.csv") as f:

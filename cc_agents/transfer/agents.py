@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium as gym
 
 from cc_agents.code_wrapper import CausalCode
-from cc_agents.context import SCHEDULES, FactorSchedule, VisibleFactors
+from cc_agents.context import FactorSchedule, VisibleFactors
 from cc_agents.discovery import ExperimentTree
 from cc_agents.transfer.setups import FactorSet, TransferSetup
 
@@ -73,8 +73,6 @@ def make_agent_env(
     check_agent(agent)
     if agent == "causal" and tree is None:
         raise ValueError("the causal agent needs the experiment tree that codes its factors")
-    if schedule not in SCHEDULES:
-        raise ValueError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}")
     env = gym.make(setup.env_id, **{**setup.env_kwargs, **make_kwargs})
     if factor_sets is not None:
         env = FactorSchedule(env, factor_sets, schedule=schedule, seed=seed, start=start)

@@ -9,7 +9,7 @@ from typing import Any
 
 from cc_agents.transfer.agents import AGENTS
 from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
-from cc_agents.transfer.setups import SETUPS
+from cc_agents.transfer.setups import SETUPS, get_setup
 
 
 def setup_name(env: str) -> str:
@@ -42,6 +42,14 @@ def ppo_override(text: str) -> tuple[str, Any]:
     except ValueError as error:
         raise argparse.ArgumentTypeError(f"--ppo {name}: {error}") from None
     return name, parsed
+
+
+def ppo_from_flags(setup: str, preset: str | None, overrides: list[tuple[str, Any]]) -> PPOSettings | None:
+    """``--preset`` (default: the setup's) with the ``--ppo`` overrides; None when neither is given
+    (the run then takes the setup's preset)."""
+    if preset is None and not overrides:
+        return None
+    return ppo_preset(preset or get_setup(setup).ppo_preset, **dict(overrides))
 
 
 def add_parser(sub: Any) -> None:
@@ -84,15 +92,9 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cc_agents.transfer.run import TransferConfig, train_agent
-    from cc_agents.transfer.setups import get_setup
 
     name = setup_name(args.env)
-    overrides = dict(args.ppo)
-    ppo = (
-        ppo_preset(args.preset or get_setup(name).ppo_preset, **overrides)
-        if args.preset or overrides
-        else None
-    )
+    ppo = ppo_from_flags(name, args.preset, args.ppo)
     config = TransferConfig(
         setup=name,
         agent=args.agent,

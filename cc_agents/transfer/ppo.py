@@ -101,9 +101,6 @@ class PPOSettings:
             data["net_arch"] = tuple(int(u) for u in data["net_arch"])
         return cls(**data)
 
-    def replace(self, **changes: Any) -> PPOSettings:
-        return replace(self, **changes)
-
 
 PPO_PRESETS: dict[str, PPOSettings] = {
     "paper": PPOSettings(
