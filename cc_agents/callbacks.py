@@ -14,6 +14,7 @@ SB3's logger (``self.logger.record``: stdout, CSV, TensorBoard as configured) an
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -41,11 +42,13 @@ class ZeroShotEvalCallback(BaseCallback):
 
     For every factor set of every test set, ``n_episodes`` episodes are run in ``eval_env`` (reset
     with ``options={"factors": ...}`` and seeds ``seed, seed + 1, ...``, so every evaluation sees
-    the same start states and goals). Logged per test set: ``zero_shot/<set>/mean_return`` and
-    ``zero_shot/<set>/success_rate`` (where the env reports ``info["is_success"]``).
-    :attr:`evaluations` holds one record per evaluation: ``timesteps`` and, per set and factor
-    set, the episodes' returns and successes, and ``final`` (the evaluation of the trained policy
-    at the training end); written to ``<log_path>/zero_shot.json``. Records put in
+    the same start states and goals). Logged per test set: ``zero_shot/<set>/mean_return``,
+    ``zero_shot/<set>/success_rate`` (where the env reports ``info["is_success"]``) and
+    ``zero_shot/<set>/goal_distance`` (the mean final ``info["goal_distance"]``, where reported: a
+    measure of the outcome that does not depend on the reward). :attr:`evaluations` holds one
+    record per evaluation: ``timesteps`` and, per set and factor set, the episodes' returns,
+    successes and final goal distances (None where not reported), and ``final`` (the evaluation
+    of the trained policy at the training end); written to ``<log_path>/zero_shot.json``. Records put in
     :attr:`evaluations` before training (a resumed run's) are kept, and the next evaluation comes
     ``eval_freq`` steps after the last of them.
 
@@ -110,8 +113,9 @@ class ZeroShotEvalCallback(BaseCallback):
         if self.final:
             self.evaluate(final=True)
 
-    def episode(self, factors: Mapping[str, Any], seed: int) -> tuple[float, bool | None]:
-        """One episode of the current policy on ``factors``: its return and final ``is_success``."""
+    def episode(self, factors: Mapping[str, Any], seed: int) -> tuple[float, bool | None, float | None]:
+        """One episode of the current policy on ``factors``: its return, final ``is_success`` and
+        final ``goal_distance`` (None where the env does not report them)."""
         obs, info = self.eval_env.reset(seed=seed, options={"factors": dict(factors)})
         total, done = 0.0, False
         while not done:
@@ -119,8 +123,12 @@ class ZeroShotEvalCallback(BaseCallback):
             obs, reward, terminated, truncated, info = self.eval_env.step(action)
             total += float(reward)
             done = terminated or truncated
-        success = info.get("is_success")
-        return total, None if success is None else bool(success)
+        success, distance = info.get("is_success"), info.get("goal_distance")
+        return (
+            total,
+            None if success is None else bool(success),
+            None if distance is None else float(distance),
+        )
 
     def evaluate(self, final: bool = False) -> dict[str, Any]:
         """Evaluate now; logs, appends to :attr:`evaluations` and writes the JSON."""
@@ -133,15 +141,19 @@ class ZeroShotEvalCallback(BaseCallback):
                 rows.append(
                     {
                         "factors": factors,
-                        "returns": [r for r, _ in episodes],
-                        "successes": [s for _, s in episodes],
+                        "returns": [r for r, _, _ in episodes],
+                        "successes": [s for _, s, _ in episodes],
+                        "goal_distances": [d for _, _, d in episodes],
                     }
                 )
             returns = [r for row in rows for r in row["returns"]]
             successes = [s for row in rows for s in row["successes"] if s is not None]
+            distances = [d for row in rows for d in row["goal_distances"] if d is not None]
             self.logger.record(f"zero_shot/{name}/mean_return", float(np.mean(returns)))
             if successes:
                 self.logger.record(f"zero_shot/{name}/success_rate", float(np.mean(successes)))
+            if distances:
+                self.logger.record(f"zero_shot/{name}/goal_distance", float(np.mean(distances)))
             record["sets"][name] = rows
         self.evaluations.append(record)
         if self.log_path is not None:
@@ -215,7 +227,8 @@ class CuriosityLogCallback(BaseCallback):
     At each synchronised episode end the infos carry every sub-env's ``curiosity_score`` and
     ``curiosity_label``; this logs ``curiosity/score`` and ``curiosity/fraction_in_cluster_1`` and
     keeps :attr:`history` (``timesteps``, ``score``, ``labels``), written to
-    ``<log_path>/curiosity.json`` at the training end.
+    ``<log_path>/curiosity.json`` at the training end. A degenerate split (score ``-inf``; the
+    wrapper pays its ``degenerate_reward``) is recorded as ``score`` None and not logged.
     """
 
     def __init__(self, log_path: str | os.PathLike | None = None, verbose: int = 0) -> None:
@@ -228,8 +241,12 @@ class CuriosityLogCallback(BaseCallback):
         if "curiosity_score" in infos[0]:
             labels = [int(info["curiosity_label"]) for info in infos]
             score = float(infos[0]["curiosity_score"])
-            self.history.append({"timesteps": int(self.num_timesteps), "score": score, "labels": labels})
-            self.logger.record("curiosity/score", score)
+            finite = math.isfinite(score)
+            self.history.append(
+                {"timesteps": int(self.num_timesteps), "score": score if finite else None, "labels": labels}
+            )
+            if finite:
+                self.logger.record("curiosity/score", score)
             self.logger.record("curiosity/fraction_in_cluster_1", float(np.mean(labels)))
         return True
 

@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--novelty-measure",
         choices=NOVELTY_MEASURES,
         default=None,
-        help="how much the reference already shows a split (default: dependence)",
+        help="how much the reference already shows a split (default: groups)",
     )
     disc.add_argument(
         "--novelty-reference",
@@ -213,10 +213,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--balance",
         type=float,
         default=None,
-        help="weight of the penalty 1 - 4p(1-p) on a split with a fraction p of the envs on one side",
+        help="weight of the penalty 1 - 4p(1-p) on a split with a fraction p of the envs on one side "
+        "(1; 0 off)",
     )
     cur = disc.add_argument_group("curiosity")
-    cur.add_argument("--preset", default="default", help="named curiosity configuration: default, paper_code")
+    cur.add_argument(
+        "--preset",
+        default="default",
+        help="named curiosity configuration: default, paper (the paper's equation), paper_code",
+    )
     cur.add_argument(
         "--features",
         nargs="+",
@@ -226,9 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     cur.add_argument("--metric", default=None, help="softdtw_divergence, softdtw, dtw or euclidean")
     cur.add_argument("--gamma", type=float, default=None, help="soft-DTW gamma")
     cur.add_argument("--clustering", default=None, help="kmedoids, average or kmeans")
-    cur.add_argument("--score", default=None, help="paper or silhouette")
+    cur.add_argument("--score", default=None, help="silhouette (default) or paper")
     cur.add_argument(
-        "--resolution", type=float, default=None, help="smallest feature difference told apart (1e-3)"
+        "--resolution",
+        type=float,
+        default=None,
+        help="smallest feature difference told apart (default 1e-3; 0 resolves all)",
     )
     disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
     disc.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -199,6 +199,9 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
             rates = [r["zero_shot"][test]["success_rate"] for r in runs]
             if rates[0] is not None:
                 cell += f" (success {_fmt(rates, 2)})"
+            distances = [r["zero_shot"][test].get("goal_distance") for r in runs]
+            if all(d is not None for d in distances):
+                cell += f" (goal distance {_fmt([100 * d for d in distances], 1)} cm)"
             cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
     every = [r for rs in by_agent.values() for r in rs]

@@ -55,8 +55,11 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     last = saved[-1]["sets"]["unseen_mass"]
     assert [row["factors"] for row in last] == test_sets["unseen_mass"]
     assert all(len(row["returns"]) == 1 and row["successes"][0] in (True, False) for row in last)
-    # The record is the trained policy's: rerunning an episode with the final model gives it again.
-    assert callback.episode({"mass": 0.75}, 9)[0] == pytest.approx(last[1]["returns"][0])
+    # The record is the trained policy's: rerunning an episode with the final model gives it again,
+    # and the final goal distance is what the dense reward of the last step says (-1000 x distance).
+    rerun, _, distance = callback.episode({"mass": 0.75}, 9)
+    assert rerun == pytest.approx(last[1]["returns"][0])
+    assert distance == pytest.approx(last[1]["goal_distances"][0]) and 0 < distance < 0.5
     logged = [
         float(r["zero_shot/unseen_mass/mean_return"])
         for r in _progress(tmp_path)
@@ -64,6 +67,14 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     ]
     assert logged and logged[-1] == pytest.approx(
         np.mean([row["returns"][0] for row in saved[-2]["sets"]["unseen_mass"]])
+    )
+    distances = [
+        float(r["zero_shot/unseen_mass/goal_distance"])
+        for r in _progress(tmp_path)
+        if r.get("zero_shot/unseen_mass/goal_distance")
+    ]
+    assert distances[-1] == pytest.approx(
+        np.mean([row["goal_distances"][0] for row in saved[-2]["sets"]["unseen_mass"]])
     )
     with pytest.raises(ValueError, match="test_sets"):
         ZeroShotEvalCallback(eval_env, {"empty": []})
@@ -105,9 +116,10 @@ def test_curiosity_log_records_each_synchronised_episode(tmp_path: Path) -> None
     history = json.loads((tmp_path / "curiosity.json").read_text())["history"]
     assert [h["timesteps"] for h in history] == [198 * 4, 2 * 198 * 4]
     assert all(len(h["labels"]) == 4 and set(h["labels"]) <= {0, 1} for h in history)
-    # Every sub-env's return of an episode is that episode's score.
+    # Every sub-env's return of an episode is that episode's score (-1 where the split is degenerate).
+    paid = [-1.0 if h["score"] is None else h["score"] for h in history]
     returns = [e["r"] for e in model.ep_info_buffer]
-    assert returns == pytest.approx([history[0]["score"]] * 4 + [history[1]["score"]] * 4, abs=1e-5)
+    assert returns == pytest.approx([paid[0]] * 4 + [paid[1]] * 4, abs=1e-5)
 
 
 def _hopper(n_steps: int) -> tuple[object, PPO]:

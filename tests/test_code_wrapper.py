@@ -11,16 +11,19 @@ from cc_agents import CausalCode, ExperimentTree, discover, infer
 from cc_envs import make_population
 from cc_envs.manipulation import SPLITS
 
-SMALL = {"horizon": 3, "action_repeat": 20, "num_plans": 6, "iterations": 2}
+SMALL = {"horizon": 3, "action_repeat": 40, "num_plans": 6, "iterations": 2}
 
 
 @pytest.fixture(scope="module")
 def mass_tree() -> ExperimentTree:
     population = make_population("CausalMass-v0", factors=list(SPLITS["transfer_mass"]["train"]), workers=1)
     try:
-        return discover(population, levels=2, seed=1, progress=False, **SMALL)
+        tree = discover(population, levels=2, seed=1, progress=False, **SMALL)
     finally:
         population.close()
+    # Codes that say something: the root splits the masses, and one child splits again.
+    assert tree.root.is_split and set(tree.codes[:, 0]) == {0, 1} and (tree.codes[:, 1] >= 0).any()
+    return tree
 
 
 def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: ExperimentTree) -> None:

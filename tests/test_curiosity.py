@@ -126,6 +126,29 @@ def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
     env.close()
 
 
+def test_a_degenerate_split_pays_the_degenerate_reward() -> None:
+    """Blocks left still are nowhere told apart (resolution): the score is -inf, the reward finite."""
+    steps = 60
+    pop = make_population(
+        "CausalMass-v0",
+        factors=[{"mass": m} for m in (0.1, 0.2, 0.4, 0.5)],
+        workers=1,
+        episode_steps=steps,
+        max_episode_steps=steps,
+    )
+    hold = np.tile(pop.rest_action, (4, 1))
+    for degenerate_reward in (-1.0, -3.5):
+        env = CuriosityReward(pop, degenerate_reward=degenerate_reward)
+        env.reset(seed=0)
+        for _ in range(steps):
+            _, reward, _, truncated, info = env.step(hold)
+        assert truncated.all() and info["curiosity_score"].tolist() == [-np.inf] * 4
+        assert reward.tolist() == [degenerate_reward] * 4
+    with pytest.raises(ValueError, match="degenerate_reward must be a finite number"):
+        CuriosityReward(pop, degenerate_reward=-np.inf)
+    pop.close()
+
+
 def test_curiosity_reward_rejects_unknown_features() -> None:
     pop = make_population("CausalMass-v0", factors=[{"mass": 0.1}, {"mass": 0.2}], workers=1)
     with pytest.raises(ValueError, match="unknown feature"):
@@ -256,7 +279,7 @@ def test_differences_below_the_resolution_are_not_told_apart() -> None:
         np.testing.assert_array_equal(
             CausalCuriosity(resolution=1e-3).distances(x), np.where(raw <= floor, 0.0, raw)
         )
-        np.testing.assert_array_equal(CausalCuriosity().distances(x), raw)  # the default resolves all
+        np.testing.assert_array_equal(CausalCuriosity(resolution=0.0).distances(x), raw)
         if resolved:
             assert floored.labels.tolist() == plain.labels.tolist()
             assert floored.score == plain.score
@@ -270,3 +293,7 @@ def test_differences_below_the_resolution_are_not_told_apart() -> None:
     assert pair == pytest.approx(1e-3 * np.sqrt(40))
     with pytest.raises(ValueError, match="resolution"):
         CausalCuriosity(resolution=-1.0)
+    # The default is the scale-free setting; the "paper" preset is the paper's equation, unfloored.
+    assert (CausalCuriosity().score, CausalCuriosity().resolution) == ("silhouette", 1e-3)
+    paper = CausalCuriosity.preset("paper")
+    assert (paper.score, paper.resolution) == ("paper", 0.0)

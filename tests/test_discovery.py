@@ -12,7 +12,7 @@ from cc_agents import ExperimentTree, discover, factor_alignment
 from cc_agents.cli import main
 from cc_envs import make_population
 
-SMALL = {"horizon": 3, "action_repeat": 20, "num_plans": 6, "iterations": 2}
+SMALL = {"horizon": 3, "action_repeat": 40, "num_plans": 6, "iterations": 2}
 MASSES = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
 
 
@@ -33,12 +33,28 @@ def small_tree() -> ExperimentTree:
 def test_tree_structure(small_tree: ExperimentTree) -> None:
     root = small_tree.root
     assert small_tree.codes.shape == (5, 1) and set(small_tree.codes[:, 0]) <= {0, 1}
-    assert root.plan.shape == (3, 9) and root.action_repeat == 20
+    assert root.is_split and set(small_tree.codes[:, 0]) == {0, 1}
+    assert root.plan.shape == (3, 9) and root.action_repeat == 40
     assert root.features == ("block_position",)
     assert root.env_indices == [0, 1, 2, 3, 4]
     assert len(root.score_history) == 2
     assert small_tree.settings["num_plans"] == 6 and small_tree.env_id == "CausalMass-v0"
-    assert root.model.centers.shape == (2, 60, 3)
+    assert root.model.centers.shape == (2, 120, 3)
+
+
+def test_a_node_no_plan_splits_is_left_unsplit(tmp_path) -> None:
+    """One step of 5 ms moves no block: every split is degenerate, so the root stays unsplit."""
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    tree = discover(
+        pop, levels=2, seed=0, progress=False, horizon=1, action_repeat=1, num_plans=4, iterations=1
+    )
+    pop.close()
+    root = tree.root
+    assert not root.is_split and root.bits is None and root.score == -np.inf
+    assert len(root.score_history) == 1 and list(tree.nodes) == [""]
+    np.testing.assert_array_equal(tree.codes, -np.ones((4, 2)))
+    loaded = ExperimentTree.load(tree.save(tmp_path / "tree.json"))
+    assert not loaded.root.is_split and loaded.root.score == -np.inf
 
 
 def test_save_load_round_trip(small_tree: ExperimentTree, tmp_path) -> None:
@@ -444,11 +460,20 @@ def test_rest_novelty_compares_children_with_the_population_left_still() -> None
     env.close()
     defaults = DiscoverySettings()
     assert (defaults.novelty_reference, defaults.novelty_measure, defaults.balance) == (
-        "rest",
-        "dependence",
-        0.0,
+        "rest_shown",
+        "groups",
+        1.0,
     )
-    tree = discover(pop, levels=2, seed=1, progress=False, novelty_reference="rest", balance=0.0, **SMALL)
+    tree = discover(
+        pop,
+        levels=2,
+        seed=1,
+        progress=False,
+        novelty_reference="rest",
+        novelty_measure="dependence",
+        balance=0.0,
+        **SMALL,
+    )
     assert (tree.settings["novelty_reference"], tree.settings["novelty_measure"]) == ("rest", "dependence")
     curiosity = CausalCuriosity()
     plan = np.broadcast_to(pop.rest_action, (1, SMALL["horizon"], 9))
@@ -524,13 +549,13 @@ def test_discover_takes_a_cem_settings_object_like_flat_keywords() -> None:
     from cc_envs.core import CEMSettings
 
     pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
-    flat = discover(pop, seed=4, progress=False, horizon=2, action_repeat=20, num_plans=4, iterations=1)
-    cem = CEMSettings(horizon=2, action_repeat=20, num_plans=4, iterations=1)
+    flat = discover(pop, seed=4, progress=False, horizon=2, action_repeat=60, num_plans=4, iterations=1)
+    cem = CEMSettings(horizon=2, action_repeat=60, num_plans=4, iterations=1)
     whole = discover(pop, seed=4, progress=False, cem=cem)
     pop.close()
     assert whole.to_dict() == flat.to_dict()
     assert whole.settings["horizon"] == 2 and whole.root.plan.shape == (2, 9)
-    assert whole.root.action_repeat == 20 and len(whole.root.score_history) == 1
+    assert whole.root.action_repeat == 60 and len(whole.root.score_history) == 1
 
 
 def test_progress_factory_sees_every_iteration() -> None:

@@ -119,4 +119,4 @@ def test_wheel_installs_and_runs_discovery(tmp_path):
         population.close()
     written = ExperimentTree.load(out / "tree.json")
     assert written.codes.tolist() == expected.codes.tolist()
-    assert written.codes.shape == (5, 1)
+    assert written.codes.shape == (5, 1) and set(written.codes[:, 0]) == {0, 1}

@@ -50,6 +50,7 @@ def hopper_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
         tree = discover(population, levels=1, seed=0, num_plans=6, iterations=1, progress=False)
     finally:
         population.close()
+    assert tree.root.is_split and set(tree.codes[:, 0]) == {0, 1}
     return tree.save(tmp_path_factory.mktemp("tree") / "tree.json")
 
 

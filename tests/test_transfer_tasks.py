@@ -55,18 +55,23 @@ def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causal
     dense = gym.make("CausalTransferMass-v0")
     shaped = gym.make("CausalTransferMass-v0", reward="shaped")
     rng = np.random.default_rng(0)
-    obs_d, _ = dense.reset(seed=5)
+    obs_d, info = dense.reset(seed=5)
     obs_s, _ = shaped.reset(seed=5)
     np.testing.assert_array_equal(obs_d, obs_s)
+
+    def goal_distance(o: np.ndarray) -> float:
+        return float(np.linalg.norm(_parts(dense, o, "block_position") - _parts(dense, o, "goal_position")))
+
+    # info["goal_distance"] reports the outcome whatever the reward.
+    assert info["goal_distance"] == pytest.approx(goal_distance(obs_d), abs=1e-6)
     for _ in range(5):
         action = rng.uniform(-1, 1, 9).astype(np.float32)
         before = obs_s
-        obs_d, r_dense, *_ = dense.step(action)
-        obs_s, r_shaped, *_ = shaped.step(action)
-        distance = np.linalg.norm(
-            _parts(dense, obs_d, "block_position") - _parts(dense, obs_d, "goal_position")
-        )
+        obs_d, r_dense, *_, info_d = dense.step(action)
+        obs_s, r_shaped, *_, info_s = shaped.step(action)
+        distance = goal_distance(obs_d)
         assert r_dense == pytest.approx(-1000.0 * distance)
+        assert info_d["goal_distance"] == info_s["goal_distance"] == pytest.approx(distance, abs=1e-6)
 
         def tip_and_goal(o: np.ndarray) -> tuple[float, float]:
             block = _parts(shaped, o, "block_position")
@@ -79,6 +84,8 @@ def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causal
         gym.make("CausalTransferMass-v0", reward="sparse")
     with pytest.raises(ValueError, match="unknown reward"):
         gym.make("CausalMass-v0", reward="dense")
+    _, info = gym.make("CausalMass-v0").reset(seed=0)
+    assert "goal_distance" not in info  # no goals, no goal distance
 
 
 def _state(position: np.ndarray, yaw: float, goal_yaw: float) -> SceneState:

@@ -2,13 +2,16 @@
 
 :func:`discover` runs the CEM planner with the causal-curiosity score as its objective: it finds
 an open-loop plan whose outcome splits the population in two, assigns each env a bit, and (for
-``levels > 1``) recurses into each half with a new experiment. A shallower saved tree can be
-deepened (``resume``) with the same result as a run from scratch.
+``levels > 1``) recurses into each half with a new experiment. A node whose best plan still gives
+a degenerate split (no plan told its envs apart) is left unsplit, like a node below
+``min_split_size``: its envs carry -1 from its level on. A shallower saved tree can be deepened
+(``resume``) with the same result as a run from scratch.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -111,6 +114,8 @@ def discover(
             distances = _run_experiment(
                 population, node, config, curiosity, features, seed, progress, references
             )
+            if distances is None:  # no plan split the node: its envs carry -1 from here on
+                continue
             experiment_distances[node.path] = (node.env_indices, distances)
             next_frontier.extend(_children(node))
         frontier = next_frontier
@@ -246,8 +251,13 @@ def _run_experiment(
     seed: int,
     progress: bool | ProgressFactory,
     references: list[np.ndarray] | None,
-) -> np.ndarray:
-    """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances."""
+) -> np.ndarray | None:
+    """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances.
+
+    If even the best plan's split is degenerate (a cluster below the minimum, or the clusters
+    nowhere told apart at the curiosity's resolution: no plan moved the blocks differently), the
+    node is left unsplit -- only its ``score`` (-inf) and ``score_history`` are set -- and None is
+    returned: a forced split would send every env down one branch and code nothing."""
     min_size = curiosity.min_size(len(node.env_indices))
     repeat = config.cem.action_repeat
     cem = CEM.from_settings(config.cem, population.single_action_space, seed=_node_rng(seed, node.path))
@@ -276,13 +286,15 @@ def _run_experiment(
     # Re-run the best plan once (deterministic) for its labels and clustering model.
     best = population.rollout(result.best_plan, repeat, indices=node.env_indices)
     outcome = curiosity.evaluate(best.features(features)[0])
+    node.score = score(outcome)
+    node.score_history = result.history
+    if not math.isfinite(node.score):
+        return None
     node.plan = result.best_plan
     node.action_repeat = repeat
     node.features = features
     node.model = outcome.model
     node.bits = outcome.labels
-    node.score = score(outcome)
-    node.score_history = result.history
     return outcome.distances
 
 

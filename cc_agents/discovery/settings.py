@@ -51,7 +51,7 @@ class DiscoverySettings:
     scale-free, hence the silhouette whatever the curiosity's score (the root keeps the
     curiosity's score). Measured on SizeMass (2 levels, 5 seeds, docs/method.md): without it, the block
     height at rest (size / 2) makes most children split by size again."""
-    novelty_reference: str = "rest"
+    novelty_reference: str = "rest_shown"
     """What the novelty term compares a split with: ``"rest"`` (the population left still for as
     long as an experiment lasts, i.e. what passive observation shows: the robot holds
     ``population.rest_action``), ``"rest_shown"`` (the same, but only below an ancestor whose split
@@ -63,7 +63,7 @@ class DiscoverySettings:
     ShapeSizeMass (5 seeds, docs/method.md) ``"ancestors"`` isolated mass in 4 of 20 level-2 nodes.
     ``"rest"`` can never isolate a factor visible at rest (size) below a root that split by another
     one; on the paper's grids the root isolates size and ``"rest_shown"`` is ``"rest"``."""
-    balance: float = 0.0
+    balance: float = 1.0
     """Weight of the balance term: every node's score (the root's too) loses ``balance`` x
     (1 - 4 p (1 - p)), p the fraction of the node's envs in cluster 1 (0 for an even split, 0.25
     for a 1:3 split), in the units of the score (the silhouette below the root). An experiment
@@ -71,7 +71,7 @@ class DiscoverySettings:
     that cell off cleanly; in a population that varies both factors the cell is smaller than
     either factor's split, and among equally clean splits this term prefers the larger minority
     (docs/method.md#beyond-the-papers-grids). 0 switches it off."""
-    novelty_measure: str = "dependence"
+    novelty_measure: str = "groups"
     """How much the reference already shows a split. ``"dependence"``: the correlation ratio of the
     split with the reference's ``min_size``-neighbourhoods (see ``neighbourhood_dependence``); it
     charges any change of the split's proportion from one neighbourhood to another, so also a mass

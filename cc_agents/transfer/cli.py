@@ -121,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"training return (last 20 episodes) {trained:.1f}; random policy {random:.1f}")
     for test, row in result["zero_shot"].items():
         success = "" if row["success_rate"] is None else f", success {row['success_rate']:.2f}"
+        if row.get("goal_distance") is not None:
+            success += f", final goal distance {100 * row['goal_distance']:.1f} cm"
         random = result["random_zero_shot"][test]
         print(f"zero-shot {test}: return {row['mean_return']:.1f}{success} (random policy {random:.1f})")
     print(f"wrote {out}/model.zip, curve.png, zero_shot.json, result.json")

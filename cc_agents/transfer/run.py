@@ -44,7 +44,7 @@ from cc_agents.discovery import ExperimentTree, discover
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer.agents import check_agent, make_agent_env, make_training_vec_env, training_sets
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
-from cc_agents.transfer.setups import TREE_CURIOSITY, TREE_SETTINGS, FactorSet, TransferSetup, get_setup
+from cc_agents.transfer.setups import FactorSet, TransferSetup, get_setup
 
 if TYPE_CHECKING:  # SB3 and torch load only when a run trains (the rl extra)
     from cc_agents.callbacks import FactorStatsCallback, ZeroShotEvalCallback
@@ -129,9 +129,9 @@ class TransferConfig:
 
 def setup_tree(setup: TransferSetup, seed: int, progress: bool = True) -> ExperimentTree:
     """Discover the setup's tree: its experiment env over the training factors, ``setup.levels`` deep,
-    with :data:`~cc_agents.transfer.setups.TREE_CURIOSITY` and ``TREE_SETTINGS``."""
+    with the default curiosity and settings. (With the paper's score the 10 training masses of
+    TransferMass split non-monotonically, 0,0,1,1,0,0,1,1,1,1.)"""
     from cc_envs import make_population
-    from cc_envs.curiosity import CausalCuriosity
 
     population = make_population(setup.experiment_env_id, factors=[dict(f) for f in setup.train])
     try:
@@ -140,8 +140,6 @@ def setup_tree(setup: TransferSetup, seed: int, progress: bool = True) -> Experi
             levels=setup.levels,
             seed=seed,
             progress=progress,
-            curiosity=CausalCuriosity(**TREE_CURIOSITY),
-            **TREE_SETTINGS,
         )
     finally:
         population.close()
@@ -271,26 +269,30 @@ def binned_curve(rows: list[dict[str, Any]], total: int, bins: int = CURVE_BINS)
     return out
 
 
+def _mean_reported(values: list[Any]) -> float | None:
+    """Mean of the values the env reported (not None), None if it reported none."""
+    reported = [float(v) for v in values if v is not None]
+    return float(np.mean(reported)) if reported else None
+
+
 def summarise(evaluation: dict[str, Any]) -> dict[str, Any]:
-    """Per test set of one zero-shot evaluation: mean return, success rate, and per factor set."""
-    out = {}
-    for name, rows in evaluation["sets"].items():
-        returns = [r for row in rows for r in row["returns"]]
-        successes = [s for row in rows for s in row["successes"] if s is not None]
-        out[name] = {
-            "mean_return": float(np.mean(returns)),
-            "success_rate": float(np.mean(successes)) if successes else None,
-            "per_factors": {
-                factor_key(row["factors"]): {
-                    "mean_return": float(np.mean(row["returns"])),
-                    "success_rate": float(np.mean(row["successes"]))
-                    if row["successes"][0] is not None
-                    else None,
-                }
-                for row in rows
-            },
+    """Per test set of one zero-shot evaluation: mean return, success rate, mean final goal
+    distance (m; None where the env reports none), and the same per factor set."""
+
+    def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "mean_return": float(np.mean([r for row in rows for r in row["returns"]])),
+            "success_rate": _mean_reported([s for row in rows for s in row["successes"]]),
+            "goal_distance": _mean_reported([d for row in rows for d in row.get("goal_distances", [])]),
         }
-    return out
+
+    return {
+        name: {
+            **summary(rows),
+            "per_factors": {factor_key(row["factors"]): summary([row]) for row in rows},
+        }
+        for name, rows in evaluation["sets"].items()
+    }
 
 
 def train_agent(

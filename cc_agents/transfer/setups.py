@@ -27,13 +27,6 @@ from cc_envs.manipulation import SPLITS
 
 FactorSet = dict[str, FactorValue]
 
-TREE_CURIOSITY = {"score": "silhouette", "resolution": 1e-3}
-"""The curiosity (``CausalCuriosity`` fields) the setups' trees are discovered with."""
-TREE_SETTINGS = {"balance": 1.0, "novelty_reference": "rest_shown", "novelty_measure": "groups"}
-"""The discovery settings of the setups' trees: those that hold on populations beyond the paper's
-grids (docs/method.md#beyond-the-papers-grids). The 10 training masses of TransferMass are such a
-population: with the paper's score the root split them 0,0,1,1,0,0,1,1,1,1."""
-
 
 @dataclass(frozen=True)
 class TransferSetup:

@@ -105,9 +105,11 @@ class CausalCuriosity:
         ``"kmedoids"`` (exhaustive 2-medoids on the distance matrix), ``"average"`` (average
         linkage) or ``"kmeans"`` (tslearn soft-DTW k-means on the raw trajectories, the paper's code).
     score
+        ``"silhouette"`` (the default: the mean silhouette, scale-free; the paper's code) or
         ``"paper"`` (the paper's equation: min inter - max intra of each cluster, in distance
-        units, so that a plan which moves a few blocks far beats a clean split by millimetres) or
-        ``"silhouette"`` (the mean silhouette, scale-free; the paper's code).
+        units, so that a plan which moves a few blocks far beats a clean split by millimetres;
+        the ``"paper"`` preset). The paper's equation prefers a few blocks moved far on
+        populations other than the paper's grids (docs/method.md#beyond-the-papers-grids).
     features
         Feature spec (see :mod:`cc_envs.features`); None uses the env's default curiosity features.
     min_cluster_size
@@ -126,20 +128,20 @@ class CausalCuriosity:
         experiment (feature units: 1 mm for positions) are not told apart: distances up to that of
         such a pair count as 0, and a split whose clusters are nowhere told apart is degenerate.
         Without it a plan that never touches the blocks splits cubes from spheres by how they
-        settle (0.03 mm) with a perfect silhouette. 0 (the default) resolves every difference;
-        1e-3 with the silhouette is the setting of docs/method.md#beyond-the-papers-grids.
+        settle (0.03 mm) with a perfect silhouette. The default 1e-3 goes with the silhouette
+        (docs/method.md#beyond-the-papers-grids); 0 resolves every difference.
     """
 
     metric: str = "softdtw_divergence"
     gamma: float = 1.0
     clustering: str = "kmedoids"
-    score: str = "paper"
+    score: str = "silhouette"
     features: tuple[str, ...] | None = None
     min_cluster_size: int = 2
     min_cluster_fraction: float = 0.25
     score_metric: str | None = None
     kmeans_gamma: float = 0.5
-    resolution: float = 0.0
+    resolution: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.metric not in METRICS:
@@ -251,10 +253,17 @@ class CausalCuriosity:
 
 PRESETS: dict[str, CausalCuriosity] = {
     "default": CausalCuriosity(),
+    # The paper's equation (min inter - max intra, in distance units), every difference resolved.
+    "paper": CausalCuriosity(score="paper", resolution=0.0),
     # The paper's code: tslearn soft-DTW k-means (gamma 0.5, 100 iterations,
     # 5 barycentre iterations, random_state 0) refit per plan, scored by the DTW silhouette.
     "paper_code": CausalCuriosity(
-        metric="dtw", clustering="kmeans", score="silhouette", score_metric="dtw", kmeans_gamma=0.5
+        metric="dtw",
+        clustering="kmeans",
+        score="silhouette",
+        score_metric="dtw",
+        kmeans_gamma=0.5,
+        resolution=0.0,
     ),
 }
 """Named curiosity configurations for :meth:`CausalCuriosity.preset`."""

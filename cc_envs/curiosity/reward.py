@@ -4,10 +4,13 @@
 :class:`~cc_envs.population.Population`, or a Gymnasium ``SyncVectorEnv`` of causal envs). It
 records the curiosity features after every step; when every sub-env's episode ends on the same
 step it splits the trajectories in two and pays the score to every sub-env. Every other step pays 0.
+A degenerate split (a cluster too small, or the clusters nowhere told apart, e.g. no block moved)
+pays ``degenerate_reward`` instead of the score's ``-inf``.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -36,15 +39,26 @@ class CuriosityReward(VectorWrapper):
         termination) and next-step autoreset (Gymnasium's default).
     curiosity
         Metric, clustering, score and features.
+    degenerate_reward
+        What a degenerate split pays (finite): by default -1, the silhouette's minimum (the
+        default score); the paper's score has no lower bound, so pick a value on its scale.
 
     The info dict of the final step carries, per sub-env (Gymnasium's vector-info convention,
     with ``_``-prefixed masks): ``curiosity_score`` (N,), ``curiosity_label`` (N,) the sub-env's
-    bit, and ``curiosity_distances`` (N, N), row i the distances from sub-env i to all others.
+    bit, and ``curiosity_distances`` (N, N), row i the distances from sub-env i to all others;
+    ``curiosity_score`` is the score itself (``-inf`` for a degenerate split), the reward is finite.
     ``last_result`` keeps the full :class:`~cc_envs.curiosity.curiosity.CuriosityResult`.
     """
 
-    def __init__(self, env: VectorEnv, curiosity: CausalCuriosity | None = None) -> None:
+    def __init__(
+        self, env: VectorEnv, curiosity: CausalCuriosity | None = None, degenerate_reward: float = -1.0
+    ) -> None:
         super().__init__(env)
+        if isinstance(degenerate_reward, bool) or not (
+            isinstance(degenerate_reward, (int, float)) and math.isfinite(degenerate_reward)
+        ):
+            raise ValueError(f"degenerate_reward must be a finite number, got {degenerate_reward!r}")
+        self.degenerate_reward = float(degenerate_reward)
         self.curiosity = curiosity or CausalCuriosity()
         slices = _sub_env_attribute(env, "observation_slices")
         if slices is None:
@@ -86,7 +100,7 @@ class CuriosityReward(VectorWrapper):
                 select_features(episode, self.features, self._slices, self._derived)
             )
             self.last_result = result
-            rewards[:] = result.score
+            rewards[:] = result.score if math.isfinite(result.score) else self.degenerate_reward
             info = dict(info)
             mask = np.ones(n, dtype=bool)
             info["curiosity_score"], info["_curiosity_score"] = np.full(n, result.score), mask

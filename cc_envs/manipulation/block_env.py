@@ -29,7 +29,7 @@ from cc_envs.manipulation.observation import (
 )
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
 from cc_envs.manipulation.scene import TriFingerScene
-from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
+from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, goal_distance, part_prefix
 from cc_envs.manipulation.transfer_tasks import TRANSFER_TASKS
 
 ACTION_MODES = ("joint_positions", "joint_torques")
@@ -104,8 +104,9 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     ----------------------
     The task's reward, else 0: experiment envs are rewarded by the causal-curiosity score of a
     whole population. ``terminated`` is the task's termination rule, else always False;
-    ``truncated`` is True on step ``episode_steps``. ``info["factors"]`` always, and
-    ``info["is_success"]`` for tasks with a success test.
+    ``truncated`` is True on step ``episode_steps``. ``info["factors"]`` always,
+    ``info["is_success"]`` for tasks with a success test and ``info["goal_distance"]`` (m, the
+    block-goal centre distances summed over blocks, whatever the reward) for tasks with goals.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
@@ -326,6 +327,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             self._last_state = self._scene_state()
             if task.success is not None:
                 info["is_success"] = bool(task.success(self._last_state))
+            if task.goal_sampler is not None:
+                info["goal_distance"] = goal_distance(self._last_state)
         return observation, info
 
     def _set_goals(self, goals: np.ndarray) -> None:
@@ -384,6 +387,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 terminated = bool(task.termination(state))
             if task.success is not None:
                 info["is_success"] = bool(task.success(state))
+            if task.goal_sampler is not None:
+                info["goal_distance"] = goal_distance(state)
             self._last_state = state
         return observation, reward, terminated, truncated, info
 

@@ -122,6 +122,13 @@ class SceneState:
     goal_orientations: np.ndarray | None = None
 
 
+def goal_distance(state: SceneState) -> float:
+    """Distance (m) of the block centres from their goals, summed over blocks."""
+    if state.goal_positions is None:
+        raise ValueError("goal_distance needs a state with goals (a task with a goal_sampler)")
+    return float(np.linalg.norm(state.block_positions - state.goal_positions, axis=1).sum())
+
+
 GoalSampler = Callable[[np.random.Generator, SceneState], np.ndarray]
 """``f(rng, start) -> (B, 7)``: a goal pose (position, quaternion x, y, z, w) per block, drawn at
 every reset from the env's ``np_random`` after the blocks are placed."""

@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from cc_envs.factors import FactorValue
-from cc_envs.manipulation.tasks import BLOCK_FACTORS, BlockTask, SceneState
+from cc_envs.manipulation.tasks import BLOCK_FACTORS, BlockTask, SceneState, goal_distance
 
 FRAME_SKIP = 10
 """Physics steps per env step (40 ms): the paper's repeated control signal."""
@@ -93,11 +93,6 @@ def yaw_of(quaternions: np.ndarray) -> np.ndarray:
     """(B,) heading (rad) of each body's x axis projected onto the table, from (B, 4) x, y, z, w."""
     x, y, z, w = np.asarray(quaternions, float).T
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def goal_distance(state: SceneState) -> float:
-    """Distance (m) of the block centre from its goal (summed over blocks)."""
-    return float(np.linalg.norm(state.block_positions - state.goal_positions, axis=1).sum())
 
 
 def fingertip_distance(state: SceneState) -> float:
