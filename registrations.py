@@ -51,6 +51,12 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
         "max_episode_steps": 150,
         "description": "TriFinger + cube: place and orient at a goal pose; mass x size {0.03, 0.05} m",
     },
+    "CausalStackingTower-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "stacking_tower", "frame_skip": 10, "episode_steps": 250},
+        "max_episode_steps": 250,
+        "description": "TriFinger + two alike cubes, one light, one heavy: stack a tower (grid: 18 pairs)",
+    },
     **{
         f"Causal{body}-v0": {
             "entry_point": f"cc_envs.locomotion.walkers:Causal{body}Env",

@@ -20,13 +20,17 @@ from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
 
+PAPER = {"score": "paper", "resolution": 0.0}
+"""The paper's equation, every difference resolved (the configurations of the paper's score)."""
+
 CONFIGS = {
-    "divergence+kmedoids+paper (default)": CausalCuriosity(),
-    "divergence+kmedoids+silhouette": CausalCuriosity(score="silhouette"),
-    "divergence(gamma=1e-4)+kmedoids+paper": CausalCuriosity(gamma=1e-4),
-    "dtw+kmedoids+paper": CausalCuriosity(metric="dtw"),
-    "euclidean+kmedoids+paper": CausalCuriosity(metric="euclidean"),
-    "divergence+average+paper": CausalCuriosity(clustering="average"),
+    "divergence+kmedoids+silhouette, 1 mm resolution (default)": CausalCuriosity(),
+    "divergence+kmedoids+paper": CausalCuriosity(**PAPER),
+    "divergence+kmedoids+silhouette": CausalCuriosity(resolution=0.0),
+    "divergence(gamma=1e-4)+kmedoids+paper": CausalCuriosity(gamma=1e-4, **PAPER),
+    "dtw+kmedoids+paper": CausalCuriosity(metric="dtw", **PAPER),
+    "euclidean+kmedoids+paper": CausalCuriosity(metric="euclidean", **PAPER),
+    "divergence+average+paper": CausalCuriosity(clustering="average", **PAPER),
     "paper_code (kmeans+dtw silhouette)": CausalCuriosity.preset("paper_code"),
 }
 

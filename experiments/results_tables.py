@@ -1,12 +1,13 @@
 """The results tables of docs/results.md: discovery on an env for several seeds, every level scored.
 
-For each seed, runs ``discover`` with the paper's settings (``--novelty`` overrides the novelty
-weight; 0 switches it off), then reports per level which factor
-each experiment isolates (alignment >= 0.9 with 25 % of the node's envs on each side), whether the
-tree is path-disentangled and level-consistent, and the wall time. Prints a Markdown table and,
-with ``--doc`` (default file: docs/results.md), replaces the block between ``<!-- results:NAME -->``
-and ``<!-- /results:NAME -->`` (NAME: ``--block``, default the env ID; a new block is appended).
-``--from-json`` tabulates rows saved by ``--out`` (seconds, no simulation).
+For each seed, runs ``discover`` with the defaults (the env's CEM settings, the paper's; the flags
+override the novelty and curiosity settings, ``--novelty 0`` switches the novelty term off), then
+reports per level which factor each experiment isolates (alignment >= 0.9 with 25 % of the node's
+envs on each side), whether the tree is path-disentangled and level-consistent, and the wall time.
+Prints a Markdown table and, with ``--doc`` (default file: docs/results.md), replaces the block
+between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->`` (NAME: ``--block``, default the
+env ID; a new block is appended). ``--from-json`` tabulates rows saved by ``--out`` (seconds, no
+simulation).
 
 Usage::
 

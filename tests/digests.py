@@ -100,9 +100,15 @@ def compute() -> dict[str, str]:
                 steps, hold = (198, 33) if block else (120, 5)
                 out[f"{env_id}/episode/{v}/seed{seed}"] = episode_digest(env_id, kwargs, seed, steps, hold)
         if block:
+            names = cc_envs_factor_names(env_id)
             factors = [{"mass": 0.1}, {"mass": 0.5}]
-            if "size" in cc_envs_factor_names(env_id):
+            if "size" in names:
                 factors = [{"mass": 0.1, "size": 0.05}, {"mass": 0.5, "size": 0.1}]
+            if "block1_mass" in names:
+                factors = [
+                    {"block0_mass": 0.08, "block1_mass": 0.55},
+                    {"block0_mass": 0.55, "block1_mass": 0.08},
+                ]
             out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 6, 33)
         else:
             factors = [{"mass_scale": 0.6}, {"mass_scale": 1.3}, {"mass_scale": 1.0}]

@@ -29,12 +29,13 @@ from cc_envs.manipulation.observation import (
 )
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
 from cc_envs.manipulation.scene import TriFingerScene
-from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, goal_distance, part_prefix
+from cc_envs.manipulation.stacking_task import STACKING_TASK
+from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
 from cc_envs.manipulation.transfer_tasks import TRANSFER_TASKS
 
 ACTION_MODES = ("joint_positions", "joint_torques")
-ALL_TASKS: dict[str, BlockTask] = {**TASKS, **TRANSFER_TASKS}
-"""Every task the env takes by name: the experiment tasks and the transfer tasks."""
+ALL_TASKS: dict[str, BlockTask] = {**TASKS, **TRANSFER_TASKS, STACKING_TASK.name: STACKING_TASK}
+"""Every task the env takes by name: the experiment tasks, the transfer tasks and the tower."""
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 
 
@@ -52,7 +53,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     ----------
     task
         A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``, ``"transfer_mass"``,
-        ``"transfer_size_mass"``) or a :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
+        ``"transfer_size_mass"``, ``"stacking_tower"``) or a
+        :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
         which of their properties are causal factors (``factor_space``), the paper's grid, and any
         goal, reward and success test.
     robot
@@ -106,14 +108,17 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     whole population. ``terminated`` is the task's termination rule, else always False;
     ``truncated`` is True on step ``episode_steps``. ``info["factors"]`` always,
     ``info["is_success"]`` for tasks with a success test and ``info["goal_distance"]`` (m, the
-    block-goal centre distances summed over blocks, whatever the reward) for tasks with goals.
+    task's distance from its goal -- the block-goal centre distances summed over blocks unless the
+    task says otherwise -- whatever the reward) for tasks with goals.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
     default_curiosity_features: tuple[str, ...] = ("block_position",)
     """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
     experiment_defaults = CEMSettings(horizon=6, action_repeat=33)
-    """The paper's experiment shape: 6 actions, each held 33 steps of 4 ms (198 steps)."""
+    """The paper's experiment shape: 6 actions, each held 33 physics steps of 4 ms (0.8 s in all).
+    An env with ``frame_skip`` k holds each action ``round(33 / k)`` env steps (at least 1), so
+    that an experiment lasts about as long (0.72 s at ``frame_skip`` 10)."""
 
     def __init__(
         self,
@@ -155,6 +160,9 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
             raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
         self.task: BlockTask = task
+        if frame_skip != 1:
+            repeat = max(1, round(type(self).experiment_defaults.action_repeat / frame_skip))
+            self.experiment_defaults = type(self).experiment_defaults.updated(action_repeat=repeat)
         self._has_objective = any(f is not None for f in (task.reward, task.success, task.termination))
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
@@ -328,7 +336,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             if task.success is not None:
                 info["is_success"] = bool(task.success(self._last_state))
             if task.goal_sampler is not None:
-                info["goal_distance"] = goal_distance(self._last_state)
+                info["goal_distance"] = float(task.distance(self._last_state))
         return observation, info
 
     def _set_goals(self, goals: np.ndarray) -> None:
@@ -388,7 +396,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             if task.success is not None:
                 info["is_success"] = bool(task.success(state))
             if task.goal_sampler is not None:
-                info["goal_distance"] = goal_distance(state)
+                info["goal_distance"] = float(task.distance(state))
             self._last_state = state
         return observation, reward, terminated, truncated, info
 

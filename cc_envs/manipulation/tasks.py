@@ -23,7 +23,7 @@ are narrower and are data, not limits.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -139,6 +139,8 @@ Reward = Callable[[SceneState, SceneState], float]
 """``f(previous, current) -> float``: the reward of one env step."""
 StateTest = Callable[[SceneState], bool]
 """``f(state) -> bool``: a success test or termination rule."""
+StateMetric = Callable[[SceneState], float]
+"""``f(state) -> float``: a measure of a state (the goal distance)."""
 
 
 @dataclass(frozen=True)
@@ -154,6 +156,12 @@ class BlockTask:
         scheme of this module.
     grid
         Factor -> values of the paper's experiment grid (full factorial over ``varied``).
+    grid_factors
+        The experiment grid as explicit factor sets, for grids that are not a full factorial
+        (two masses in both orders); overrides ``grid``'s product when given.
+    defaults
+        Factor -> the task's default value where it differs from :data:`BLOCK_FACTORS`' (an env
+        made without ``factors`` gets these).
     training_range
         Factor -> ``(low, high)`` range the paper trained on (continuous factors only).
     num_blocks
@@ -175,6 +183,9 @@ class BlockTask:
         None: no ``info["is_success"]``. Else the test that sets it after every reset and step.
     termination
         None: episodes end only by truncation. Else ``terminated`` is this test after every step.
+    distance
+        For tasks with goals, the ``info["goal_distance"]`` of a state (m): by default
+        :func:`goal_distance`, each block's distance from its own goal.
     fingertip_friction
         The task's default fingertip friction (the env's ``fingertip_friction`` overrides it).
     """
@@ -191,7 +202,10 @@ class BlockTask:
     reward_options: Mapping[str, Reward] = field(default_factory=dict)
     success: StateTest | None = None
     termination: StateTest | None = None
+    distance: StateMetric = goal_distance
     fingertip_friction: float = URDF_FINGER_FRICTION
+    grid_factors: tuple[Mapping[str, FactorValue], ...] | None = None
+    defaults: Mapping[str, FactorValue] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.num_blocks < 1 or len(self.start_xy) != self.num_blocks:
@@ -212,8 +226,12 @@ class BlockTask:
 
     @property
     def factor_space(self) -> FactorSpace:
-        """The varied factors with their validity bounds."""
-        return self.scene_factors.subspace(self.varied)
+        """The varied factors with their validity bounds and the task's defaults."""
+        space = self.scene_factors.subspace(self.varied)
+        if not self.defaults:
+            return space
+        defaults = space.validate(self.defaults, partial=True)
+        return FactorSpace([replace(f, default=defaults.get(f.name, f.default)) for f in space])
 
     @property
     def training_space(self) -> FactorSpace:
@@ -230,6 +248,8 @@ class BlockTask:
 
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The paper's experiment grid, one factor dict per environment."""
+        if self.grid_factors is not None:
+            return [self.factor_space.validate(dict(f)) for f in self.grid_factors]
         return self.factor_space.grid({name: list(self.grid[name]) for name in self.varied})
 
 
