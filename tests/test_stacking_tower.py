@@ -131,3 +131,25 @@ def test_discovery_experiments_share_one_start() -> None:
     np.testing.assert_allclose(start, np.broadcast_to(start[0], start.shape), atol=1e-6)
     with pytest.raises(ValueError, match="block0_mass"):
         gym.make(ENV_ID, factors={"block0_mass": 5.0})
+
+
+def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> None:
+    from cc_agents import discover, factor_alignment, infer
+
+    population = cc_envs.make_population(ENV_ID, workers=1)
+    try:
+        tree = discover(population, levels=1, seed=0, progress=False, num_plans=10, iterations=2)
+    finally:
+        population.close()
+    bits = tree.codes[:, 0]
+    heavier = np.array([st.heavier_block(f) for f in tree.factors])
+    # The root splits by which block is heavy: a threshold on either block's mass says the same.
+    assert factor_alignment(bits, tree.factors, min_side_fraction=0.25) == {
+        "block0_mass": 1.0,
+        "block1_mass": 1.0,
+    }
+    assert np.array_equal(bits, heavier) or np.array_equal(bits, 1 - heavier)
+    side = {int(h): int(b) for h, b in zip(heavier, bits)}
+    for pair in st.SPLITS["unseen_pairs"][::3]:
+        code = infer(gym.make(ENV_ID, factors=pair), tree)
+        assert code.tolist() == [side[st.heavier_block(pair)]]
