@@ -401,8 +401,6 @@ class Rig:
         settle, rise, rest = 50, 250, 60
         hold = int(round(HOLD_TIME / 0.004))
         climb = LIFT_HEIGHT + 0.015
-        omega = 15.0
-        n_squeeze = sum(squeeze)
         common = 0.0
         highest, bottom_at_hold, in_hand = -1.0, -1.0, False
         bottom = self.bottom(p0, rot0)
@@ -420,72 +418,110 @@ class Rig:
                 break  # the block stays on the table
             ramp = min(1.0, k / settle)
             reference = p_grasp + np.array([0.0, 0.0, up])
-            accel = omega**2 * (reference - position) - 2.0 * omega * velocity
-            carry = ramp * mass * (np.array([0.0, 0.0, _G]) + accel) / n_squeeze
-            _, _, tips, vel, jacs, g = self.state()
-            guard_dir = np.array([*(rotation @ -outward[2])[:2], 0.0])
-            guard_dir /= max(np.linalg.norm(guard_dir), 1e-9)
-            guard = 0.5 * min(self.mu, 1.0) * common if self.shape == "cube" else 0.0
-            # Each squeezing finger: contact normal n, squeeze direction h, the share of the block's
-            # load it carries, its own tracking (both orthogonal to h: along h the squeeze decides).
-            fingers = []
-            for i in range(3):
-                target = grasp[i] + np.array([0.0, 0.0, up])
-                track = 300.0 * (target - tips[i]) - 6.0 * vel[i]
-                if not squeeze[i]:
-                    track -= (track @ guard_dir) * guard_dir  # along its face only the guard's push
-                    fingers.append((i, np.clip(track, -1.0, 1.0) + guard * guard_dir))
-                    continue
-                load = carry - 0.5 * guard * guard_dir  # and hold the block against the guard's push
-                n = self.closest_point(tips[i], position, rotation) - tips[i]
-                n /= max(np.linalg.norm(n), 1e-9)
-                h = rotation @ -outward[i] if self.shape == "cube" else position - tips[i]
-                h = np.array([h[0], h[1], 0.0])
-                h /= max(np.linalg.norm(h), 1e-9)
-                load -= (load @ h) * h
-                track -= (track @ h) * h
-                gi = g[3 * i : 3 * i + 3]
-                share = largest_share(
-                    lambda a, gi=gi, jac=jacs[i], load=load, h=h, n=n: (
-                        np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0
-                    )
-                )
-                load = share * load
-                fingers.append((i, load, track, h, n, squeeze_window(gi, jacs[i], load, h, n, self.mu)))
-            # One squeeze S for all squeezing fingers (the squeeze forces cancel): inside every
-            # finger's window for its load if these overlap, else as close as each allows. Then each
-            # finger adds as much of its own tracking as keeps S feasible.
-            held = [f for f in fingers if len(f) > 2]
-            lo = max(f[5][0] for f in held)
-            hi = min(f[5][1] for f in held)
-            grip = GRIP[self.shape]
-            common = lo + grip * (hi - lo) if lo <= hi else 0.5 * (lo + hi)
-            tau = np.empty(9)
-            for f in fingers:
-                i = f[0]
-                gi = g[3 * i : 3 * i + 3]
-                if len(f) == 2:
-                    tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], f[1])
-                    continue
-                _, load, track, h, n, (lo_i, hi_i) = f
-                s = min(max(common, lo_i), hi_i)
-
-                def fits(a, gi=gi, jac=jacs[i], load=load, track=track, h=h, n=n, s=s):
-                    lo_a, hi_a = squeeze_window(gi, jac, load + a * track, h, n, self.mu)
-                    return lo_a - 1e-9 <= s <= hi_a + 1e-9
-
-                force = load + largest_share(fits) * track + s * h
-                tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], force)
-            self.apply(tau)
+            targets = grasp + np.array([0.0, 0.0, up])
+            tau, common = self.hold_torques(
+                mass, ramp, reference, position, rotation, velocity, targets, outward, squeeze, common
+            )
             if k == settle + rise + rest + hold - 1:
+                tips = self.state()[2]
                 in_hand = all(
                     np.linalg.norm(self.closest_point(tips[i], position, rotation) - tips[i])
                     < TIP_RADIUS + 0.005
                     for i in range(3)
                     if squeeze[i]
                 )
+            self.apply(tau)
         lifted = bottom_at_hold >= LIFT_HEIGHT and bottom >= LIFT_HEIGHT and in_hand
         return LiftOutcome(lifted, max(highest, 0.0), max(bottom, 0.0))
+
+    def hold_torques(
+        self,
+        mass: float,
+        ramp: float,
+        reference: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        velocity: np.ndarray,
+        targets: np.ndarray,
+        outward: np.ndarray,
+        squeeze: list[bool],
+        common: float,
+        grip: float | None = None,
+        along_squeeze: bool = False,
+    ) -> tuple[np.ndarray, float]:
+        """Joint torques of one physics step that hold the grasped block on its ``reference``.
+
+        The tips track ``targets`` (an impedance), the squeezing fingers share the force that moves
+        the block along its reference (``ramp`` x its weight plus a critically damped 15 rad/s
+        tracking, times the mass), and squeeze along ``h`` (inwards, ``outward`` in the block's
+        frame for a cube) with one common force, ``grip`` of the way into the window that every
+        finger's torque box and friction cone allow (tracking is cut back before the squeeze is).
+        The guard (the finger that does not squeeze) pushes against its face with half the
+        squeeze's friction. ``along_squeeze`` keeps the part of that force along ``h`` (the
+        squeeze fingers then push the block sideways too); without it the squeeze alone decides
+        along ``h``. Returns the torques and the common squeeze (the next step's guard force).
+        """
+        omega = 15.0
+        accel = omega**2 * (reference - position) - 2.0 * omega * velocity
+        carry = ramp * mass * (np.array([0.0, 0.0, _G]) + accel) / sum(squeeze)
+        _, _, tips, vel, jacs, g = self.state()
+        guard_finger = squeeze.index(False) if False in squeeze else None
+        guard_dir = np.zeros(3)
+        if guard_finger is not None:
+            guard_dir = np.array([*(rotation @ -outward[guard_finger])[:2], 0.0])
+            guard_dir /= max(np.linalg.norm(guard_dir), 1e-9)
+        guard = 0.5 * min(self.mu, 1.0) * common if self.shape == "cube" else 0.0
+        # Each squeezing finger: contact normal n, squeeze direction h, the share of the block's
+        # load it carries, its own tracking (both orthogonal to h: along h the squeeze decides).
+        fingers = []
+        for i in range(3):
+            track = 300.0 * (targets[i] - tips[i]) - 6.0 * vel[i]
+            if not squeeze[i]:
+                track -= (track @ guard_dir) * guard_dir  # along its face only the guard's push
+                fingers.append((i, np.clip(track, -1.0, 1.0) + guard * guard_dir))
+                continue
+            load = carry - 0.5 * guard * guard_dir  # and hold the block against the guard's push
+            n = self.closest_point(tips[i], position, rotation) - tips[i]
+            n /= max(np.linalg.norm(n), 1e-9)
+            h = rotation @ -outward[i] if self.shape == "cube" else position - tips[i]
+            h = np.array([h[0], h[1], 0.0])
+            h /= max(np.linalg.norm(h), 1e-9)
+            if not along_squeeze:
+                load -= (load @ h) * h
+            track -= (track @ h) * h
+            gi = g[3 * i : 3 * i + 3]
+            share = largest_share(
+                lambda a, gi=gi, jac=jacs[i], load=load, h=h, n=n: (
+                    np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0
+                )
+            )
+            load = share * load
+            fingers.append((i, load, track, h, n, squeeze_window(gi, jacs[i], load, h, n, self.mu)))
+        # One squeeze S for all squeezing fingers (the squeeze forces cancel): inside every
+        # finger's window for its load if these overlap, else as close as each allows. Then each
+        # finger adds as much of its own tracking as keeps S feasible.
+        held = [f for f in fingers if len(f) > 2]
+        lo = max(f[5][0] for f in held)
+        hi = min(f[5][1] for f in held)
+        grip = GRIP[self.shape] if grip is None else grip
+        common = lo + grip * (hi - lo) if lo <= hi else 0.5 * (lo + hi)
+        tau = np.empty(9)
+        for f in fingers:
+            i = f[0]
+            gi = g[3 * i : 3 * i + 3]
+            if len(f) == 2:
+                tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], f[1])
+                continue
+            _, load, track, h, n, (lo_i, hi_i) = f
+            s = min(max(common, lo_i), hi_i)
+
+            def fits(a, gi=gi, jac=jacs[i], load=load, track=track, h=h, n=n, s=s):
+                lo_a, hi_a = squeeze_window(gi, jac, load + a * track, h, n, self.mu)
+                return lo_a - 1e-9 <= s <= hi_a + 1e-9
+
+            force = load + largest_share(fits) * track + s * h
+            tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], force)
+        return tau, common
 
     # push
     def push_points(self, position: np.ndarray, heading: float) -> tuple[list[int], np.ndarray]:
