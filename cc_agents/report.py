@@ -17,6 +17,7 @@ from cc_agents.discovery import (
 )
 from cc_agents.io import write_json_atomic
 from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor
+from cc_envs.core import FactorRelation
 from cc_envs.population import Population
 
 ISOLATION_THRESHOLD = 0.9
@@ -30,13 +31,20 @@ def format_factors(factors: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in factors.items())
 
 
-def node_report(tree: ExperimentTree) -> list[dict[str, Any]]:
-    """Per split node: size, score, cluster sizes, alignment with every factor, isolated factor."""
+def node_report(
+    tree: ExperimentTree, relations: Mapping[str, FactorRelation] | None = None
+) -> list[dict[str, Any]]:
+    """Per split node: size, score, cluster sizes, alignment with every factor (and with every
+    ``relations`` quantity: the env's ``factor_relations``; ties go to these), isolated factor."""
+    relations = relations or {}
+    # Relations first: where a relation and a factor align equally (the heavier block's mass is
+    # block 0's in a node where block 0 is the heavier), the relation is what the node isolates.
+    factors = [{**{name: rel(f) for name, rel in relations.items()}, **f} for f in tree.factors]
     rows = []
     for node in tree.nodes.values():
         if not node.is_split:
             continue
-        members = [tree.factors[i] for i in node.env_indices]
+        members = [factors[i] for i in node.env_indices]
         alignment = factor_alignment(node.bits, members, min_side_fraction=MIN_SIDE_FRACTION)
         rows.append(
             {
@@ -140,7 +148,7 @@ def write_outputs(
                     out / f"behaviour_{name}_bit{bit}.gif",
                 )
                 files.append(gif.name)
-    nodes = node_report(tree)
+    nodes = node_report(tree, population.factor_relations)
     summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
     if tree.root.is_split:
         files.append(plot_tree(nodes, out / "tree.png", title=f"{tree.env_id}, seed {tree.seed}").name)

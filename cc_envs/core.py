@@ -50,6 +50,9 @@ import numpy as np
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.features import DerivedFeature
 
+FactorRelation = Callable[[Mapping[str, FactorValue]], FactorValue]
+"""``f(factors) -> value``: a quantity of a factor dict that a split may follow (see
+:attr:`CausalEnv.factor_relations`)."""
 BatchedRollout = Callable[[Sequence[gym.Env], np.ndarray, int, int], "np.ndarray | None"]
 """``f(envs, plans (P, H, act_dim), action_repeat, threads) -> (P, N, H x repeat, obs_dim)`` or None
 where the fast path does not apply to these envs (the generic path is used then)."""
@@ -150,6 +153,10 @@ class CausalEnv:
         The action that leaves the env still after a reset (a no-op for experiments and tests).
     experiment_defaults
         :class:`CEMSettings` of this env's experiments.
+    factor_relations
+        Name -> ``f(factors) -> value``: quantities of a factor dict that a split may follow
+        rather than one factor (StackingTower: which block is the heavier); the node reports
+        judge a split's alignment with these too.
     batched_rollout
         None, or a :data:`BatchedRollout` (a static function) for the rollout engine.
 
@@ -165,6 +172,7 @@ class CausalEnv:
     observation_slices: dict[str, slice]
     derived_features: ClassVar[Mapping[str, DerivedFeature]] = {}
     experiment_defaults: ClassVar[CEMSettings] = CEMSettings()
+    factor_relations: Mapping[str, FactorRelation] = {}
     batched_rollout: ClassVar[BatchedRollout | None] = None
     _factors: dict[str, FactorValue]
 

@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cc_envs.core import CausalEnv, CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings, FactorRelation
 from cc_envs.factors import FactorValue
 from cc_envs.features import DerivedFeature, select_features
 from cc_envs.rollout import RolloutEngine
@@ -113,6 +113,7 @@ class Population(VectorEnv):
             self.derived_features: dict[str, DerivedFeature] = dict(base.derived_features)
             self.default_curiosity_features: tuple[str, ...] = tuple(base.default_curiosity_features)
             self.experiment_defaults: CEMSettings = base.experiment_defaults
+            self.factor_relations: dict[str, FactorRelation] = dict(base.factor_relations)
             self.frame_skip = getattr(base, "frame_skip", None)
             self.dt: float | None = getattr(base, "dt", None)
             """Duration of one env step in seconds (if the env says)."""

@@ -89,7 +89,7 @@ def run(
             seconds = time.perf_counter() - start + previous.get(seed, 0.0)
             if trees is not None:
                 tree.save(trees / f"tree_{seed}.json")
-            nodes = node_report(tree)
+            nodes = node_report(tree, population.factor_relations)
             summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
             rows.append(
                 {

@@ -55,6 +55,10 @@ def test_grid_pairs_a_light_and_a_heavy_block_in_both_orders() -> None:
         frozenset(p.items()) for p in st.SPLITS["unseen_pairs"]
     )
     assert st.heavier_block({"block0_mass": 0.5, "block1_mass": 0.1}) == 0
+    pair = {"block0_mass": 0.08, "block1_mass": 0.55}
+    assert (st.heavy_mass(pair), st.light_mass(pair), st.heavier_block(pair)) == (0.55, 0.08, 1)
+    assert gym.make(ENV_ID).unwrapped.factor_relations == st.RELATIONS
+    assert gym.make("CausalMass-v0").unwrapped.factor_relations == {}
 
 
 def test_starts_and_goals_come_from_the_seeded_rng_and_sit_on_either_block() -> None:
@@ -135,12 +139,18 @@ def test_discovery_experiments_share_one_start() -> None:
 
 def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> None:
     from cc_agents import discover, factor_alignment, infer
+    from cc_agents.report import node_report
 
     population = cc_envs.make_population(ENV_ID, workers=1)
     try:
         tree = discover(population, levels=1, seed=0, progress=False, num_plans=10, iterations=2)
     finally:
         population.close()
+    # The report judges the relations too, and names the relation where a factor ties with it.
+    assert population.factor_relations == st.RELATIONS
+    (root,) = node_report(tree, population.factor_relations)
+    assert root["isolates"] == "heavier_block" and root["alignment"]["heavier_block"] == 1.0
+    assert node_report(tree)[0]["isolates"] == "block0_mass"
     bits = tree.codes[:, 0]
     heavier = np.array([st.heavier_block(f) for f in tree.factors])
     # The root splits by which block is heavy: a threshold on either block's mass says the same.

@@ -160,6 +160,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
             raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
         self.task: BlockTask = task
+        self.factor_relations = dict(task.relations)
         if frame_skip != 1:
             repeat = max(1, round(type(self).experiment_defaults.action_repeat / frame_skip))
             self.experiment_defaults = type(self).experiment_defaults.updated(action_repeat=repeat)

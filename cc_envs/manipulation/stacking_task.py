@@ -122,6 +122,21 @@ def heavier_block(factors: Mapping[str, FactorValue]) -> int:
     return int(float(factors["block1_mass"]) > float(factors["block0_mass"]))
 
 
+def heavy_mass(factors: Mapping[str, FactorValue]) -> float:
+    """Mass (kg) of the heavier block of a factor dict."""
+    return max(float(factors["block0_mass"]), float(factors["block1_mass"]))
+
+
+def light_mass(factors: Mapping[str, FactorValue]) -> float:
+    """Mass (kg) of the lighter block of a factor dict."""
+    return min(float(factors["block0_mass"]), float(factors["block1_mass"]))
+
+
+RELATIONS = {"heavier_block": heavier_block, "heavy_mass": heavy_mass, "light_mass": light_mass}
+"""The tower's factor relations: which block is heavy, and each role's mass (a split below the
+root that sorts the heavy blocks by mass follows ``heavy_mass``, not a block's own mass)."""
+
+
 def tower_start(rng: np.random.Generator, sizes: np.ndarray) -> np.ndarray:
     """Start ``(x, y, yaw)`` of both blocks: uniform in the start disc, :data:`MIN_SEPARATION` apart."""
     while True:
@@ -202,6 +217,7 @@ STACKING_TASK = BlockTask(
     distance=tower_distance,
     fingertip_friction=FINGERTIP_FRICTION,
     defaults={"block0_mass": LIGHT_MASSES[1], "block1_mass": HEAVY_MASSES[1]},
+    relations=RELATIONS,
 )
 """The StackingTower task. Both blocks keep the scene's default properties other than their masses:
 cubes of :data:`CUBE_SIZE` (the default size), friction 1."""

@@ -162,6 +162,8 @@ class BlockTask:
     defaults
         Factor -> the task's default value where it differs from :data:`BLOCK_FACTORS`' (an env
         made without ``factors`` gets these).
+    relations
+        The env's ``factor_relations``: quantities of a factor dict a split may follow.
     training_range
         Factor -> ``(low, high)`` range the paper trained on (continuous factors only).
     num_blocks
@@ -206,6 +208,7 @@ class BlockTask:
     fingertip_friction: float = URDF_FINGER_FRICTION
     grid_factors: tuple[Mapping[str, FactorValue], ...] | None = None
     defaults: Mapping[str, FactorValue] = field(default_factory=dict)
+    relations: Mapping[str, Callable[[Mapping[str, FactorValue]], FactorValue]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.num_blocks < 1 or len(self.start_xy) != self.num_blocks:
