@@ -163,6 +163,26 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
     return "\n".join(lines)
 
 
+def rejudge(path: Path) -> dict:
+    """Recompute every row's node report and summary of the ``--out`` JSON ``path`` from its saved
+    trees (the run's ``--trees`` folder), with the env's factor relations; the times and costs are
+    kept. For judging rules that changed after a run. Rewrites ``path``; returns its content."""
+    import gymnasium as gym
+
+    saved = json.loads(path.read_text())
+    if not saved.get("trees"):
+        raise SystemExit(f"{path} was written without --trees: there is nothing to rejudge")
+    env = gym.make(saved["env_id"])
+    relations = dict(getattr(env.unwrapped, "factor_relations", {}))
+    env.close()
+    for row in saved["rows"]:
+        tree = ExperimentTree.load(Path(saved["trees"]) / f"tree_{row['seed']}.json")
+        row["nodes"] = node_report(tree, relations)
+        row["summary"] = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in row["nodes"]})
+    write_json_atomic(path, saved)
+    return saved
+
+
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results.md"
 """The document the tables live in."""
 
@@ -198,13 +218,20 @@ def main() -> None:
         "--resume", default=None, help="--out JSON of a shallower run saved with --trees: deepen its trees"
     )
     parser.add_argument("--from-json", default=None, help="tabulate rows saved by --out instead of running")
+    parser.add_argument(
+        "--rejudge", action="store_true", help="with --from-json: judge its saved trees anew (see rejudge)"
+    )
     parser.add_argument("--block", default=None, help="results block name (default: the env ID)")
     parser.add_argument(
         "--doc", nargs="?", const=str(RESULTS), default=None, help="update this file (docs/results.md)"
     )
     args = parser.parse_args()
+    if args.rejudge and not args.from_json:
+        raise SystemExit("--rejudge needs --from-json (the rows and trees to judge)")
     if args.from_json:
-        saved = json.loads(Path(args.from_json).read_text())
+        saved = (
+            rejudge(Path(args.from_json)) if args.rejudge else json.loads(Path(args.from_json).read_text())
+        )
         env_id, levels, settings, rows = (
             saved["env_id"],
             saved["levels"],
