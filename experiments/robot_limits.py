@@ -281,10 +281,14 @@ class Rig:
     # low level
     def reset(self, mass: float, patch: bool = True) -> None:
         self.env.reset(options={"factors": {"mass": float(mass)}})
-        u = self.env.unwrapped
-        self.robot, self.client, self.block = u.robot, u.client, u.blocks[0]
+        self.bind(block=0)
         if patch:
             self.patched |= ensure_fingertip_friction(self.env, self.friction)
+
+    def bind(self, block: int) -> None:
+        """After a reset: the simulator's robot, client and block ``block``, the tips at rest."""
+        u = self.env.unwrapped
+        self.robot, self.client, self.block = u.robot, u.client, u.blocks[block]
         self.tips0 = self.state()[2]
         self.azimuth = np.arctan2(self.tips0[:, 1], self.tips0[:, 0])
 
@@ -347,6 +351,18 @@ class Rig:
                 tau[3 * i : 3 * i + 3] = fit_torque(g[3 * i : 3 * i + 3], jacs[i], f)
             self.apply(tau)
 
+    def close_on(self, contact: np.ndarray, outward: np.ndarray, squeeze: list[bool]) -> np.ndarray:
+        """Bring the tips down beside their ``contact`` points (world, with ``outward`` the world
+        directions away from the block) and close; returns the tips' positions in the grasp."""
+        above = contact + 0.025 * outward
+        above[:, 2] = self.size + 0.03
+        self.move(above, 100)
+        self.move(contact + 0.02 * outward, 80)
+        # Close: the squeezing tips press in gently, a guard stops just short of its face.
+        inside = np.array([-0.01 if sq else 0.003 for sq in squeeze])[:, None]
+        self.move(contact + inside * outward, 60, fmax=0.6)
+        return self.state()[2]
+
     # lift
     def grasp_points(self, position: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[bool]]:
         """Tip-centre contact positions, outward directions and which fingers squeeze.
@@ -389,14 +405,7 @@ class Rig:
         self.reset(mass, patch)
         p0, rot0 = self.block_pose()
         contact, outward, squeeze = self.grasp_points(p0)
-        above = contact + 0.025 * outward
-        above[:, 2] = self.size + 0.03
-        self.move(above, 100)
-        self.move(contact + 0.02 * outward, 80)
-        # Close: the squeezing tips press in gently, a guard stops just short of its face.
-        inside = np.array([-0.01 if sq else 0.003 for sq in squeeze])[:, None]
-        self.move(contact + inside * outward, 60, fmax=0.6)
-        grasp = self.state()[2]
+        grasp = self.close_on(contact, outward, squeeze)
         p_grasp, _ = self.block_pose()
         settle, rise, rest = 50, 250, 60
         hold = int(round(HOLD_TIME / 0.004))

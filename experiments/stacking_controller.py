@@ -60,10 +60,7 @@ class TowerRig(rl.Rig):
 
     def reset_tower(self, factors: dict, seed: int) -> None:
         self.env.reset(seed=seed, options={"factors": factors})
-        u = self.env.unwrapped
-        self.robot, self.client = u.robot, u.client
-        self.tips0 = self.state()[2]
-        self.azimuth = np.arctan2(self.tips0[:, 1], self.tips0[:, 0])
+        self.bind(block=0)
 
     def outcome(self) -> tuple[bool, float]:
         """The task's success test and tower distance (m) now."""
@@ -71,7 +68,7 @@ class TowerRig(rl.Rig):
         return st.tower_stands(state), st.tower_distance(state)
 
     def pinch(self, lift: int) -> tuple[np.ndarray, np.ndarray, list[bool], np.ndarray]:
-        """Tip contact positions (world), outward face normals (block frame), which fingers
+        """Tip contact positions, outward face normals (both in the world frame), which fingers
         squeeze, and the other block's position, for a pinch of block ``lift``."""
         self.block = self.env.unwrapped.blocks[lift]
         p, rot = self.block_pose()
@@ -105,20 +102,14 @@ class TowerRig(rl.Rig):
             world[finger, :2] = normals[face]
         contact = p + world * reach
         contact[:, 2] = 0.5 * self.size
-        return contact, world @ rot, [i != guard for i in range(3)], q
+        return contact, world, [i != guard for i in range(3)], q
 
     def stack(self, lift: int) -> tuple[bool, float]:
         """Put block ``lift`` on the other; returns the success test and the tower distance."""
-        contact, outward, squeeze, q = self.pinch(lift)
+        contact, world, squeeze, q = self.pinch(lift)
         _, rot = self.block_pose()
-        world = outward @ rot.T
-        above = contact + 0.025 * world
-        above[:, 2] = self.size + 0.03
-        self.move(above, 100)
-        self.move(contact + 0.02 * world, 80)
-        inside = np.array([-0.01 if sq else 0.003 for sq in squeeze])[:, None]
-        self.move(contact + inside * world, 60, fmax=0.6)
-        grasp = self.state()[2]
+        outward = world @ rot  # the block's frame, as hold_torques takes it
+        grasp = self.close_on(contact, world, squeeze)
         start, _ = self.block_pose()
         travel = q + np.array([0.0, 0.0, self.size + 0.003]) - start
         mass = float(self.env.unwrapped.factors[f"block{lift}_mass"])

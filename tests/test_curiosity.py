@@ -86,16 +86,21 @@ def test_evaluate_rejects_bad_input() -> None:
         CausalCuriosity.preset("nope")
 
 
-def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
-    """Drive the wrapper with a plain Gymnasium loop (no CEM): reward only at the episode's end."""
-    steps = 350
-    pop = make_population(
+def _mass_population(masses: tuple[float, ...], steps: int):
+    """A one-process Mass population whose episodes last ``steps`` steps."""
+    return make_population(
         "CausalMass-v0",
-        factors=[{"mass": m} for m in (0.1, 0.15, 0.45, 0.5)],
+        factors=[{"mass": m} for m in masses],
         workers=1,
         episode_steps=steps,
         max_episode_steps=steps,
     )
+
+
+def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
+    """Drive the wrapper with a plain Gymnasium loop (no CEM): reward only at the episode's end."""
+    steps = 350
+    pop = _mass_population((0.1, 0.15, 0.45, 0.5), steps)
     env = CuriosityReward(pop)
     assert env.features == ("block_position",)
     # A sweep of finger 0 through the block (see test_block_env): light blocks move, heavy barely.
@@ -129,13 +134,7 @@ def test_curiosity_reward_in_a_plain_gymnasium_vector_loop() -> None:
 def test_a_degenerate_split_pays_the_degenerate_reward() -> None:
     """Blocks left still are nowhere told apart (resolution): the score is -inf, the reward finite."""
     steps = 60
-    pop = make_population(
-        "CausalMass-v0",
-        factors=[{"mass": m} for m in (0.1, 0.2, 0.4, 0.5)],
-        workers=1,
-        episode_steps=steps,
-        max_episode_steps=steps,
-    )
+    pop = _mass_population((0.1, 0.2, 0.4, 0.5), steps)
     hold = np.tile(pop.rest_action, (4, 1))
     for degenerate_reward in (-1.0, -3.5):
         env = CuriosityReward(pop, degenerate_reward=degenerate_reward)

@@ -201,7 +201,6 @@ def dense_reward(previous: SceneState, current: SceneState) -> float:
 STACKING_TASK = BlockTask(
     name="stacking_tower",
     varied=("block0_mass", "block1_mass"),
-    grid={"block0_mass": LIGHT_MASSES + HEAVY_MASSES, "block1_mass": LIGHT_MASSES + HEAVY_MASSES},
     grid_factors=SPLITS["train"],
     training_range={
         "block0_mass": (LIGHT_MASSES[0], HEAVY_MASSES[-1]),
