@@ -10,8 +10,9 @@ level-consistent: one factor per level).
 
 The family is split once, here, into a part that settings may be tuned on and a part held out of all
 tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
-one. Screen settings at ``--budget reduced`` on the tuned part; run the held-out part at ``--budget
-full`` (the env's defaults, the paper's).
+one. A second held-out part (:data:`HELD_OUT_2`) was fixed after the first had been seen, for
+settings chosen since. Screen settings at ``--budget reduced`` on the tuned part; run the held-out
+parts at ``--budget full`` (the env's defaults, the paper's).
 
 Every finished tree is one record in ``--out`` (rewritten atomically after each), keyed by grid,
 seed, budget and settings; a rerun with the same ``--out`` skips what is there, so a campaign can be
@@ -105,6 +106,7 @@ FAMILY: dict[str, Grid] = {
             shapes=("cube",),
         ),
         Grid("sampled32", "32 envs sampled: mass, size, shape", sampled=32, sample_seed=101),
+        Grid("sampled20cube", "20 cubes sampled: mass, size", shapes=("cube",), sampled=20, sample_seed=303),
         # -- held out of all tuning --------------------------------------------------------------
         Grid(
             "uneven5x3x2",
@@ -126,13 +128,39 @@ FAMILY: dict[str, Grid] = {
             sizes=(0.05, 0.055, 0.06, 0.10),
         ),
         Grid("sampled24cube", "24 cubes sampled: mass, size", shapes=("cube",), sampled=24, sample_seed=202),
+        # -- the second held-out part ------------------------------------------------------------
+        Grid("sampled28", "28 envs sampled: mass, size, shape", sampled=28, sample_seed=404),
+        Grid("sampled18cube", "18 cubes sampled: mass, size", shapes=("cube",), sampled=18, sample_seed=505),
+        Grid(
+            "gap5x4sphere",
+            "5 masses with a gap x 4 sizes with a gap, spheres",
+            masses=(0.10, 0.14, 0.20, 0.42, 0.50),
+            sizes=(0.05, 0.06, 0.085, 0.10),
+            shapes=("sphere",),
+        ),
+        Grid(
+            "m4s3x2",
+            "4 masses x 3 sizes x 2 shapes",
+            masses=(0.12, 0.24, 0.36, 0.48),
+            sizes=(0.05, 0.075, 0.10),
+        ),
     )
 }
 """The family, by name."""
 
 HELD_OUT = ("uneven5x3x2", "m6s2sphere", "unbalanced4x4x2", "sampled24cube")
 """Grids held out of all tuning (with 3 seeds: 12 trees). Never change this list."""
-TUNED = tuple(name for name in FAMILY if name not in HELD_OUT)
+HELD_OUT_2 = ("sampled28", "sampled18cube", "gap5x4sphere", "m4s3x2")
+"""A second held-out part (12 trees), fixed on 2026-12-18 after the first had been run with the
+defaults of that day and its failures seen: run it only with settings frozen before it is run.
+Never change this list."""
+PARTS: dict[str, tuple[str, ...]] = {
+    "tuned": tuple(name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2),
+    "held_out": HELD_OUT,
+    "held_out_2": HELD_OUT_2,
+}
+"""The grids of each part, by part name."""
+TUNED = PARTS["tuned"]
 
 BUDGETS: dict[str, dict[str, int]] = {
     "full": {},
@@ -143,6 +171,18 @@ BUDGETS: dict[str, dict[str, int]] = {
 
 CURIOSITY_SETTINGS = frozenset(f.name for f in fields(CausalCuriosity))
 """Settings of a run that are the curiosity's (the rest are discovery settings)."""
+
+
+def part_of(grid: str) -> str:
+    """The name of the part (a key of :data:`PARTS`) that holds ``grid``."""
+    return next(part for part, grids in PARTS.items() if grid in grids)
+
+
+PART_TITLES = {
+    "held_out": "Held out of all tuning",
+    "held_out_2": "Second held-out part (fixed after the first had been seen)",
+    "tuned": "Tuned part",
+}
 
 
 def record_key(grid: str, seed: int, budget: str, settings: dict[str, Any]) -> str:
@@ -172,7 +212,8 @@ def run_tree(grid: Grid, seed: int, budget: str, settings: dict[str, Any], worke
     summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
     return {
         "grid": grid.name,
-        "held_out": grid.name in HELD_OUT,
+        "held_out": grid.name not in TUNED,
+        "part": part_of(grid.name),
         "seed": seed,
         "budget": budget,
         "settings": settings,
@@ -225,19 +266,20 @@ def summary_table(records: list[dict]) -> list[str]:
     """One row per part, budget and settings: trees path-disentangled and level-consistent, cost."""
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        groups.setdefault((not r["held_out"], r["budget"], _settings_text(r)), []).append(r)
+        key = (list(PARTS).index(part_of(r["grid"])), r["budget"], _settings_text(r))
+        groups.setdefault(key, []).append(r)
     lines = [
         "| part | budget | settings | trees | path-disentangled | level-consistent "
         "| simulated steps per tree | wall time per tree |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for (tuned, budget, given), rows in sorted(groups.items()):
+    for (part, budget, given), rows in sorted(groups.items()):
         ok = sum(r["summary"]["path_disentangled"] for r in rows)
         level = sum(r["summary"]["level_consistent"] for r in rows)
         steps = [r["simulated_steps"] for r in rows if "simulated_steps" in r]
         cost = f"{np.mean(steps) / 1e6:.2f} M" if len(steps) == len(rows) else "-"
         lines.append(
-            f"| {'tuned' if tuned else 'held out'} | {budget} | {given} | {len(rows)} "
+            f"| {list(PARTS)[part].replace('_', ' ')} | {budget} | {given} | {len(rows)} "
             f"| {ok} ({100 * ok / len(rows):.0f} %) | {level} | {cost} "
             f"| {np.mean([r['seconds'] for r in rows]) / 60:.1f} min |"
         )
@@ -247,12 +289,12 @@ def summary_table(records: list[dict]) -> list[str]:
 def markdown(records: list[dict]) -> str:
     """A summary, then tables of the held-out and the tuned part, one row per tree."""
     lines = ["### Summary", "", *summary_table(records), ""]
-    for part, held_out in (("Held out of all tuning", True), ("Tuned part", False)):
-        rows = [r for r in records if r["held_out"] == held_out]
+    for part in ("held_out", "held_out_2", "tuned"):
+        rows = [r for r in records if part_of(r["grid"]) == part]
         if not rows:
             continue
         lines += [
-            f"### {part}",
+            f"### {PART_TITLES[part]}",
             "",
             "| grid | envs | seed | budget | settings | per node: isolated (alignment, envs) "
             "| path-disentangled | level-consistent | wall time |",
@@ -282,7 +324,7 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "population_family.md"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--part", choices=("tuned", "held_out"), help="run this part's grids")
+    parser.add_argument("--part", choices=tuple(PARTS), help="run this part's grids")
     parser.add_argument("--grids", nargs="+", default=None, help="a subset of the part's grids")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--budget", choices=sorted(BUDGETS), default="full")
@@ -320,7 +362,7 @@ def main() -> None:
 
 def run_part(args: argparse.Namespace) -> list[dict]:
     """Run (or resume) ``args.part``'s campaign; returns the records of ``args.out``."""
-    part = HELD_OUT if args.part == "held_out" else TUNED
+    part = PARTS[args.part]
     grids = args.grids or list(part)
     outside = sorted(set(grids) - set(part))
     if outside:
