@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -78,13 +79,31 @@ def isolated_factor(alignment: Mapping[str, float], threshold: float = 0.9) -> s
     return best if alignment[best] >= threshold else None
 
 
-def disentanglement(nodes: Mapping[str, tuple[int, str | None]], min_node_size: int = 8) -> dict[str, object]:
+def tied_factors(alignment: Mapping[str, float], threshold: float = 0.9) -> tuple[str, ...]:
+    """Every factor that aligns best, if the best reaches ``threshold`` (in ``alignment``'s order).
+
+    Where factors happen to vary together among a node's envs (sampled factors, a few envs), one
+    split can reproduce two of them equally well; it isolates either, and :func:`disentanglement`
+    takes the one its path allows.
+    """
+    best = isolated_factor(alignment, threshold)
+    if best is None:
+        return ()
+    return tuple(name for name, value in alignment.items() if value >= alignment[best] - 1e-12)
+
+
+def disentanglement(
+    nodes: Mapping[str, tuple[int, str | Sequence[str] | None]], min_node_size: int = 8
+) -> dict[str, object]:
     """Does each level of a tree isolate one factor, different from the levels above?
 
     Parameters
     ----------
     nodes
-        Path of every split node -> (number of envs, isolated factor or None).
+        Path of every split node -> (number of envs, isolated factor: a name, None, or the names
+        tied at the best alignment, see :func:`tied_factors`). A node with tied factors counts as
+        isolating whichever of them makes the tree path-disentangled (and, among those choices,
+        level-consistent), if any does.
     min_node_size
         Smaller nodes are not judged (too few envs for a meaningful alignment).
 
@@ -96,7 +115,28 @@ def disentanglement(nodes: Mapping[str, tuple[int, str | None]], min_node_size: 
         root-to-leaf path; ``level_consistent``: additionally, all judged nodes of a level isolate the
         same factor.
     """
-    judged = {path: factor for path, (size, factor) in nodes.items() if size >= min_node_size}
+    options: dict[str, tuple[str | None, ...]] = {}
+    for path, (size, factor) in nodes.items():
+        if size < min_node_size:
+            continue
+        names = (factor,) if factor is None or isinstance(factor, str) else tuple(factor)
+        options[path] = names or (None,)
+    paths = sorted(options, key=lambda p: (len(p), p))
+    choices = list(itertools.islice(itertools.product(*(options[p] for p in paths)), _MAX_CHOICES))
+    judged_choices = [dict(zip(paths, choice)) for choice in choices]
+    verdicts = [_judge(judged) for judged in judged_choices]
+    best = max(
+        range(len(verdicts)),
+        key=lambda i: (verdicts[i]["path_disentangled"], verdicts[i]["level_consistent"]),
+    )
+    return verdicts[best]
+
+
+_MAX_CHOICES = 4096
+"""At most this many ways of reading tied nodes are tried (ties are rare; trees are small)."""
+
+
+def _judge(judged: Mapping[str, str | None]) -> dict[str, object]:
     per_level: dict[int, list[str | None]] = {}
     for path in sorted(judged, key=lambda p: (len(p), p)):
         per_level.setdefault(len(path), []).append(judged[path])

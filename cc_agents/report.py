@@ -16,7 +16,7 @@ from cc_agents.discovery import (
     json_ready_history,
 )
 from cc_agents.io import write_json_atomic
-from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor
+from cc_agents.metrics import disentanglement, factor_alignment, isolated_factor, tied_factors
 from cc_envs.core import FactorRelation
 from cc_envs.population import Population
 
@@ -59,6 +59,23 @@ def node_report(
             }
         )
     return rows
+
+
+def tree_summary(nodes: list[dict[str, Any]]) -> dict[str, object]:
+    """:func:`~cc_agents.metrics.disentanglement` of :func:`node_report`'s rows (also of rows read
+    back from a record): each node isolates the factors tied at its best alignment."""
+    return disentanglement(
+        {n["path"]: (n["num_envs"], tied_factors(n["alignment"], ISOLATION_THRESHOLD)) for n in nodes}
+    )
+
+
+def node_label(node: dict[str, Any]) -> str:
+    """What a :func:`node_report` row isolates, for tables: ``"size (1.00, 24)"``, ``"mass = size
+    (1.00, 9)"`` where factors tie, ``"mixed, best mass (0.83, 24)"`` (best alignment, envs)."""
+    name, best = max(node["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
+    tied = tied_factors(node["alignment"], ISOLATION_THRESHOLD)
+    what = " = ".join(tied) if tied else f"mixed, best {name}"
+    return f"{what} ({best:.2f}, {node['num_envs']})"
 
 
 def code_table(tree: ExperimentTree) -> str:
@@ -149,7 +166,7 @@ def write_outputs(
                 )
                 files.append(gif.name)
     nodes = node_report(tree, population.factor_relations)
-    summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
+    summary = tree_summary(nodes)
     if tree.root.is_split:
         files.append(plot_tree(nodes, out / "tree.png", title=f"{tree.env_id}, seed {tree.seed}").name)
         pca = plot_principal_components(

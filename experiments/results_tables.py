@@ -26,8 +26,7 @@ from pathlib import Path
 
 from cc_agents import ExperimentTree, discover
 from cc_agents.io import write_atomic, write_json_atomic
-from cc_agents.metrics import disentanglement
-from cc_agents.report import node_report
+from cc_agents.report import node_label, node_report, tree_summary
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
 
@@ -90,7 +89,7 @@ def run(
             if trees is not None:
                 tree.save(trees / f"tree_{seed}.json")
             nodes = node_report(tree, population.factor_relations)
-            summary = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in nodes})
+            summary = tree_summary(nodes)
             rows.append(
                 {
                     "seed": seed,
@@ -142,11 +141,9 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
         for level in range(levels):
             parts = []
             for n in (n for n in row["nodes"] if n["level"] == level):
-                name, best = max(n["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
-                label = n["isolates"] or f"mixed, best {name}"
-                parts.append(f"{label} ({best:.2f}, {n['num_envs']} envs)")
+                parts.append(f"{node_label(n)[:-1]} envs)")
             cells.append("; ".join(parts) or "-")
-        summary = row["summary"]
+        summary = tree_summary(row["nodes"])
         cells += [
             "yes" if summary["path_disentangled"] else "no",
             "yes" if summary["level_consistent"] else "no",
@@ -154,8 +151,9 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
             f"{row['seconds'] / 60:.1f} min",
         ]
         lines.append("| " + " | ".join(cells) + " |")
-    path_ok = sum(r["summary"]["path_disentangled"] for r in rows)
-    level_ok = sum(r["summary"]["level_consistent"] for r in rows)
+    verdicts = [tree_summary(r["nodes"]) for r in rows]
+    path_ok = sum(v["path_disentangled"] for v in verdicts)
+    level_ok = sum(v["level_consistent"] for v in verdicts)
     lines += [
         "",
         f"Path-disentangled: {path_ok} of {len(rows)} seeds; level-consistent: {level_ok} of {len(rows)}.",
@@ -178,7 +176,7 @@ def rejudge(path: Path) -> dict:
     for row in saved["rows"]:
         tree = ExperimentTree.load(Path(saved["trees"]) / f"tree_{row['seed']}.json")
         row["nodes"] = node_report(tree, relations)
-        row["summary"] = disentanglement({n["path"]: (n["num_envs"], n["isolates"]) for n in row["nodes"]})
+        row["summary"] = tree_summary(row["nodes"])
     write_json_atomic(path, saved)
     return saved
 

@@ -41,6 +41,7 @@ def nodes() -> dict[str, list[dict[str, Any]]]:
     """Nodes of the tuned part where the baseline failed (or that it found hard), by name."""
     u = FAMILY["uneven8x2x2"].factors()
     s32 = FAMILY["sampled32"].factors()
+    s20 = FAMILY["sampled20cube"].factors()
     small = sorted(f["size"] for f in s32)[len(s32) // 2 - 1]
     out = {
         "m3s2x2/root": FAMILY["m3s2x2"].factors(),
@@ -51,6 +52,8 @@ def nodes() -> dict[str, list[dict[str, Any]]]:
         # Level-2 nodes of the screened sampled32 tree of seed 1 (records/family_tuned_reduced_v1).
         "sampled32/s1-00": [s32[i] for i in (0, 3, 6, 7, 8, 16, 17, 18, 21, 23, 24, 29)],
         "sampled32/s1-10": [s32[i] for i in (1, 10, 12, 13, 14, 15, 19, 26, 27)],
+        # The light child of the full-budget sampled20cube tree of seed 0 (records/family_tuned_full_v3).
+        "sampled20cube/s0-0": [s20[i] for i in (0, 4, 5, 8, 10, 11, 12, 13, 14)],
     }
     assert all(name.split("/")[0] in TUNED for name in out)
     return out
@@ -106,6 +109,10 @@ def _rest_charge(o: Any, rest: np.ndarray, c: CausalCuriosity, measure: str = "d
 CANDIDATES = {
     "paper": lambda o, rest, c: paper_score(o.distances, o.labels, c.min_size(len(o.labels))),
     "silhouette": _silhouette,
+    "silhouette - balance": lambda o, rest, c: _silhouette(o, rest, c) - imbalance(o.labels),
+    "sil. - balance past 1:2": lambda o, rest, c: (
+        _silhouette(o, rest, c) - max(imbalance(o.labels) - 1 / 9, 0.0)
+    ),
     "silhouette - rest": lambda o, rest, c: _silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "cluster sil. - rest": lambda o, rest, c: _cluster_silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "sil. - rest - balance": lambda o, rest, c: (
@@ -116,6 +123,9 @@ CANDIDATES = {
     ),
     "sil. - rest groups - bal.": lambda o, rest, c: (
         _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - imbalance(o.labels)
+    ),
+    "sil. - rest groups - bal. past 1:2": lambda o, rest, c: (
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - max(imbalance(o.labels) - 1 / 9, 0.0)
     ),
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""
@@ -128,10 +138,13 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=5)
     parser.add_argument("--cache", type=Path, default=Path("runs/split_scores"))
     parser.add_argument("--simulate-only", action="store_true")
+    parser.add_argument("--nodes", nargs="+", default=None, help="only these nodes (default: all)")
     parser.add_argument("--resolution", type=float, default=1e-3, help="the curiosity's resolution")
     args = parser.parse_args()
     curiosity = CausalCuriosity(resolution=args.resolution)
     for name, factors in nodes().items():
+        if args.nodes and name not in args.nodes:
+            continue
         x, rest = load(args.cache, name, factors, args.plans, args.seed)
         if args.simulate_only:
             continue

@@ -294,6 +294,34 @@ def test_disentanglement_summary() -> None:
     assert small_ignored["path_disentangled"] and small_ignored["per_level"] == {0: ["mass"], 1: ["size"]}
 
 
+def test_tied_factors_count_as_whichever_the_path_allows() -> None:
+    from cc_agents import disentanglement
+    from cc_agents.metrics import tied_factors
+    from cc_agents.report import node_label, tree_summary
+
+    # Among a few sampled envs mass and size can vary together: one split reproduces both.
+    assert tied_factors({"mass": 1.0, "size": 1.0, "shape": 0.5}) == ("mass", "size")
+    assert tied_factors({"mass": 1.0, "size": 0.95}) == ("mass",)
+    assert tied_factors({"mass": 0.89, "size": 0.89}) == ()
+    tied = disentanglement({"": (20, "mass"), "0": (9, ("mass", "size")), "1": (11, "size")})
+    assert tied["path_disentangled"] and tied["level_consistent"]
+    assert tied["per_level"] == {0: ["mass"], 1: ["size", "size"]}
+    # A tie never rescues a node that isolates nothing, nor a path where both readings repeat.
+    assert not disentanglement({"": (20, "mass"), "0": (9, ()), "1": (11, "size")})["path_disentangled"]
+    both = disentanglement({"": (20, ("mass", "size")), "0": (9, ("mass", "size")), "1": (11, "shape")})
+    assert both["path_disentangled"] and both["per_level"][0] in (["mass"], ["size"])
+    nodes = [
+        {"path": "", "num_envs": 20, "alignment": {"mass": 1.0, "size": 0.65}},
+        {"path": "0", "num_envs": 9, "alignment": {"mass": 1.0, "size": 1.0}},
+        {"path": "1", "num_envs": 11, "alignment": {"mass": 0.82, "size": 1.0}},
+    ]
+    assert tree_summary(nodes)["level_consistent"]
+    assert node_label(nodes[1]) == "mass = size (1.00, 9)"
+    assert node_label({"path": "", "num_envs": 24, "alignment": {"mass": 0.83, "size": 0.67}}) == (
+        "mixed, best mass (0.83, 24)"
+    )
+
+
 def _block_distances(labels: np.ndarray, near: float = 1.0, far: float = 10.0) -> np.ndarray:
     same = labels[:, None] == labels[None, :]
     d = np.where(same, near, far)
