@@ -94,6 +94,7 @@ def _discover(args: argparse.Namespace) -> int:
         novelty_measure=args.novelty_measure,
         novelty_reference=args.novelty_reference,
         balance=args.balance,
+        balance_minority=args.balance_minority,
     )
     start = time.perf_counter()
     population = make_population(args.env, factors=args.factors, workers=args.workers)
@@ -215,6 +216,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="weight of the penalty 1 - 4p(1-p) on a split with a fraction p of the envs on one side "
         "(1; 0 off)",
+    )
+    disc.add_argument(
+        "--balance-minority",
+        type=float,
+        default=None,
+        help="charge the balance penalty only on splits whose smaller side holds less than this fraction "
+        "of the envs, by the excess over that split's penalty (0.5: every uneven split)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument(

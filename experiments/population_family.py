@@ -259,6 +259,11 @@ def _settings_text(record: dict) -> str:
         f"score={curiosity.get('score', 'paper')}, resolution={curiosity.get('resolution', 0)}, "
         f"reference={resolved['novelty_reference']}, measure={resolved['novelty_measure']}, "
         f"balance={resolved.get('balance', 0)}"
+        + (
+            f", balance_minority={minority:.3g}"
+            if (minority := resolved.get("balance_minority", 0.5)) != 0.5
+            else ""
+        )
     )
 
 
@@ -327,6 +332,7 @@ def main() -> None:
     parser.add_argument("--novelty-measure", default=None)
     parser.add_argument("--novelty-reference", default=None)
     parser.add_argument("--balance", type=float, default=None)
+    parser.add_argument("--balance-minority", type=float, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
@@ -369,6 +375,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "novelty_measure": args.novelty_measure,
             "novelty_reference": args.novelty_reference,
             "balance": args.balance,
+            "balance_minority": args.balance_minority,
             "score": args.score,
             "resolution": args.resolution,
         }.items()

@@ -399,6 +399,11 @@ def test_resuming_a_saved_tree_equals_discovering_from_scratch(tmp_path) -> None
         discover(pop, levels=2, seed=1, progress=False, resume=shallow, **{**SMALL, "num_plans": 8})
     with pytest.raises(ValueError, match="2-level tree to 1 levels"):
         discover(pop, levels=1, seed=1, progress=False, resume=full, **SMALL)
+    # A tree saved before a setting existed resumes with that setting's default.
+    older = shallow.to_dict()
+    del older["settings"]["balance_minority"]
+    resumed = discover(pop, levels=2, seed=1, progress=False, resume=ExperimentTree.from_dict(older), **SMALL)
+    assert resumed.to_dict() == full.to_dict()
     other = make_population("CausalSizeMass-v0", factors=factors[::-1], workers=1)
     with pytest.raises(ValueError, match="factors"):
         discover(other, levels=2, seed=1, progress=False, resume=shallow, **SMALL)
@@ -551,6 +556,7 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             "novelty_reference",
             "balance",
             "novelty_measure",
+            "balance_minority",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
         assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
@@ -562,6 +568,8 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             ({"novelty": float("nan")}, "novelty"),
             ({"novelty": True}, "novelty"),
             ({"balance": -0.5}, "balance"),
+            ({"balance_minority": 0.6}, "balance_minority"),
+            ({"balance_minority": 0}, "balance_minority"),
             ({"cem": {"horizon": 2}}, "CEMSettings"),
         ]:
             with pytest.raises(ValueError, match=message):
@@ -631,7 +639,16 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
     args = build_parser().parse_args(["discover"])
     assert all(getattr(args, name) is None for name in names)
     flags = ["--novelty", "0.5", "--novelty-reference", "rest_shown", "--novelty-measure", "neighbours"]
-    flags += ["--balance", "0.25", "--resolution", "0.002", "--score", "silhouette"]
+    flags += [
+        "--balance",
+        "0.25",
+        "--balance-minority",
+        "0.3",
+        "--resolution",
+        "0.002",
+        "--score",
+        "silhouette",
+    ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
     assert given == {
@@ -639,6 +656,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "novelty_reference": "rest_shown",
         "balance": 0.25,
         "novelty_measure": "neighbours",
+        "balance_minority": 0.3,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -709,6 +727,29 @@ def test_report_tables_name_factors_codes_and_nodes(small_tree: ExperimentTree) 
     table = node_table(rows, {"path_disentangled": True, "level_consistent": False})
     assert table.splitlines()[0].split()[:4] == ["node", "envs", "sizes", "score"]
     assert "root" in table and "path-disentangled: True; level-consistent: False" in table
+
+
+def test_balance_charge_spares_splits_up_to_the_minority() -> None:
+    from cc_agents.discovery.novelty import balance_charge, imbalance
+    from cc_envs.curiosity import CausalCuriosity
+
+    quarter, third, even = np.array([1, 0, 0, 0] * 3), np.array([1, 0, 0] * 4), np.array([0, 1] * 6)
+    assert balance_charge(quarter) == imbalance(quarter) == 0.25
+    assert balance_charge(third) == pytest.approx(1 / 9) and balance_charge(even) == 0.0
+    assert balance_charge(third, 1 / 3) == pytest.approx(0.0, abs=1e-12)
+    assert balance_charge(quarter, 1 / 3) == pytest.approx(0.25 - 1 / 9)
+    assert balance_charge(even, 1 / 3) == 0.0
+    pop = make_population("CausalMass-v0", factors=MASSES + [{"mass": 0.15}], workers=1)
+    curiosity = CausalCuriosity(score="silhouette")
+    tree = discover(
+        pop, seed=0, curiosity=curiosity, progress=False, balance=0.5, balance_minority=0.25, **SMALL
+    )
+    root = tree.root
+    rerun = pop.rollout(root.plan, root.action_repeat).features(root.features)[0]
+    outcome = curiosity.evaluate(rerun)
+    assert tree.settings["balance_minority"] == 0.25
+    assert root.score == pytest.approx(outcome.score - 0.5 * balance_charge(root.bits, 0.25))
+    pop.close()
 
 
 def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_prefers_even_splits() -> None:

@@ -13,12 +13,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from cc_agents.cem import CEM
-from cc_agents.discovery.novelty import at_resolution, imbalance, novelty_score
+from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
 from cc_envs.curiosity import CausalCuriosity
@@ -149,7 +150,8 @@ def _check_resumable(
         ("frame_skip", tree.frame_skip, population.frame_skip),
         ("factors", tree.factors, [dict(f) for f in population.factors]),
         ("seed", tree.seed, int(seed)),
-        ("settings", tree.settings, config.to_dict()),
+        # Settings added since a tree was saved take their defaults (which reproduce the old runs).
+        ("settings", {**_setting_defaults(), **tree.settings}, config.to_dict()),
         ("curiosity", tree.curiosity, curiosity.to_dict()),
     ]
     for name, saved, given in checks:
@@ -157,6 +159,10 @@ def _check_resumable(
             raise ValueError(f"cannot resume: the tree's {name} {saved!r} differs from this run's {given!r}")
     if tree.levels > levels:
         raise ValueError(f"cannot resume a {tree.levels}-level tree to {levels} levels")
+
+
+def _setting_defaults() -> dict[str, Any]:
+    return {f.name: f.default for f in fields(DiscoverySettings) if f.name != "cem"}
 
 
 def _resumed(
@@ -265,7 +271,7 @@ def _run_experiment(
     def score(outcome: Any) -> float:
         value = novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
         if config.balance > 0 and np.isfinite(value):
-            value -= config.balance * imbalance(outcome.labels)
+            value -= config.balance * balance_charge(outcome.labels, config.balance_minority)
         return value
 
     def objective(plans: np.ndarray) -> np.ndarray:

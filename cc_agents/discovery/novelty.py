@@ -82,3 +82,10 @@ def imbalance(labels: np.ndarray) -> float:
     for 1:3 (the balance term's charge per unit of ``balance``)."""
     p = float(np.mean(labels))
     return 1.0 - 4.0 * p * (1.0 - p)
+
+
+def balance_charge(labels: np.ndarray, minority: float = 0.5) -> float:
+    """The balance term's charge per unit of ``balance``: :func:`imbalance` of ``labels`` (n,) less
+    that of a split with the fraction ``minority`` on its smaller side, never below 0."""
+    free = 1.0 - 4.0 * minority * (1.0 - minority)
+    return max(imbalance(labels) - free, 0.0)

@@ -85,6 +85,12 @@ class DiscoverySettings:
     groups of at least ``min_size`` envs that the reference shows identically (see
     ``group_dependence``): the dependence where the reference ties envs (a grid's sizes at rest),
     without charging a split that among sampled factors happens to follow the reference."""
+    balance_minority: float = 0.5
+    """The balance term charges only splits more uneven than this: a split whose smaller side holds
+    a fraction p of the node's envs loses ``balance`` x (imbalance(p) - imbalance(balance_minority)),
+    nothing when p >= ``balance_minority``. 0.5 charges every uneven split; 1/3 lets a threshold on
+    one factor fall anywhere between 1 : 2 and 2 : 1 for free while still charging the 1 : 3 cell of
+    two factors. In (0, 0.5]."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
@@ -101,6 +107,9 @@ class DiscoverySettings:
                 or value < 0
             ):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        minority = self.balance_minority
+        if isinstance(minority, bool) or not isinstance(minority, (int, float)) or not 0 < minority <= 0.5:
+            raise ValueError(f"balance_minority must be a number in (0, 0.5], got {minority!r}")
         choices = {"novelty_reference": NOVELTY_REFERENCES, "novelty_measure": NOVELTY_MEASURES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
