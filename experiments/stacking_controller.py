@@ -22,8 +22,16 @@ Episodes draw a factor set of the split and the start poses from their own seeds
 
 Status (work in progress): lifting the light block builds the tower in 8 of 20 episodes
 (``--episodes 20``, the training pairs; 13 of 20 on another sample of starts), short of the 0.8
-the StackingTower issue asks for. The failures are drops during the carry of 10-16 cm (a finger
-reaches its torque limit and the squeeze window closes) and placements 2-3 cm off the goal.
+the StackingTower issue asks for. Where the 12 failures of ``--episodes 20`` go wrong (the block's
+offset from the controller's reference at the end of each phase):
+
+- 7 drop the block during the rise at its start pose (it ends 3-7 cm below the reference); in 2
+  of them a finger touches the other block while closing, in the other 5 the pinch slips alone.
+- 5 lift it: 1 drops it during the carry, 4 lag 2-3 cm behind the carry reference and set it
+  down on the base's edge. The lag is steady: 300 extra steps at the end of the carry do not
+  shrink it. An integral term on the block's position (reference + 0.01 x the summed error per
+  step) cut one episode's lag from 2.6 to 0.6 cm and still missed the 1.5 cm tolerance, and made
+  two other episodes drop the block.
 """
 
 from __future__ import annotations
