@@ -75,9 +75,10 @@ class TowerRig(rl.Rig):
         state = self.env.unwrapped._scene_state()
         return st.tower_stands(state), st.tower_distance(state)
 
-    def pinch(self, lift: int) -> tuple[np.ndarray, np.ndarray, list[bool], np.ndarray]:
-        """Tip contact positions, outward face normals (both in the world frame), which fingers
-        squeeze, and the other block's position, for a pinch of block ``lift``."""
+    def pinches(self, lift: int) -> list[tuple[np.ndarray, np.ndarray, list[bool], np.ndarray]]:
+        """The finger assignments of a pinch of block ``lift``, best-scored first: for each, the tip
+        contact positions, outward face normals (both in the world frame), which fingers squeeze,
+        and the other block's position."""
         self.block = self.env.unwrapped.blocks[lift]
         p, rot = self.block_pose()
         q = np.array(
@@ -89,7 +90,7 @@ class TowerRig(rl.Rig):
         sides = 0.2 * np.column_stack([np.cos(self.azimuth), np.sin(self.azimuth)])
         normals = [rot[:2, 0], -rot[:2, 0], rot[:2, 1], -rot[:2, 1]]
         reach = 0.5 * self.size + rl.TIP_RADIUS
-        best = None
+        scored = []
         for guard in range(3):
             a, b = [i for i in range(3) if i != guard]
             for g_face in range(4):
@@ -102,24 +103,46 @@ class TowerRig(rl.Rig):
                         score += normals[face] @ (side / np.linalg.norm(side))
                         contact = p[:2] + normals[face] * reach
                         score -= REACH_WEIGHT * np.linalg.norm(contact - self.tips0[finger, :2])
-                    if best is None or score > best[0]:
-                        best = (score, {guard: g_face, a: fa, b: fb}, guard)
-        _, faces, guard = best
-        world = np.zeros((3, 3))
-        for finger, face in faces.items():
-            world[finger, :2] = normals[face]
-        contact = p + world * reach
-        contact[:, 2] = 0.5 * self.size
-        return contact, world, [i != guard for i in range(3)], q
+                    scored.append((score, {guard: g_face, a: fa, b: fb}, guard))
+        scored.sort(key=lambda item: -item[0])
+        out = []
+        for _, faces, guard in scored:
+            world = np.zeros((3, 3))
+            for finger, face in faces.items():
+                world[finger, :2] = normals[face]
+            contact = p + world * reach
+            contact[:, 2] = 0.5 * self.size
+            out.append((contact, world, [i != guard for i in range(3)], q))
+        return out
 
-    def stack(self, lift: int) -> tuple[bool, float]:
-        """Put block ``lift`` on the other; returns the success test and the tower distance."""
-        contact, world, squeeze, q = self.pinch(lift)
+    def stack(self, lift: int, tries: int = 1) -> tuple[bool, float]:
+        """Put block ``lift`` on the other; returns the success test and the tower distance.
+
+        With ``tries`` > 1 the controller plans with the simulator as its model: it saves the
+        physics state, runs the stack with the best-scored pinch, and if the tower does not stand
+        restores the state and runs the next pinch, up to ``tries``; the last run is the outcome.
+        """
+        pinches = self.pinches(lift)[:tries]
+        for k, pinch in enumerate(pinches):
+            saved = pb.saveState(physicsClientId=self.client)
+            ok, distance = self._stack_with(pinch)
+            self.runs = k + 1
+            if ok or k == len(pinches) - 1:
+                pb.removeState(saved, physicsClientId=self.client)
+                return ok, distance
+            pb.restoreState(saved, physicsClientId=self.client)
+            pb.removeState(saved, physicsClientId=self.client)
+        raise AssertionError("unreachable")
+
+    def _stack_with(self, pinch: tuple[np.ndarray, np.ndarray, list[bool], np.ndarray]) -> tuple[bool, float]:
+        """The stack with one pinch (see :meth:`pinches`)."""
+        contact, world, squeeze, q = pinch
         _, rot = self.block_pose()
         outward = world @ rot  # the block's frame, as hold_torques takes it
         grasp = self.close_on(contact, world, squeeze)
         start, _ = self.block_pose()
         travel = q + np.array([0.0, 0.0, self.size + 0.003]) - start
+        lift = self.env.unwrapped.blocks.index(self.block)
         mass = float(self.env.unwrapped.factors[f"block{lift}_mass"])
         common = 0.0
         for k in range(SETTLE + RISE + CARRY + LOWER + 60):
@@ -163,24 +186,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=sorted(st.SPLITS), default="train")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--verbose", action="store_true", help="print every failed episode")
+    parser.add_argument(
+        "--tries", type=int, default=1, help="pinches tried in a saved copy of the physics before the outcome"
+    )
     args = parser.parse_args(argv)
     rig = TowerRig("cube", st.CUBE_SIZE, st.FINGERTIP_FRICTION)
     pairs = st.SPLITS[args.split]
-    successes = []
+    successes, runs = [], []
     start = time.perf_counter()
     for episode in range(args.episodes):
         seed = args.seed + episode
         factors = pairs[int(np.random.default_rng(seed).integers(len(pairs)))]
         heavy = st.heavier_block(factors)
         rig.reset_tower(factors, seed)
-        ok, distance = rig.stack(1 - heavy if args.lift == "light" else heavy)
+        ok, distance = rig.stack(1 - heavy if args.lift == "light" else heavy, tries=args.tries)
         successes.append(ok)
+        runs.append(rig.runs)
         if args.verbose and not ok:
             print(f"episode {episode} (seed {seed}, {factors}): tower distance {distance:.3f} m")
     seconds = (time.perf_counter() - start) / args.episodes
     print(
         f"lift the {args.lift} block, {args.split}: tower stands in {sum(successes)} of {args.episodes} "
-        f"episodes ({np.mean(successes):.2f}), {seconds:.1f} s per episode"
+        f"episodes ({np.mean(successes):.2f}), {seconds:.1f} s per episode, "
+        f"{np.mean(runs):.1f} pinches run per episode (at most {args.tries})"
     )
     rig.close()
     return 0
