@@ -15,7 +15,8 @@ between the two blocks.
 
 Usage::
 
-    python experiments/stacking_controller.py --episodes 50 --lift light [--split unseen_pairs]
+    python experiments/stacking_controller.py --episodes 50 --tries 6 --pick light [--split unseen_pairs]
+    python experiments/stacking_controller.py --pick code --tree TREE --split unseen_pairs --tries 6
 
 Episodes draw a factor set of the split and the start poses from their own seeds
 (``--seed`` + episode), so runs repeat exactly.
@@ -38,6 +39,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +48,10 @@ import pybullet as pb
 import robot_limits as rl
 
 import cc_envs  # noqa: F401  (registers the IDs)
+from cc_agents import ExperimentTree, infer
 from cc_envs.manipulation import stacking_task as st
+
+ENV_ID = "CausalStackingTower-v0"
 
 GRIP = 0.3
 """How far into each step's feasible squeeze window the pinch squeezes (light blocks need little)."""
@@ -55,20 +61,29 @@ CARRY_HEIGHT = 0.085
 """Rise of the block centre before the carry (m): its bottom clears the other block by 2 cm."""
 SETTLE, RISE, CARRY, LOWER = 50, 250, 400, 250
 """Physics steps of each phase of the carry (4 ms each)."""
+PHYSICS_DT = 0.004
+"""Seconds per physics step."""
+PROBE_HEIGHT = 0.03
+"""How high the probe of probe-then-pick lifts a block (m); it rose if it got halfway."""
 
 
 class TowerRig(rl.Rig):
     """The tower env in torque mode and the stacking controller."""
 
     def __post_init__(self) -> None:
-        self.env = gym.make(
-            "CausalStackingTower-v0", frame_skip=1, episode_steps=10**7, action_mode="joint_torques"
-        )
+        self.env = gym.make(ENV_ID, frame_skip=1, episode_steps=10**7, action_mode="joint_torques")
         self.mu = 0.95 * self.friction * self.block_friction
 
     def reset_tower(self, factors: dict, seed: int) -> None:
         self.env.reset(seed=seed, options={"factors": factors})
         self.bind(block=0)
+        self.q0 = np.array(self.robot.read_joints()[0])
+        self.steps = 0  # physics steps the robot has run for real this episode
+        self.planned = 0  # and in saved copies of the physics that were thrown away
+
+    def apply(self, tau: np.ndarray) -> None:
+        super().apply(tau)
+        self.steps += 1
 
     def outcome(self) -> tuple[bool, float]:
         """The task's success test and tower distance (m) now."""
@@ -124,7 +139,7 @@ class TowerRig(rl.Rig):
         """
         pinches = self.pinches(lift)[:tries]
         for k, pinch in enumerate(pinches):
-            saved = pb.saveState(physicsClientId=self.client)
+            saved, steps = pb.saveState(physicsClientId=self.client), self.steps
             ok, distance = self._stack_with(pinch)
             self.runs = k + 1
             if ok or k == len(pinches) - 1:
@@ -132,27 +147,61 @@ class TowerRig(rl.Rig):
                 return ok, distance
             pb.restoreState(saved, physicsClientId=self.client)
             pb.removeState(saved, physicsClientId=self.client)
+            self.planned += self.steps - steps
+            self.steps = steps
         raise AssertionError("unreachable")
+
+    def probe(self, lift: int) -> bool:
+        """Try to lift block ``lift`` (for real, with the best-scored pinch) by ``PROBE_HEIGHT``, set
+        it back down and let go; returns whether it rose."""
+        contact, world, squeeze, _ = self.pinches(lift)[0]
+        start = self.block_pose()[0]
+
+        def path(t: int, _: np.ndarray) -> np.ndarray:
+            return np.array(
+                [0.0, 0.0, PROBE_HEIGHT * (rl._smooth(t / RISE) - rl._smooth((t - RISE) / LOWER))]
+            )
+
+        top = self._hold(contact, world, squeeze, path, RISE + LOWER, mark=RISE)
+        self._let_go(world)
+        # The tips are back at rest, but a finger may have flipped its elbow on the way: joints too.
+        self.move_joints(self.q0, 300)
+        return bool(top[2] - start[2] > 0.5 * PROBE_HEIGHT)
 
     def _stack_with(self, pinch: tuple[np.ndarray, np.ndarray, list[bool], np.ndarray]) -> tuple[bool, float]:
         """The stack with one pinch (see :meth:`pinches`)."""
         contact, world, squeeze, q = pinch
+
+        def path(t: int, start: np.ndarray) -> np.ndarray:
+            travel = q + np.array([0.0, 0.0, self.size + 0.003]) - start
+            up = CARRY_HEIGHT * rl._smooth(t / RISE)
+            xy = travel[:2] * rl._smooth((t - RISE) / CARRY)
+            down = (CARRY_HEIGHT - travel[2]) * rl._smooth((t - RISE - CARRY) / LOWER)
+            return np.array([xy[0], xy[1], up - down])
+
+        self._hold(contact, world, squeeze, path, RISE + CARRY + LOWER + 60)
+        self._let_go(world)
+        for _ in range(250):
+            self.apply(self.state()[5])
+        return self.outcome()
+
+    def _hold(self, contact, world, squeeze, path, steps: int, mark: int | None = None) -> np.ndarray:
+        """Close on the block and hold it along ``start + path(t, start)`` (``start``: where it is
+        once grasped) for ``SETTLE`` + ``steps`` physics steps; returns the block's position at step
+        ``mark`` of the path (else at the end)."""
         _, rot = self.block_pose()
         outward = world @ rot  # the block's frame, as hold_torques takes it
         grasp = self.close_on(contact, world, squeeze)
         start, _ = self.block_pose()
-        travel = q + np.array([0.0, 0.0, self.size + 0.003]) - start
         lift = self.env.unwrapped.blocks.index(self.block)
         mass = float(self.env.unwrapped.factors[f"block{lift}_mass"])
-        common = 0.0
-        for k in range(SETTLE + RISE + CARRY + LOWER + 60):
+        common, marked = 0.0, None
+        for k in range(SETTLE + steps):
             position, rotation = self.block_pose()
+            if k == SETTLE + (steps if mark is None else mark) - 1:
+                marked = position
             velocity = np.array(pb.getBaseVelocity(self.block, physicsClientId=self.client)[0])
-            t = k - SETTLE
-            up = CARRY_HEIGHT * rl._smooth(t / RISE)
-            xy = travel[:2] * rl._smooth((t - RISE) / CARRY)
-            down = (CARRY_HEIGHT - travel[2]) * rl._smooth((t - RISE - CARRY) / LOWER)
-            offset = np.array([xy[0], xy[1], up - down])
+            offset = path(k - SETTLE, start)
             tau, common = self.hold_torques(
                 mass,
                 min(1.0, k / SETTLE),
@@ -168,21 +217,59 @@ class TowerRig(rl.Rig):
                 along_squeeze=True,
             )
             self.apply(tau)
-        # Let go (the tips back off their faces), withdraw upwards, then back to rest and wait.
+        return marked
+
+    def move_joints(self, target: np.ndarray, steps: int, kp: float = 2.0, kd: float = 0.05) -> None:
+        """Move the joints to ``target`` (9,) along a smooth path, gravity compensated."""
+        start = np.array(self.robot.read_joints()[0])
+        for k in range(steps):
+            goal = start + (target - start) * rl._smooth((k + 1) / (0.7 * steps))
+            q, dq, *_, g = self.state()
+            self.apply(g + kp * (goal - np.asarray(q)) - kd * np.asarray(dq))
+
+    def _let_go(self, world: np.ndarray) -> None:
+        """The tips back off their faces, withdraw upwards, then back to rest."""
         self.move(self.state()[2] + 0.02 * world, 80, fmax=1.0)
         up = self.state()[2]
         up[:, 2] += 0.06
         self.move(up, 120, fmax=2.0)
         self.move(self.tips0, 150)
-        for _ in range(250):
-            self.apply(self.state()[5])
-        return self.outcome()
+
+
+PICKS = ("light", "heavy", "code", "random", "probe")
+"""How the controller chooses the block to lift: told the light or the heavy one; by the code of a
+discovered tree (``code``: the tree's experiments run in a twin env, its root bit names the heavier
+block the way it did on the training pairs); at random; or by probe-then-pick (``probe``: lift a
+block picked at random a little, and stack it if it rose, else the other)."""
+
+
+def choose(rig: TowerRig, pick: str, factors: dict, rng: np.random.Generator, tree: Any) -> int:
+    """The block to lift by ``pick`` (see :data:`PICKS`); a probe runs on the robot itself."""
+    heavy = st.heavier_block(factors)
+    if pick in ("light", "heavy"):
+        return heavy if pick == "heavy" else 1 - heavy
+    if pick == "code":
+        twin = gym.make(ENV_ID, factors=factors)
+        bit = int(infer(twin, tree)[0])
+        twin.close()
+        return 1 - root_side(tree)[bit]
+    first = int(rng.integers(2))
+    if pick == "random":
+        return first
+    return first if rig.probe(first) else 1 - first
+
+
+def root_side(tree: Any) -> dict[int, int]:
+    """Root bit -> the heavier block (0 or 1) of the training pairs that got it (the majority)."""
+    heavier = np.array([st.heavier_block(f) for f in tree.factors])
+    return {bit: int(round(np.mean(heavier[tree.root.bits == bit]))) for bit in (0, 1)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--lift", choices=("light", "heavy"), default="light")
+    parser.add_argument("--pick", choices=PICKS, default="light", help="how the block to lift is chosen")
+    parser.add_argument("--tree", type=Path, help="a discovered tree of the tower (for --pick code)")
     parser.add_argument("--split", choices=sorted(st.SPLITS), default="train")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--verbose", action="store_true", help="print every failed episode")
@@ -190,25 +277,35 @@ def main(argv: list[str] | None = None) -> int:
         "--tries", type=int, default=1, help="pinches tried in a saved copy of the physics before the outcome"
     )
     args = parser.parse_args(argv)
+    if args.pick == "code" and args.tree is None:
+        parser.error("--pick code needs --tree")
+    tree = ExperimentTree.load(args.tree) if args.tree else None
+    if tree is not None and tree.env_id != ENV_ID:
+        parser.error(f"--tree was discovered on {tree.env_id}, not on {ENV_ID}")
     rig = TowerRig("cube", st.CUBE_SIZE, st.FINGERTIP_FRICTION)
     pairs = st.SPLITS[args.split]
-    successes, runs = [], []
+    successes, light, runs, robot, planned = [], [], [], [], []
     start = time.perf_counter()
     for episode in range(args.episodes):
         seed = args.seed + episode
-        factors = pairs[int(np.random.default_rng(seed).integers(len(pairs)))]
-        heavy = st.heavier_block(factors)
+        rng = np.random.default_rng(seed)
+        factors = pairs[int(rng.integers(len(pairs)))]
         rig.reset_tower(factors, seed)
-        ok, distance = rig.stack(1 - heavy if args.lift == "light" else heavy, tries=args.tries)
+        lift = choose(rig, args.pick, factors, rng, tree)
+        ok, distance = rig.stack(lift, tries=args.tries)
         successes.append(ok)
+        light.append(lift != st.heavier_block(factors))
         runs.append(rig.runs)
+        robot.append(rig.steps * PHYSICS_DT)
+        planned.append(rig.planned * PHYSICS_DT)
         if args.verbose and not ok:
             print(f"episode {episode} (seed {seed}, {factors}): tower distance {distance:.3f} m")
     seconds = (time.perf_counter() - start) / args.episodes
     print(
-        f"lift the {args.lift} block, {args.split}: tower stands in {sum(successes)} of {args.episodes} "
-        f"episodes ({np.mean(successes):.2f}), {seconds:.1f} s per episode, "
-        f"{np.mean(runs):.1f} pinches run per episode (at most {args.tries})"
+        f"pick {args.pick}, {args.split}: tower stands in {sum(successes)} of {args.episodes} episodes "
+        f"({np.mean(successes):.2f}); the light block lifted in {sum(light)}; robot time "
+        f"{np.mean(robot):.1f} s per episode (+{np.mean(planned):.1f} s simulated in discarded plans, "
+        f"{np.mean(runs):.1f} of at most {args.tries} pinches run); {seconds:.1f} s wall per episode"
     )
     rig.close()
     return 0
