@@ -317,7 +317,7 @@ def table(runs: list[dict]) -> str:
         k, n = _count(r["successes"]), r["episodes"]
         lo, hi = wilson(k, n)
         light = _count(r.get("light_lifted"))
-        pick = r["pick"] + (f" ({r['tree']})" if r.get("tree") else "")
+        pick = r["pick"] + (f" ({r['tree']})" if r["pick"] == "code" else "")
         rows.append(
             f"| {pick} | {r['split']} | {n} | {r['tries']} "
             f"| {k} ({k / n:.2f}) | {lo:.2f}-{hi:.2f} | {'-' if light is None else light} "
