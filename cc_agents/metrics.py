@@ -122,14 +122,9 @@ def disentanglement(
         names = (factor,) if factor is None or isinstance(factor, str) else tuple(factor)
         options[path] = names or (None,)
     paths = sorted(options, key=lambda p: (len(p), p))
-    choices = list(itertools.islice(itertools.product(*(options[p] for p in paths)), _MAX_CHOICES))
-    judged_choices = [dict(zip(paths, choice)) for choice in choices]
-    verdicts = [_judge(judged) for judged in judged_choices]
-    best = max(
-        range(len(verdicts)),
-        key=lambda i: (verdicts[i]["path_disentangled"], verdicts[i]["level_consistent"]),
-    )
-    return verdicts[best]
+    readings = itertools.islice(itertools.product(*(options[p] for p in paths)), _MAX_CHOICES)
+    verdicts = [_judge(dict(zip(paths, reading))) for reading in readings]
+    return max(verdicts, key=lambda v: (v["path_disentangled"], v["level_consistent"]))
 
 
 _MAX_CHOICES = 4096

@@ -69,13 +69,14 @@ def tree_summary(nodes: list[dict[str, Any]]) -> dict[str, object]:
     )
 
 
-def node_label(node: dict[str, Any]) -> str:
+def node_label(node: dict[str, Any], unit: str = "") -> str:
     """What a :func:`node_report` row isolates, for tables: ``"size (1.00, 24)"``, ``"mass = size
-    (1.00, 9)"`` where factors tie, ``"mixed, best mass (0.83, 24)"`` (best alignment, envs)."""
+    (1.00, 9)"`` where factors tie, ``"mixed, best mass (0.83, 24)"`` (best alignment, envs; the
+    count followed by ``unit``)."""
     name, best = max(node["alignment"].items(), key=lambda kv: kv[1], default=("-", 0.0))
     tied = tied_factors(node["alignment"], ISOLATION_THRESHOLD)
     what = " = ".join(tied) if tied else f"mixed, best {name}"
-    return f"{what} ({best:.2f}, {node['num_envs']})"
+    return f"{what} ({best:.2f}, {node['num_envs']}{unit})"
 
 
 def code_table(tree: ExperimentTree) -> str:

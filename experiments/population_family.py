@@ -271,21 +271,23 @@ def summary_table(records: list[dict]) -> list[str]:
     """One row per part, budget and settings: trees path-disentangled and level-consistent, cost."""
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        key = (list(PART_TITLES).index(part_of(r["grid"])), r["budget"], _settings_text(r))
-        groups.setdefault(key, []).append(r)
+        groups.setdefault((part_of(r["grid"]), r["budget"], _settings_text(r)), []).append(r)
     lines = [
         "| part | budget | settings | trees | path-disentangled | level-consistent "
         "| simulated steps per tree | wall time per tree |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for (part, budget, given), rows in sorted(groups.items()):
+    order = list(PART_TITLES)
+    for (part, budget, given), rows in sorted(
+        groups.items(), key=lambda g: (order.index(g[0][0]), *g[0][1:])
+    ):
         verdicts = [tree_summary(r["nodes"]) for r in rows]
         ok = sum(v["path_disentangled"] for v in verdicts)
         level = sum(v["level_consistent"] for v in verdicts)
         steps = [r["simulated_steps"] for r in rows if "simulated_steps" in r]
         cost = f"{np.mean(steps) / 1e6:.2f} M" if len(steps) == len(rows) else "-"
         lines.append(
-            f"| {list(PART_TITLES)[part].replace('_', ' ')} | {budget} | {given} | {len(rows)} "
+            f"| {part.replace('_', ' ')} | {budget} | {given} | {len(rows)} "
             f"| {ok} ({100 * ok / len(rows):.0f} %) | {level} | {cost} "
             f"| {np.mean([r['seconds'] for r in rows]) / 60:.1f} min |"
         )

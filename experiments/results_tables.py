@@ -141,7 +141,7 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
         for level in range(levels):
             parts = []
             for n in (n for n in row["nodes"] if n["level"] == level):
-                parts.append(f"{node_label(n)[:-1]} envs)")
+                parts.append(node_label(n, unit=" envs"))
             cells.append("; ".join(parts) or "-")
         summary = tree_summary(row["nodes"])
         cells += [

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from population_family import ENV_ID, FAMILY, TUNED
 
-from cc_agents.discovery.novelty import imbalance, novelty_score
+from cc_agents.discovery.novelty import balance_charge, imbalance, novelty_score
 from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
 from cc_envs import make_population
@@ -110,9 +110,7 @@ CANDIDATES = {
     "paper": lambda o, rest, c: paper_score(o.distances, o.labels, c.min_size(len(o.labels))),
     "silhouette": _silhouette,
     "silhouette - balance": lambda o, rest, c: _silhouette(o, rest, c) - imbalance(o.labels),
-    "sil. - balance past 1:2": lambda o, rest, c: (
-        _silhouette(o, rest, c) - max(imbalance(o.labels) - 1 / 9, 0.0)
-    ),
+    "sil. - balance past 1:2": lambda o, rest, c: _silhouette(o, rest, c) - balance_charge(o.labels, 1 / 3),
     "silhouette - rest": lambda o, rest, c: _silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "cluster sil. - rest": lambda o, rest, c: _cluster_silhouette(o, rest, c) - _rest_charge(o, rest, c),
     "sil. - rest - balance": lambda o, rest, c: (
@@ -125,7 +123,7 @@ CANDIDATES = {
         _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - imbalance(o.labels)
     ),
     "sil. - rest groups - bal. past 1:2": lambda o, rest, c: (
-        _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - max(imbalance(o.labels) - 1 / 9, 0.0)
+        _silhouette(o, rest, c) - _rest_charge(o, rest, c, "groups") - balance_charge(o.labels, 1 / 3)
     ),
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""

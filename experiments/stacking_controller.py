@@ -143,19 +143,21 @@ class TowerRig(rl.Rig):
         physics state, runs the stack with the best-scored pinch, and if the tower does not stand
         restores the state and runs the next pinch, up to ``tries``; the last run is the outcome.
         """
-        pinches = self.pinches(lift)[:tries]
-        for k, pinch in enumerate(pinches):
+        if tries < 1:
+            raise ValueError(f"tries must be >= 1, got {tries}")
+        *planned, last = self.pinches(lift)[:tries]
+        for self.runs, pinch in enumerate(planned, start=1):
             saved, steps = pb.saveState(physicsClientId=self.client), self.steps
             ok, distance = self._stack_with(pinch)
-            self.runs = k + 1
-            if ok or k == len(pinches) - 1:
+            if ok:
                 pb.removeState(saved, physicsClientId=self.client)
                 return ok, distance
             pb.restoreState(saved, physicsClientId=self.client)
             pb.removeState(saved, physicsClientId=self.client)
             self.planned += self.steps - steps
             self.steps = steps
-        raise AssertionError("unreachable")
+        self.runs = len(planned) + 1
+        return self._stack_with(last)
 
     def probe(self, lift: int) -> bool:
         """Try to lift block ``lift`` (for real, with the best-scored pinch) by ``PROBE_HEIGHT``, set
@@ -281,7 +283,7 @@ DOC_HEADER = (
     "intervals are 95 % Wilson intervals over episodes. Robot time is the simulated time the robot ran\n"
     "for real; planning in saved copies of the physics is counted apart, and so are the code pick's\n"
     "experiments (two of 6 actions x 3 steps x 40 ms, 1.44 s, run by `infer` in a twin env).\n"
-    "Runs recorded before the per-episode outcomes were kept show counts only (\"-\" for times).\n\n"
+    'Runs recorded before the per-episode outcomes were kept show counts only ("-" for times).\n\n'
 )
 
 
@@ -369,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--tree was discovered on {tree.env_id}, not on {ENV_ID}")
     rig = TowerRig("cube", st.CUBE_SIZE, st.FINGERTIP_FRICTION)
     pairs = st.SPLITS[args.split]
-    successes, light, runs, robot, planned = [], [], [], [], []
+    successes, light, robot, planned = [], [], [], []
     start = time.perf_counter()
     for episode in range(args.episodes):
         seed = args.seed + episode
@@ -380,7 +382,6 @@ def main(argv: list[str] | None = None) -> int:
         ok, distance = rig.stack(lift, tries=args.tries)
         successes.append(ok)
         light.append(lift != st.heavier_block(factors))
-        runs.append(rig.runs)
         robot.append(rig.steps * PHYSICS_DT)
         planned.append(rig.planned * PHYSICS_DT)
         if args.verbose and not ok:
