@@ -37,6 +37,11 @@ __all__ = [
 ]
 
 
+def _plain(value: Any) -> Any:
+    """A JSON-ready value: numpy scalars and arrays as Python numbers and lists."""
+    return value.tolist() if isinstance(value, (np.generic, np.ndarray)) else value
+
+
 class ZeroShotEvalCallback(BaseCallback):
     """Evaluate the policy zero-shot on held-out factor sets every ``eval_freq`` steps.
 
@@ -47,7 +52,8 @@ class ZeroShotEvalCallback(BaseCallback):
     ``zero_shot/<set>/goal_distance`` (the mean final ``info["goal_distance"]``, where reported: a
     measure of the outcome that does not depend on the reward). :attr:`evaluations` holds one
     record per evaluation: ``timesteps`` and, per set and factor set, the episodes' returns,
-    successes and final goal distances (None where not reported), and ``final`` (the evaluation
+    successes and final goal distances (None where not reported), the final values of ``info_keys``
+    (``outcomes``: one dict per episode, where asked for), and ``final`` (the evaluation
     of the trained policy at the training end); written to ``<log_path>/zero_shot.json``. Records put in
     :attr:`evaluations` before training (a resumed run's) are kept, and the next evaluation comes
     ``eval_freq`` steps after the last of them.
@@ -71,6 +77,9 @@ class ZeroShotEvalCallback(BaseCallback):
         Folder for ``zero_shot.json`` (None: in memory only).
     final
         Also evaluate at the end of training.
+    info_keys
+        Keys of the last step's ``info`` to keep per episode, e.g. ``("first_lifted",)`` on
+        ``CausalStackingTower-v0`` (None where the env does not report one).
     """
 
     def __init__(
@@ -83,6 +92,7 @@ class ZeroShotEvalCallback(BaseCallback):
         deterministic: bool = True,
         log_path: str | os.PathLike | None = None,
         final: bool = True,
+        info_keys: Sequence[str] = (),
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -96,6 +106,7 @@ class ZeroShotEvalCallback(BaseCallback):
         self.eval_freq, self.n_episodes, self.seed = eval_freq, n_episodes, seed
         self.deterministic, self.final = deterministic, final
         self.log_path = None if log_path is None else Path(log_path)
+        self.info_keys = tuple(info_keys)
         self.evaluations: list[dict[str, Any]] = []
         self._last = 0
 
@@ -116,6 +127,13 @@ class ZeroShotEvalCallback(BaseCallback):
     def episode(self, factors: Mapping[str, Any], seed: int) -> tuple[float, bool | None, float | None]:
         """One episode of the current policy on ``factors``: its return, final ``is_success`` and
         final ``goal_distance`` (None where the env does not report them)."""
+        total, success, distance, _ = self._episode_record(factors, seed)
+        return total, success, distance
+
+    def _episode_record(
+        self, factors: Mapping[str, Any], seed: int
+    ) -> tuple[float, bool | None, float | None, dict[str, Any]]:
+        """:meth:`episode`'s values and the last info's ``info_keys``."""
         obs, info = self.eval_env.reset(seed=seed, options={"factors": dict(factors)})
         total, done = 0.0, False
         while not done:
@@ -124,10 +142,12 @@ class ZeroShotEvalCallback(BaseCallback):
             total += float(reward)
             done = terminated or truncated
         success, distance = info.get("is_success"), info.get("goal_distance")
+        outcome = {key: _plain(info.get(key)) for key in self.info_keys}
         return (
             total,
             None if success is None else bool(success),
             None if distance is None else float(distance),
+            outcome,
         )
 
     def evaluate(self, final: bool = False) -> dict[str, Any]:
@@ -137,15 +157,16 @@ class ZeroShotEvalCallback(BaseCallback):
         for name, sets in self.test_sets.items():
             rows = []
             for factors in sets:
-                episodes = [self.episode(factors, self.seed + e) for e in range(self.n_episodes)]
-                rows.append(
-                    {
-                        "factors": factors,
-                        "returns": [r for r, _, _ in episodes],
-                        "successes": [s for _, s, _ in episodes],
-                        "goal_distances": [d for _, _, d in episodes],
-                    }
-                )
+                episodes = [self._episode_record(factors, self.seed + e) for e in range(self.n_episodes)]
+                row = {
+                    "factors": factors,
+                    "returns": [r for r, _, _, _ in episodes],
+                    "successes": [s for _, s, _, _ in episodes],
+                    "goal_distances": [d for _, _, d, _ in episodes],
+                }
+                if self.info_keys:
+                    row["outcomes"] = [o for _, _, _, o in episodes]
+                rows.append(row)
             returns = [r for row in rows for r in row["returns"]]
             successes = [s for row in rows for s in row["successes"] if s is not None]
             distances = [d for row in rows for d in row["goal_distances"] if d is not None]

@@ -225,6 +225,8 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
             o = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent[other]}
             cells.append(_fmt([c[s] - o[s] for s in seeds]) + f" (n={len(seeds)})")
         lines.append(f"| causal − {other} | " + " | ".join(cells) + " |")
+    if setup.outcome_keys:
+        lines += ["", *first_block_table(by_agent, setup)]
     if figure is not None:
         from cc_agents.plots import plot_learning_curves
 
@@ -238,6 +240,42 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
     if adapted and "specialist" in by_agent:
         lines += ["", *adaptation(adapted, by_agent["specialist"], setup_name, figure)]
     return "\n".join(lines) + "\n"
+
+
+def first_block_share(run: dict[str, Any], test: str, key: str) -> dict[str, float]:
+    """Shares of a run's final zero-shot episodes on ``test`` whose ``key`` block (``first_lifted``
+    or ``first_moved``) is the light block, the heavy block, or none."""
+    from cc_envs.manipulation.stacking_task import heavier_block
+
+    counts = {"light": 0, "heavy": 0, "none": 0}
+    for entry in run["zero_shot"][test]["per_factors"].values():
+        heavy = heavier_block(entry["factors"])
+        for outcome in entry["outcomes"]:
+            first = outcome[key]
+            counts["none" if first < 0 else "heavy" if first == heavy else "light"] += 1
+    total = sum(counts.values())
+    return {k: v / total for k, v in counts.items()}
+
+
+def first_block_table(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> list[str]:
+    """Which block the trained policies deal with first, zero-shot: per agent, the share of episodes
+    whose first lifted (first moved) block is the light one, the heavy one or none."""
+    lines = [
+        "Which block the policy deals with first, zero-shot (final policy; a block is lifted once it "
+        "rose 2 cm, moved once 2 cm from its start): share of episodes, mean ± 95 % t-interval over seeds.",
+        "",
+        "| agent | test set | lifts light first | lifts heavy first | lifts none | moves light first "
+        "| moves heavy first | moves none |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for agent, runs in by_agent.items():
+        for test in setup.test:
+            cells = []
+            for key in ("first_lifted", "first_moved"):
+                shares = [first_block_share(r, test, key) for r in runs]
+                cells += [_fmt([s[k] for s in shares], 2) for k in ("light", "heavy", "none")]
+            lines.append(f"| {agent} | `{test}` | " + " | ".join(cells) + " |")
+    return lines
 
 
 def pooled_curve(run: dict[str, Any]) -> dict[int, float]:

@@ -55,6 +55,7 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     last = saved[-1]["sets"]["unseen_mass"]
     assert [row["factors"] for row in last] == test_sets["unseen_mass"]
     assert all(len(row["returns"]) == 1 and row["successes"][0] in (True, False) for row in last)
+    assert all("outcomes" not in row for row in last)  # no info_keys asked for
     # The record is the trained policy's: rerunning an episode with the final model gives it again,
     # and the final goal distance is what the dense reward of the last step says (-1000 x distance).
     rerun, _, distance = callback.episode({"mass": 0.75}, 9)
@@ -80,6 +81,34 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
         ZeroShotEvalCallback(eval_env, {"empty": []})
     with pytest.raises(ValueError, match="eval_freq"):
         ZeroShotEvalCallback(eval_env, test_sets, eval_freq=0)
+
+
+def test_zero_shot_eval_keeps_the_info_keys_asked_for(tmp_path: Path) -> None:
+    pairs = [{"block0_mass": 0.06, "block1_mass": 0.5}, {"block0_mass": 0.6, "block1_mass": 0.1}]
+    population = make_population("CausalStackingTower-v0", factors=pairs, workers=1)
+    venv = VecMonitor(SB3VecEnv(population))
+    model = _ppo(venv, tmp_path, 50)
+    eval_env = gym.make("CausalStackingTower-v0", episode_steps=40)
+    keys = ("first_lifted", "first_moved", "not_reported")
+    callback = ZeroShotEvalCallback(eval_env, {"unseen_pairs": pairs}, n_episodes=2, seed=5, info_keys=keys)
+    model.learn(50, callback=callback)
+    venv.close()
+    rows = callback.evaluations[-1]["sets"]["unseen_pairs"]
+    for row, factors in zip(rows, pairs):
+        assert len(row["outcomes"]) == 2
+        for e, outcome in enumerate(row["outcomes"]):
+            assert set(outcome) == set(keys) and outcome["not_reported"] is None
+            assert outcome["first_lifted"] in (-1, 0, 1) and outcome["first_moved"] in (-1, 0, 1)
+            # What the env reported at the episode's last step, rerun with the same policy.
+            obs, info = eval_env.reset(seed=5 + e, options={"factors": factors})
+            done = False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, terminated, truncated, info = eval_env.step(action)
+                done = terminated or truncated
+            assert outcome["first_moved"] == info["first_moved"]
+            assert outcome["first_lifted"] == info["first_lifted"]
+    json.dumps(callback.evaluations)  # plain values only
 
 
 def test_factor_stats_group_the_training_episodes_by_factors(tmp_path: Path) -> None:

@@ -163,3 +163,38 @@ def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> 
     for pair in st.SPLITS["unseen_pairs"][::3]:
         code = infer(gym.make(ENV_ID, factors=pair), tree)
         assert code.tolist() == [side[st.heavier_block(pair)]]
+
+
+def test_info_says_which_block_was_moved_and_lifted_first() -> None:
+    import pybullet as pb
+
+    from cc_envs.manipulation.block_env import LIFT_MARK, MOVE_MARK
+
+    env = gym.make(ENV_ID)
+    base = env.unwrapped
+    _, info = env.reset(seed=3)
+    assert (info["first_lifted"], info["first_moved"]) == (-1, -1)
+    hold = base.hold_action()
+    _, _, _, _, info = env.step(hold)
+    assert (info["first_lifted"], info["first_moved"]) == (-1, -1)
+
+    def shift(block: int, dx: float, dz: float) -> None:
+        client, body = base.scene.client, base.scene.blocks[block]
+        position, orientation = pb.getBasePositionAndOrientation(body, physicsClientId=client)
+        moved = (position[0] + dx, position[1], position[2] + dz)
+        pb.resetBasePositionAndOrientation(body, moved, orientation, physicsClientId=client)
+
+    shift(0, 1.5 * MOVE_MARK, 0.0)  # block 0 slides: moved, not lifted
+    _, _, _, _, info = env.step(hold)
+    assert (info["first_lifted"], info["first_moved"]) == (-1, 0)
+    shift(1, 0.0, 3 * LIFT_MARK)  # then block 1 goes up: the first lifted; block 0 stays first moved
+    _, _, _, _, info = env.step(hold)
+    assert (info["first_lifted"], info["first_moved"]) == (1, 0)
+    for _ in range(30):  # it falls back, and the record stands
+        _, _, _, _, info = env.step(hold)
+    assert (info["first_lifted"], info["first_moved"]) == (1, 0)
+    _, info = env.reset(seed=4)
+    assert (info["first_lifted"], info["first_moved"]) == (-1, -1)
+    # A single-block task says nothing of the kind.
+    _, info = gym.make("CausalTransferMass-v0").reset(seed=0)
+    assert "first_lifted" not in info

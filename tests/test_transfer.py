@@ -19,6 +19,7 @@ from stable_baselines3 import PPO
 
 import cc_envs  # noqa: F401
 from cc_agents import discover, infer
+from cc_agents.context import factor_key
 from cc_agents.discovery import ExperimentTree
 from cc_agents.transfer import (
     AGENTS,
@@ -104,6 +105,41 @@ def test_setups_and_agents_see_the_right_inputs(hopper_tree: Path) -> None:
         assert env.observation_space.shape == (56,)
         assert SETUPS[name].levels == levels
         env.close()
+
+
+def test_a_tower_run_codes_the_heavier_block_and_keeps_the_first_block_lifted(tmp_path: Path) -> None:
+    from cc_envs.manipulation.stacking_task import heavier_block
+
+    tree = REPO / "experiments" / "records" / "trees" / "tower_seed0.json"
+    config = TransferConfig(
+        "stacking_tower",
+        "causal",
+        seed=0,
+        timesteps=128,
+        ppo=ppo_preset("trifinger", **TINY),
+        eval_episodes=1,
+        eval_freq=128,
+        tree=str(tree),
+        video=False,
+        env_kwargs={"episode_steps": 40},
+    )
+    result = train_agent(config, tmp_path, progress=False)
+    setup = get_setup("stacking_tower")
+    per_factors = result["zero_shot"]["unseen_pairs"]["per_factors"]
+    assert len(per_factors) == len(setup.test["unseen_pairs"]) == 8
+    for entry in per_factors.values():
+        assert len(entry["outcomes"]) == 1
+        assert set(entry["outcomes"][0]) == {"first_lifted", "first_moved"}
+        assert entry["outcomes"][0]["first_lifted"] in (-1, 0, 1)
+    # The tree's root tells which block is heavy: z[0] follows it on the unseen pairs too.
+    sides = {}
+    for entry in per_factors.values():
+        code = result["codes"]["unseen_pairs"][factor_key(entry["factors"])]
+        sides.setdefault(heavier_block(entry["factors"]), set()).add(code[0])
+    assert len(sides[0]) == len(sides[1]) == 1 and sides[0] != sides[1]
+    env = make_agent_env(setup, "oracle")
+    assert env.observation_space.shape == (86,)  # 84 + both masses
+    env.close()
 
 
 def test_no_ground_truth_reaches_the_causal_or_generalist_policy(hopper_tree: Path) -> None:

@@ -277,7 +277,8 @@ def _mean_reported(values: list[Any]) -> float | None:
 
 def summarise(evaluation: dict[str, Any]) -> dict[str, Any]:
     """Per test set of one zero-shot evaluation: mean return, success rate, mean final goal
-    distance (m; None where the env reports none), and the same per factor set."""
+    distance (m; None where the env reports none), and the same per factor set, with its factors
+    and, where the setup keeps them, the episodes' outcomes (``outcome_keys``)."""
 
     def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         return {
@@ -289,10 +290,17 @@ def summarise(evaluation: dict[str, Any]) -> dict[str, Any]:
     return {
         name: {
             **summary(rows),
-            "per_factors": {factor_key(row["factors"]): summary([row]) for row in rows},
+            "per_factors": {factor_key(row["factors"]): _per_factors(row, summary) for row in rows},
         }
         for name, rows in evaluation["sets"].items()
     }
+
+
+def _per_factors(row: dict[str, Any], summary: Any) -> dict[str, Any]:
+    out = summary([row])
+    if "outcomes" in row:
+        out |= {"factors": row["factors"], "outcomes": row["outcomes"]}
+    return out
 
 
 def train_agent(
@@ -389,6 +397,7 @@ def train_agent(
             n_episodes=config.eval_episodes,
             seed=EVAL_SEED,
             log_path=out,
+            info_keys=setup.outcome_keys,
         )
         zero_shot.evaluations = state["evaluations"]
         start = time.perf_counter()

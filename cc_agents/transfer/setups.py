@@ -14,6 +14,10 @@ agent sees. :data:`SETUPS` holds the paper's two TriFinger setups and one walker
   (nine, 0.05 apart, without 0.65 and 0.85), tests on 0.65 and 0.85 (interpolation) and 1.2-1.5
   (extrapolation); z from a two-level tree (up to four mass bins) on ``CausalHopper-v0`` over the
   training masses.
+- ``"stacking_tower"``: ``CausalStackingTower-v0``; trains on the 18 light-heavy pairs of the
+  experiment grid (both orders), tests on the 8 unseen pairs; z from a one-level tree on the tower
+  itself (its root tells which block is heavy). The zero-shot records keep which block was lifted
+  and moved first (``outcome_keys``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 
 from cc_envs.factors import FactorValue
 from cc_envs.manipulation import SPLITS
+from cc_envs.manipulation.stacking_task import SPLITS as TOWER_SPLITS
 
 FactorSet = dict[str, FactorValue]
 
@@ -51,6 +56,9 @@ class TransferSetup:
     """``gym.make`` kwargs of the task env."""
     eval_episodes: int = 5
     """Zero-shot episodes per test factor set."""
+    outcome_keys: tuple[str, ...] = ()
+    """``info`` keys of an episode's last step the zero-shot records keep (``ZeroShotEvalCallback``'s
+    ``info_keys``)."""
 
     @property
     def specialist_train(self) -> tuple[FactorSet, ...]:
@@ -98,6 +106,18 @@ SETUPS: dict[str, TransferSetup] = {
         ppo_preset="mujoco",
         timesteps=500_000,
         eval_episodes=3,
+    ),
+    "stacking_tower": TransferSetup(
+        name="stacking_tower",
+        env_id="CausalStackingTower-v0",
+        train=TOWER_SPLITS["train"],
+        test={"unseen_pairs": TOWER_SPLITS["unseen_pairs"]},
+        experiment_env_id="CausalStackingTower-v0",
+        levels=1,
+        ppo_preset="trifinger",
+        timesteps=100_000,
+        eval_episodes=2,
+        outcome_keys=("first_lifted", "first_moved"),
     ),
 }
 """The transfer setups by name."""

@@ -37,6 +37,10 @@ ACTION_MODES = ("joint_positions", "joint_torques")
 ALL_TASKS: dict[str, BlockTask] = {**TASKS, **TRANSFER_TASKS, STACKING_TASK.name: STACKING_TASK}
 """Every task the env takes by name: the experiment tasks, the transfer tasks and the tower."""
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
+LIFT_MARK = 0.02
+"""A block counts as lifted once its centre rose this far (m) above where the episode started it."""
+MOVE_MARK = 0.02
+"""A block counts as moved once its centre is this far (m) from where the episode started it."""
 
 
 class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
@@ -109,7 +113,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     ``truncated`` is True on step ``episode_steps``. ``info["factors"]`` always,
     ``info["is_success"]`` for tasks with a success test and ``info["goal_distance"]`` (m, the
     task's distance from its goal -- the block-goal centre distances summed over blocks unless the
-    task says otherwise -- whatever the reward) for tasks with goals.
+    task says otherwise -- whatever the reward) for tasks with goals. Tasks with several blocks
+    also report which block the robot dealt with first: ``info["first_lifted"]``, the index of the
+    first block whose centre rose :data:`LIFT_MARK` above its start in this episode, and
+    ``info["first_moved"]``, the first one :data:`MOVE_MARK` away from its start (-1 while none).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
@@ -224,6 +231,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self._elapsed_steps = 0
         self._goals: np.ndarray | None = None
         self._last_state: SceneState | None = None
+        self._start_positions: np.ndarray | None = None
+        self._first = {"first_lifted": -1, "first_moved": -1}
 
     def _layout(self) -> None:
         """Slices the observation writer fills, derived once from the layout."""
@@ -338,6 +347,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 info["is_success"] = bool(task.success(self._last_state))
             if task.goal_sampler is not None:
                 info["goal_distance"] = float(task.distance(self._last_state))
+            if self.num_blocks > 1:
+                self._start_positions = self._last_state.block_positions.copy()
+                self._first = {"first_lifted": -1, "first_moved": -1}
+                info.update(self._first)
         return observation, info
 
     def _set_goals(self, goals: np.ndarray) -> None:
@@ -398,8 +411,24 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 info["is_success"] = bool(task.success(state))
             if task.goal_sampler is not None:
                 info["goal_distance"] = float(task.distance(state))
+            if self.num_blocks > 1:
+                info.update(self._track_first(state))
             self._last_state = state
         return observation, reward, terminated, truncated, info
+
+    def _track_first(self, state: SceneState) -> dict[str, int]:
+        """Update and return ``first_lifted`` and ``first_moved`` (see the class doc)."""
+        if self._start_positions is None:  # stepped before any reset: the start is now
+            self._start_positions = state.block_positions.copy()
+        change = state.block_positions - self._start_positions
+        for key, amount, mark in (
+            ("first_lifted", change[:, 2], LIFT_MARK),
+            ("first_moved", np.linalg.norm(change, axis=1), MOVE_MARK),
+        ):
+            # Two blocks past the mark in the same step: the one that went further came first.
+            if self._first[key] < 0 and np.max(amount) >= mark:
+                self._first[key] = int(np.argmax(amount))
+        return dict(self._first)
 
     def hold_action(self) -> np.ndarray:
         """The action that holds the robot still in its current pose, (9,) float32 in [-1, 1].
@@ -470,6 +499,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             "elapsed_steps": self._elapsed_steps,
             "goals": self._goals,
             "last_state": self._last_state,
+            "start_positions": self._start_positions,
+            "first": dict(self._first),
         }
 
     def _set_sim_state(self, state: Mapping[str, Any]) -> None:
@@ -479,6 +510,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if state["goals"] is not None:
             self._set_goals(np.array(state["goals"]))
         self._last_state = state["last_state"]
+        self._start_positions = state.get("start_positions")
+        self._first = dict(state.get("first", {"first_lifted": -1, "first_moved": -1}))
 
     # -- rendering and cleanup -----------------------------------------------------------------
     def render(self) -> np.ndarray | None:
