@@ -51,6 +51,18 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
         "max_episode_steps": 150,
         "description": "TriFinger + cube: place and orient at a goal pose; mass x size {0.03, 0.05} m",
     },
+    "CausalLifting-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "lifting", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
+        "max_episode_steps": _EXPERIMENT_STEPS,
+        "description": "TriFinger + cube: follow a goal that rises 4-8 cm; mass 0.1-0.5 kg (grid: 5)",
+    },
+    "CausalTravel-v0": {
+        "entry_point": _BLOCK_ENV,
+        "kwargs": {"task": "travel", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
+        "max_episode_steps": _EXPERIMENT_STEPS,
+        "description": "TriFinger + cube: follow a goal moving at 0.1 m/s; mass 0.1-0.5 kg (grid: 5)",
+    },
     "CausalStackingTower-v0": {
         "entry_point": _BLOCK_ENV,
         "kwargs": {"task": "stacking_tower", "frame_skip": 10, "episode_steps": 250},

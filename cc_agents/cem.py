@@ -16,7 +16,8 @@ Refits:
 - ``"gaussian"``: per step and dimension, the elites' mean and standard deviation (plus
   ``min_std``), samples clipped to the action bounds.
 
-Every iteration starts from the paper's initialisation, uniform over the action bounds.
+The search starts from the paper's initialisation, uniform over the action bounds, unless
+:meth:`CEM.start_from` centres it on a given plan (fine-tuning a discovered experiment).
 """
 
 from __future__ import annotations
@@ -130,6 +131,31 @@ class CEM:
         self.std: np.ndarray | None = None
         self.best_plan: np.ndarray | None = None
         self.best_score = -math.inf
+        self._first: np.ndarray | None = None
+
+    def start_from(self, plan: np.ndarray, width: float) -> None:
+        """Centre the search on ``plan`` (horizon, action_dim): uniform bounds ``plan ± width`` (clipped
+        to the action bounds), or mean ``plan`` and standard deviation ``width`` (Gaussian refit).
+        The next :meth:`ask` returns ``plan`` itself as its first plan, so its score is known.
+
+        Raises
+        ------
+        ValueError
+            For a plan of another shape or outside the action bounds, or a width that is not > 0.
+        """
+        plan = np.asarray(plan, dtype=np.float64)
+        if plan.shape != (self.horizon, self.action_dim):
+            raise ValueError(f"plan must be ({self.horizon}, {self.action_dim}), got {plan.shape}")
+        if not np.isfinite(plan).all() or (plan < self.low).any() or (plan > self.high).any():
+            raise ValueError("plan must be finite and inside the action bounds")
+        if isinstance(width, bool) or not isinstance(width, (int, float)) or not (0 < width < math.inf):
+            raise ValueError(f"width must be a number > 0, got {width!r}")
+        if self.refit == "uniform":
+            self.lower = np.clip(plan - width, self.low, self.high)
+            self.upper = np.clip(plan + width, self.low, self.high)
+        else:
+            self.mean, self.std = plan.copy(), np.full_like(plan, float(width))
+        self._first = plan.copy()
 
     @classmethod
     def from_settings(
@@ -162,8 +188,12 @@ class CEM:
         """Sample ``num_plans`` plans, (num_plans, horizon, action_dim), inside the bounds."""
         shape = (self.num_plans, self.horizon, self.action_dim)
         if self.mean is None:
-            return self.rng.uniform(self.lower, self.upper, size=shape)
-        return np.clip(self.rng.normal(self.mean, self.std, size=shape), self.low, self.high)
+            plans = self.rng.uniform(self.lower, self.upper, size=shape)
+        else:
+            plans = np.clip(self.rng.normal(self.mean, self.std, size=shape), self.low, self.high)
+        if self._first is not None:
+            plans[0], self._first = self._first, None
+        return plans
 
     def tell(self, plans: np.ndarray, scores: np.ndarray) -> np.ndarray:
         """Refit to the elites of ``plans`` (P, horizon, action_dim) by ``scores`` (P,); returns elites.

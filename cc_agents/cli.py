@@ -9,6 +9,8 @@ Sub-commands:
 - ``infer``: the binary code of unseen envs (given factor dicts) under a saved tree.
 - ``transfer``: train a PPO transfer agent on a setup and test it zero-shot
   (:mod:`cc_agents.transfer.cli`; needs the ``rl`` extra).
+- ``downstream``: a planner (Curious, Vanilla CEM, Additive) on Lifting or Travel
+  (:mod:`cc_agents.downstream.cli`).
 """
 
 from __future__ import annotations
@@ -74,7 +76,6 @@ def _discover(args: argparse.Namespace) -> int:
     from cc_agents.discovery import ExperimentTree, discover
     from cc_agents.report import write_outputs
     from cc_envs import make_population
-    from cc_envs.core import CEMSettings
     from cc_envs.curiosity import CausalCuriosity
 
     curiosity = CausalCuriosity.preset(
@@ -88,8 +89,7 @@ def _discover(args: argparse.Namespace) -> int:
             features=tuple(args.features) if args.features else None,
         ),
     )
-    settings = _given(
-        **{name: getattr(args, name) for name in CEMSettings.field_names()},
+    settings = cem_flags(args) | _given(
         novelty=args.novelty,
         novelty_measure=args.novelty_measure,
         novelty_reference=args.novelty_reference,
@@ -139,11 +139,40 @@ def _infer(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_cem_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`~cc_envs.core.CEMSettings` field (dest: the field's name, None when not
+    given): ``--horizon``, ``--action-repeat``, ``--plans``, ``--elite-fraction``, ``--iterations``,
+    ``--refit``, ``--widening``."""
+    from cc_agents.cem import REFITS
+    from cc_envs.core import CEMSettings
+
+    paper = CEMSettings()
+    cem = parser.add_argument_group(
+        "CEM", "defaults: the env's experiment_defaults, else the paper's (shown)"
+    )
+    cem.add_argument("--horizon", type=int, help=f"actions per plan ({paper.horizon})")
+    cem.add_argument("--action-repeat", type=int, help=f"env steps per action ({paper.action_repeat})")
+    cem.add_argument("--plans", dest="num_plans", type=int, help=f"plans per iteration ({paper.num_plans})")
+    cem.add_argument("--elite-fraction", type=float, help=f"fraction refit to ({paper.elite_fraction})")
+    cem.add_argument("--iterations", type=int, help=f"CEM iterations ({paper.iterations})")
+    cem.add_argument("--refit", choices=REFITS, help=f"({paper.refit})")
+    cem.add_argument(
+        "--widening",
+        type=lambda v: v if v == "paper" else float(v),
+        help=f"uniform refit widening w, or 'paper' for (n+2)/n ({paper.widening})",
+    )
+
+
+def cem_flags(args: argparse.Namespace) -> dict[str, object]:
+    """The CEM settings the user gave with :func:`add_cem_flags`' flags."""
+    from cc_envs.core import CEMSettings
+
+    return _given(**{name: getattr(args, name) for name in CEMSettings.field_names()})
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``causal-curiosity`` command."""
-    from cc_agents.cem import REFITS
     from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
-    from cc_envs.core import CEMSettings
 
     parser = argparse.ArgumentParser(
         prog="causal-curiosity",
@@ -177,20 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="tree.json of a shallower run with the same env, seed and settings: deepen it to --levels",
     )
-    paper = CEMSettings()
-    cem = disc.add_argument_group("CEM", "defaults: the env's experiment_defaults, else the paper's (shown)")
-    # One flag per CEMSettings field; dest is the field's name.
-    cem.add_argument("--horizon", type=int, help=f"actions per plan ({paper.horizon})")
-    cem.add_argument("--action-repeat", type=int, help=f"env steps per action ({paper.action_repeat})")
-    cem.add_argument("--plans", dest="num_plans", type=int, help=f"plans per iteration ({paper.num_plans})")
-    cem.add_argument("--elite-fraction", type=float, help=f"fraction refit to ({paper.elite_fraction})")
-    cem.add_argument("--iterations", type=int, help=f"CEM iterations ({paper.iterations})")
-    cem.add_argument("--refit", choices=REFITS, help=f"({paper.refit})")
-    cem.add_argument(
-        "--widening",
-        type=lambda v: v if v == "paper" else float(v),
-        help=f"uniform refit widening w, or 'paper' for (n+2)/n ({paper.widening})",
-    )
+    add_cem_flags(disc)
     disc.add_argument(
         "--novelty",
         type=float,
@@ -264,9 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="a JSON factor dict or list of dicts, e.g. '{\"mass\": 0.25}' (default: env defaults)",
     )
     inf.set_defaults(func=_infer)
+    from cc_agents.downstream.cli import add_parser as add_downstream
     from cc_agents.transfer.cli import add_parser as add_transfer
 
     add_transfer(sub)
+    add_downstream(sub)
     return parser
 
 

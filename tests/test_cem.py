@@ -134,3 +134,28 @@ def test_the_defaults_are_the_papers_cem_settings() -> None:
     assert (cem.horizon, cem.num_plans, cem.iterations) == (paper.horizon, paper.num_plans, paper.iterations)
     assert (cem.refit, cem.widening) == (paper.refit, paper.widening)
     assert cem.num_elites == round(paper.elite_fraction * paper.num_plans)
+
+
+@pytest.mark.parametrize("refit", ["uniform", "gaussian"])
+def test_start_from_centres_the_search_and_asks_the_plan_first(refit: str) -> None:
+    plan = np.full((6, 9), 0.5)
+    plan[0] = 0.95  # near the upper bound: the box is clipped there
+    cem = CEM(action_dim=9, horizon=6, num_plans=200, refit=refit, seed=1)
+    cem.start_from(plan, 0.1)
+    first = cem.ask()
+    np.testing.assert_array_equal(first[0], plan)
+    rest = first[1:]
+    assert rest.min() >= -1.0 and rest.max() <= 1.0
+    if refit == "uniform":
+        assert np.all(np.abs(rest - plan) <= 0.1 + 1e-12)
+    else:
+        assert abs(float(np.std(rest[:, 1:] - plan[1:])) - 0.1) < 0.01
+    # Only the first ask returns it; the search then refits as usual.
+    cem.tell(first, -np.abs(first - 0.5).sum(axis=(1, 2)))
+    assert not np.any(np.all(cem.ask() == plan, axis=(1, 2)))
+    with pytest.raises(ValueError, match="plan must be"):
+        cem.start_from(np.zeros((5, 9)), 0.1)
+    with pytest.raises(ValueError, match="inside the action bounds"):
+        cem.start_from(np.full((6, 9), 2.0), 0.1)
+    with pytest.raises(ValueError, match="width"):
+        cem.start_from(plan, 0.0)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
@@ -22,14 +21,12 @@ from cc_agents.cem import CEM
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
+from cc_agents.progress import ProgressFactory, progress_bar
 from cc_envs.curiosity import CausalCuriosity
 from cc_envs.curiosity.curiosity import curiosity_features
 from cc_envs.curiosity.scores import neighbourhood_dependence
 from cc_envs.features import validate_features
 from cc_envs.population import Population
-
-ProgressFactory = Callable[[str, int], Any]
-"""``(description, total) -> bar`` with ``update(n)``, ``set_postfix_str(s)`` and ``close()``."""
 
 ExperimentDistances = dict[str, tuple[list[int], np.ndarray]]
 """Node path -> (its env indices, the (n, n) distances of its chosen experiment)."""
@@ -279,7 +276,7 @@ def _run_experiment(
         return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
 
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
-    bar = _progress_bar(progress, description, cem.iterations)
+    bar = progress_bar(progress, description, cem.iterations)
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         bar.update(1)
@@ -302,26 +299,3 @@ def _run_experiment(
     node.model = outcome.model
     node.bits = outcome.labels
     return outcome.distances
-
-
-class _NoProgress:
-    """The progress bar of ``progress=False``."""
-
-    def update(self, n: int) -> None:
-        pass
-
-    def set_postfix_str(self, text: str) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress_bar(progress: bool | ProgressFactory | None, description: str, total: int) -> Any:
-    if progress is False or progress is None:
-        return _NoProgress()
-    if callable(progress) and progress is not True:
-        return progress(description, total)
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=description, unit="iter", leave=True)

@@ -20,6 +20,7 @@ from gymnasium import spaces
 from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES
+from cc_envs.manipulation.downstream_tasks import DOWNSTREAM_TASKS
 from cc_envs.manipulation.observation import (
     BOUNDED_KINDS,
     derived_features,
@@ -34,8 +35,14 @@ from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_pref
 from cc_envs.manipulation.transfer_tasks import TRANSFER_TASKS
 
 ACTION_MODES = ("joint_positions", "joint_torques")
-ALL_TASKS: dict[str, BlockTask] = {**TASKS, **TRANSFER_TASKS, STACKING_TASK.name: STACKING_TASK}
-"""Every task the env takes by name: the experiment tasks, the transfer tasks and the tower."""
+ALL_TASKS: dict[str, BlockTask] = {
+    **TASKS,
+    **TRANSFER_TASKS,
+    STACKING_TASK.name: STACKING_TASK,
+    **DOWNSTREAM_TASKS,
+}
+"""Every task the env takes by name: the experiment tasks, the transfer tasks, the tower and the
+downstream tasks."""
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 LIFT_MARK = 0.02
 """A block counts as lifted once its centre rose this far (m) above where the episode started it."""
@@ -57,7 +64,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     ----------
     task
         A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``, ``"transfer_mass"``,
-        ``"transfer_size_mass"``, ``"stacking_tower"``) or a
+        ``"transfer_size_mass"``, ``"stacking_tower"``, ``"lifting"``, ``"travel"``) or a
         :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
         which of their properties are causal factors (``factor_space``), the paper's grid, and any
         goal, reward and success test.
@@ -87,6 +94,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         None or ``"rgb_array"`` (pybullet's tiny renderer, fixed camera on the arena).
     render_width, render_height
         Frame size in pixels.
+    goal_seed
+        None: tasks with goals draw them from ``np_random`` at every reset. An int: from a generator
+        seeded with it at every reset instead, so every reset (and every env of a population) faces
+        the same goals -- a fixed task.
     reward
         None: the task's reward. Else the name of one of the task's ``reward_options`` (the
         transfer tasks: ``"dense"``, the paper's, or ``"shaped"``, CausalWorld's pushing reward).
@@ -142,6 +153,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         render_height: int = 240,
         fingertip_friction: float | None = None,
         reward: str | None = None,
+        goal_seed: int | None = None,
     ) -> None:
         if isinstance(task, str):
             if task not in ALL_TASKS:
@@ -166,6 +178,9 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             fingertip_friction = task.fingertip_friction
         if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
             raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
+        if isinstance(goal_seed, bool) or not isinstance(goal_seed, (int, np.integer, type(None))):
+            raise ValueError(f"goal_seed must be None or an int, got {goal_seed!r}")
+        self.goal_seed = None if goal_seed is None else int(goal_seed)
         self.task: BlockTask = task
         self.factor_relations = dict(task.relations)
         if frame_skip != 1:
@@ -232,6 +247,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self._goals: np.ndarray | None = None
         self._last_state: SceneState | None = None
         self._start_positions: np.ndarray | None = None
+        self._goal_path: tuple[np.ndarray, np.ndarray] | None = None
         self._first = {"first_lifted": -1, "first_moved": -1}
 
     def _layout(self) -> None:
@@ -338,7 +354,13 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 self.scene.place_block(i, x, y, yaw, sizes[i])
         observation = self._observation()
         if task.goal_sampler is not None:
-            self._set_goals(np.asarray(task.goal_sampler(self.np_random, self._scene_state()), float))
+            rng = self.np_random if self.goal_seed is None else np.random.default_rng(self.goal_seed)
+            start = self._scene_state()
+            goals = np.asarray(task.goal_sampler(rng, start), float)
+            if task.goal_motion_time is not None:
+                self._goal_path = (np.column_stack([start.block_positions, start.block_orientations]), goals)
+                goals = self._goal_path[0]
+            self._set_goals(goals)
             observation = self._observation()
         info = self._factor_info()
         if self._has_objective:
@@ -398,6 +420,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 self._q, self._dq = robot.read_joints()
         self._elapsed_steps += 1
         truncated = self._elapsed_steps >= self.episode_steps
+        if self._goal_path is not None:
+            self._move_goals()
         observation = self._observation()
         info = self._factor_info()
         reward, terminated = 0.0, False
@@ -415,6 +439,15 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 info.update(self._track_first(state))
             self._last_state = state
         return observation, reward, terminated, truncated, info
+
+    def _move_goals(self) -> None:
+        """The goals of a goal trajectory at the current time: a straight line from the start pose
+        to the end pose over the task's ``goal_motion_time``, the end pose's orientation."""
+        start, end = self._goal_path
+        fraction = min(1.0, self._elapsed_steps * self._dt / self.task.goal_motion_time)
+        goals = end.copy()
+        goals[:, :3] = start[:, :3] + fraction * (end[:, :3] - start[:, :3])
+        self._set_goals(goals)
 
     def _track_first(self, state: SceneState) -> dict[str, int]:
         """Update and return ``first_lifted`` and ``first_moved`` (see the class doc)."""
@@ -500,6 +533,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             "goals": self._goals,
             "last_state": self._last_state,
             "start_positions": self._start_positions,
+            "goal_path": self._goal_path,
             "first": dict(self._first),
         }
 
@@ -511,6 +545,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             self._set_goals(np.array(state["goals"]))
         self._last_state = state["last_state"]
         self._start_positions = state.get("start_positions")
+        self._goal_path = state.get("goal_path")
         self._first = dict(state.get("first", {"first_lifted": -1, "first_moved": -1}))
 
     # -- rendering and cleanup -----------------------------------------------------------------

@@ -176,6 +176,10 @@ class BlockTask:
     goal_sampler
         None: no goals. Else every block has a goal: a visual-only marker and an 11-D goal part of
         the observation (type, size, position, quaternion; CausalWorld's layout).
+    goal_motion_time
+        None: the goals stay where the sampler put them. Else each goal starts on its block's start
+        pose and moves in a straight line to the sampled pose over this many seconds, then stays
+        (a goal trajectory: the downstream tasks).
     reward
         None: reward 0 (experiment envs are rewarded by the curiosity of a whole population).
     reward_options
@@ -200,6 +204,7 @@ class BlockTask:
     start_xy: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
     start_sampler: StartSampler | None = None
     goal_sampler: GoalSampler | None = None
+    goal_motion_time: float | None = None
     reward: Reward | None = None
     reward_options: Mapping[str, Reward] = field(default_factory=dict)
     success: StateTest | None = None

@@ -1,0 +1,211 @@
+"""One downstream run: a planner on a task, its curve, its final plan on seen and unseen masses, its files.
+
+:func:`run_downstream` writes into its output folder:
+
+- ``curve.csv``: one row per CEM iteration, ``iteration``, ``timesteps``, ``reward_best``,
+  ``reward_mean`` and ``reward_best_so_far`` (see :class:`~cc_agents.downstream.PlanningResult`);
+- ``curve.png``: the curve against timesteps;
+- ``result.json``: the settings, the curve, the timesteps (and, for Curious, the discovery's on
+  their own line), the final plan and its reward per mass on the training and the unseen masses,
+  how far each block got along its goal, and Curious's zero-shot reward (its discovered plan before
+  any fine-tuning) on both;
+- ``tree.json``: Curious's discovered tree (given, or discovered on the Mass scene with the seed);
+- ``final_light.gif`` and ``final_heavy.gif``: the final plan on the lightest and heaviest block.
+
+Files are written atomically; a finished folder is not overwritten (another ``out`` is needed).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_agents.discovery import ExperimentTree, discover
+from cc_agents.downstream.planners import (
+    DISCOVERY_ENV,
+    TASK_ENVS,
+    DownstreamSettings,
+    check_planner,
+    discovery_timesteps,
+    evaluate_plan,
+    plan_task,
+)
+from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.progress import ProgressFactory
+from cc_envs import make_population
+from cc_envs.manipulation.downstream_tasks import FINGERTIP_FRICTION, SPLITS
+
+CURVE_COLUMNS = ("iteration", "timesteps", "reward_best", "reward_mean", "reward_best_so_far")
+"""The columns of ``curve.csv``."""
+
+
+def task_env(task: str) -> str:
+    """The env ID of a task name (``"lifting"``, ``"travel"``), or a ``ValueError`` naming them."""
+    if task not in TASK_ENVS:
+        raise ValueError(f"unknown downstream task {task!r}; choose one of {sorted(TASK_ENVS)}")
+    return TASK_ENVS[task]
+
+
+def curious_tree(
+    seed: int, workers: int | None = None, progress: bool | ProgressFactory = True
+) -> ExperimentTree:
+    """Curious's pre-training: a one-level tree on the Mass grid (``CausalMass-v0`` with the tasks'
+    fingertip friction, so that the discovered plan meets the same physics), default settings."""
+    population = make_population(DISCOVERY_ENV, workers=workers, fingertip_friction=FINGERTIP_FRICTION)
+    try:
+        return discover(population, levels=1, seed=seed, progress=progress)
+    finally:
+        population.close()
+
+
+def _check_tree(tree: ExperimentTree, env_id: str) -> np.ndarray:
+    """The tree's root plan, if it was discovered on the task's scene with its physics."""
+    if tree.env_id != DISCOVERY_ENV or tree.env_kwargs.get("fingertip_friction") != FINGERTIP_FRICTION:
+        raise ValueError(
+            f"Curious fine-tunes a plan discovered on {DISCOVERY_ENV} with fingertip_friction="
+            f"{FINGERTIP_FRICTION} (the physics of {env_id}); this tree comes from {tree.env_id} "
+            f"with {dict(tree.env_kwargs)}"
+        )
+    if tree.root.plan is None:
+        raise ValueError("the tree's root was not split: it has no plan to start from")
+    return np.asarray(tree.root.plan)
+
+
+def run_downstream(
+    task: str,
+    planner: str,
+    out: str | Path,
+    seed: int = 0,
+    tree: str | Path | ExperimentTree | None = None,
+    goal_seed: int | None = None,
+    settings: DownstreamSettings | None = None,
+    workers: int | None = None,
+    video: bool = True,
+    progress: bool | ProgressFactory = True,
+    **cem_settings: Any,
+) -> dict[str, Any]:
+    """Run ``planner`` on ``task`` with ``seed`` and write the folder ``out`` (see the module doc).
+
+    ``goal_seed`` fixes the task's goal (default: ``seed``), the same for every planner of a seed.
+    ``tree`` gives Curious its discovered plan; without one Curious discovers it first
+    (:func:`curious_tree`, seeded with ``seed``), and ``result.json`` counts that apart. Returns
+    ``result.json``'s content.
+
+    Raises
+    ------
+    ValueError
+        For an unknown task, planner or CEM setting, a tree for another planner or another scene,
+        or an ``out`` folder that holds a finished run.
+    """
+    env_id = task_env(task)
+    check_planner(planner)
+    out = Path(out)
+    if (out / "result.json").exists():
+        raise ValueError(f"{out} already holds a finished run; choose another out folder")
+    if tree is not None and planner != "curious":
+        raise ValueError(f"--tree is for the curious planner, not {planner!r}")
+    goal_seed = seed if goal_seed is None else int(goal_seed)
+    settings = settings or DownstreamSettings()
+    start = time.perf_counter()
+    discovery: dict[str, Any] | None = None
+    start_plan = None
+    if planner == "curious":
+        if tree is None and (out / "tree.json").is_file():  # an interrupted run's discovery
+            tree = ExperimentTree.load(out / "tree.json")
+            discovery = {"discovered": True}
+        if tree is None:
+            began = time.perf_counter()
+            tree = curious_tree(seed, workers=workers, progress=progress)
+            discovery = {"discovered": True, "wall_s": time.perf_counter() - began}
+        elif not isinstance(tree, ExperimentTree):
+            tree = ExperimentTree.load(tree)
+        start_plan = _check_tree(tree, env_id)
+        discovery = {**(discovery or {"discovered": False}), "timesteps": discovery_timesteps(tree)}
+        tree.save(out / "tree.json")
+
+    populations = {
+        name: make_population(
+            env_id, factors=[dict(f) for f in SPLITS[name]], workers=workers, goal_seed=goal_seed
+        )
+        for name in ("train", "unseen_mass")
+    }
+    try:
+        result = plan_task(
+            populations["train"],
+            planner,
+            seed=seed,
+            start_plan=start_plan,
+            settings=settings,
+            progress=progress,
+            **cem_settings,
+        )
+        repeat = result.action_repeat
+        final = {name: evaluate_plan(pop, result.best_plan, repeat) for name, pop in populations.items()}
+        zero_shot = None
+        if start_plan is not None:
+            zero_shot = {name: evaluate_plan(pop, start_plan, repeat) for name, pop in populations.items()}
+    finally:
+        for pop in populations.values():
+            pop.close()
+    record = {
+        "task": task,
+        "env_id": env_id,
+        "planner": planner,
+        "seed": int(seed),
+        "goal_seed": goal_seed,
+        "settings": result.settings,
+        "curve": result.curve,
+        "timesteps": result.timesteps,
+        "discovery": discovery,
+        "best_plan": result.best_plan.tolist(),
+        "action_repeat": result.action_repeat,
+        "progress_train": result.progress,
+        "start_reward": result.start_reward,
+        "additive_scale": result.additive_scale,
+        "final": final,
+        "zero_shot": zero_shot,
+        "wall_s": time.perf_counter() - start,
+    }
+    _write_curve(out, result.curve, f"{planner} on {env_id}, seed {seed}")
+    if video:
+        from cc_agents.plots import record_behaviour
+
+        masses = [f["mass"] for f in SPLITS["train"]]
+        for label, mass in (("light", min(masses)), ("heavy", max(masses))):
+            record_behaviour(
+                env_id,
+                {"goal_seed": goal_seed},
+                {"mass": mass},
+                result.best_plan,
+                result.action_repeat,
+                out / f"final_{label}.gif",
+            )
+    write_json_atomic(out / "result.json", record)
+    return record
+
+
+def _write_curve(out: Path, curve: list[dict[str, float]], title: str) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CURVE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(curve)
+    write_atomic(out / "curve.csv", buffer.getvalue())
+    from cc_agents.plots import plot_learning_curves
+
+    steps = np.array([row["timesteps"] for row in curve])
+    plot_learning_curves(
+        {
+            "best plan of the iteration": (steps, np.array([row["reward_best"] for row in curve])),
+            "mean over the iteration's plans": (steps, np.array([row["reward_mean"] for row in curve])),
+            "best so far": (steps, np.array([row["reward_best_so_far"] for row in curve])),
+        },
+        out / "curve.png",
+        title=title,
+        ylabel="reward per trajectory",
+        window=1,
+    )
