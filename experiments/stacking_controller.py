@@ -51,6 +51,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import robot_limits as rl
+from campaign_stats import wilson
 
 import cc_envs  # noqa: F401  (registers the IDs)
 from cc_agents import ExperimentTree, infer
@@ -285,14 +286,6 @@ DOC_HEADER = (
     "experiments (two of 6 actions x 3 steps x 40 ms, 1.44 s, run by `infer` in a twin env).\n"
     'Runs recorded before the per-episode outcomes were kept show counts only ("-" for times).\n\n'
 )
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate k / n."""
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def line(record: dict) -> str:

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from campaign_stats import fmt_interval
 
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer import AGENTS, TransferConfig, get_setup, setup_tree, train_agent
@@ -145,19 +145,6 @@ def _key(record: dict[str, Any]) -> tuple[str, int, bool]:
     return config["agent"], config["seed"], config.get("adapt_from") is not None
 
 
-def interval(values: list[float]) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % t-interval (0 for one value)."""
-    a = np.asarray(values, float)
-    if len(a) < 2:
-        return float(a.mean()), 0.0
-    return float(a.mean()), float(stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / np.sqrt(len(a)))
-
-
-def _fmt(values: list[float], digits: int = 0) -> str:
-    mean, half = interval(values)
-    return f"{mean:.{digits}f} ± {half:.{digits}f}"
-
-
 def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray) -> np.ndarray:
     """Every run's binned learning curve (``result["curve"]``) interpolated on ``grid``, averaged."""
     return np.mean([np.interp(grid, r["curve"]["steps"], r["curve"]["returns"]) for r in runs], axis=0)
@@ -191,22 +178,22 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
         cells = [
             agent,
             str(len(runs)),
-            _fmt([r["final_training_return"] for r in runs]),
-            _fmt([r["random_return"] for r in runs]),
+            fmt_interval([r["final_training_return"] for r in runs]),
+            fmt_interval([r["random_return"] for r in runs]),
         ]
         for test in setup.test:
-            cell = _fmt([r["zero_shot"][test]["mean_return"] for r in runs])
+            cell = fmt_interval([r["zero_shot"][test]["mean_return"] for r in runs])
             rates = [r["zero_shot"][test]["success_rate"] for r in runs]
             if rates[0] is not None:
-                cell += f" (success {_fmt(rates, 2)})"
+                cell += f" (success {fmt_interval(rates, 2)})"
             distances = [r["zero_shot"][test].get("goal_distance") for r in runs]
             if all(d is not None for d in distances):
-                cell += f" (goal distance {_fmt([100 * d for d in distances], 1)} cm)"
+                cell += f" (goal distance {fmt_interval([100 * d for d in distances], 1)} cm)"
             cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
     every = [r for rs in by_agent.values() for r in rs]
     cells = ["random policy (the zero-shot episodes)", str(len(every)), "", ""]
-    cells += [_fmt([r["random_zero_shot"][t] for r in every]) for t in setup.test]
+    cells += [fmt_interval([r["random_zero_shot"][t] for r in every]) for t in setup.test]
     lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Paired differences of zero-shot return (same seed):", ""]
     lines += [
@@ -223,7 +210,7 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
         for test in setup.test:
             c = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent["causal"]}
             o = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent[other]}
-            cells.append(_fmt([c[s] - o[s] for s in seeds]) + f" (n={len(seeds)})")
+            cells.append(fmt_interval([c[s] - o[s] for s in seeds]) + f" (n={len(seeds)})")
         lines.append(f"| causal − {other} | " + " | ".join(cells) + " |")
     if setup.outcome_keys:
         lines += ["", *first_block_table(by_agent, setup)]
@@ -273,7 +260,7 @@ def first_block_table(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> 
             cells = []
             for key in ("first_lifted", "first_moved"):
                 shares = [first_block_share(r, test, key) for r in runs]
-                cells += [_fmt([s[k] for s in shares], 2) for k in ("light", "heavy", "none")]
+                cells += [fmt_interval([s[k] for s in shares], 2) for k in ("light", "heavy", "none")]
             lines.append(f"| {agent} | `{test}` | " + " | ".join(cells) + " |")
     return lines
 
@@ -308,9 +295,8 @@ def adaptation(
         "|---|" + "---|" * len(steps),
     ]
     for label, runs in curves.items():
-        lines.append(
-            f"| {label} (n={len(runs)}) | " + " | ".join(_fmt([c[s] for c in runs]) for s in steps) + " |"
-        )
+        cells = [fmt_interval([c[s] for c in runs]) for s in steps]
+        lines.append(f"| {label} (n={len(runs)}) | " + " | ".join(cells) + " |")
     if figure is not None:
         from cc_agents.plots import plot_learning_curves
 

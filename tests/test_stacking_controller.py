@@ -28,6 +28,7 @@ def controller():
     finally:
         sys.modules.pop(spec.name, None)
         sys.modules.pop("robot_limits", None)
+        sys.modules.pop("campaign_stats", None)
         sys.path.remove(str(_EXPERIMENTS))
 
 

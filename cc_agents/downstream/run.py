@@ -7,8 +7,8 @@
 - ``curve.png``: the curve against timesteps;
 - ``result.json``: the settings, the curve, the timesteps (and, for Curious, the discovery's on
   their own line), the final plan and its reward per mass on the training and the unseen masses,
-  how far each block got along its goal, and Curious's zero-shot reward (its discovered plan before
-  any fine-tuning) on both;
+  how far each block got along its goal, Curious's zero-shot reward (its discovered plan before
+  any fine-tuning) on both, and the same for the robot left at rest (the task's floor);
 - ``tree.json``: Curious's discovered tree (given, or discovered on the Mass scene with the seed);
 - ``final_light.gif`` and ``final_heavy.gif``: the final plan on the lightest and heaviest block.
 
@@ -146,6 +146,8 @@ def run_downstream(
         )
         repeat = result.action_repeat
         final = {name: evaluate_plan(pop, result.best_plan, repeat) for name, pop in populations.items()}
+        still = np.broadcast_to(populations["train"].rest_action, result.best_plan.shape)
+        rest = {name: evaluate_plan(pop, still, repeat) for name, pop in populations.items()}
         zero_shot = None
         if start_plan is not None:
             zero_shot = {name: evaluate_plan(pop, start_plan, repeat) for name, pop in populations.items()}
@@ -169,6 +171,7 @@ def run_downstream(
         "additive_scale": result.additive_scale,
         "final": final,
         "zero_shot": zero_shot,
+        "rest": rest,
         "wall_s": time.perf_counter() - start,
     }
     _write_curve(out, result.curve, f"{planner} on {env_id}, seed {seed}")
