@@ -221,14 +221,50 @@ class CEM:
             self.mean, self.std = elites.mean(axis=0), elites.std(axis=0) + self.min_std
         return elites
 
+    def state_dict(self) -> dict[str, Any]:
+        """The search's whole state as JSON-ready data (:meth:`load_state_dict` restores it): the
+        generator's state, the sampling distribution and the best plan so far."""
+
+        def array(a: np.ndarray | None) -> list | None:
+            return None if a is None else a.tolist()
+
+        return {
+            "rng": self.rng.bit_generator.state,
+            "lower": array(self.lower),
+            "upper": array(self.upper),
+            "mean": array(self.mean),
+            "std": array(self.std),
+            "best_plan": array(self.best_plan),
+            "best_score": self.best_score if math.isfinite(self.best_score) else None,
+            "first": array(self._first),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue the search saved by :meth:`state_dict` (of a CEM with the same settings)."""
+
+        def array(a: list | None) -> np.ndarray | None:
+            return None if a is None else np.asarray(a, dtype=np.float64)
+
+        self.rng.bit_generator.state = state["rng"]
+        self.lower, self.upper = array(state["lower"]), array(state["upper"])
+        self.mean, self.std = array(state["mean"]), array(state["std"])
+        self.best_plan = array(state["best_plan"])
+        self.best_score = -math.inf if state["best_score"] is None else float(state["best_score"])
+        self._first = array(state["first"])
+
     def optimize(
         self,
         objective: Callable[[np.ndarray], np.ndarray],
         callback: Callable[[int, dict[str, float]], None] | None = None,
+        history: list[dict[str, float]] | None = None,
     ) -> CEMResult:
-        """Run ``iterations`` rounds of ask -> ``objective(plans) -> scores (P,)`` -> tell."""
-        history = []
-        for iteration in range(self.iterations):
+        """Run ``iterations`` rounds of ask -> ``objective(plans) -> scores (P,)`` -> tell.
+
+        ``history``: the entries of the iterations already run (a search restored with
+        :meth:`load_state_dict`); the search continues after them and appends to the list.
+        """
+        history = [] if history is None else history
+        for iteration in range(len(history), self.iterations):
             plans = self.ask()
             scores = np.asarray(objective(plans), dtype=np.float64)
             elites = self.tell(plans, scores)

@@ -72,11 +72,21 @@ def _given(**options: object) -> dict[str, object]:
     return {k: v for k, v in options.items() if v is not None}
 
 
+def _is_checkpoint(path: str) -> bool:
+    from cc_agents.discovery.checkpoint import CHECKPOINT_FORMAT
+
+    try:
+        return json.loads(Path(path).read_text()).get("format") == CHECKPOINT_FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _discover(args: argparse.Namespace) -> int:
     from cc_agents.discovery import ExperimentTree, discover
     from cc_agents.report import write_outputs
     from cc_envs import make_population
     from cc_envs.curiosity import CausalCuriosity
+    from cc_envs.executors import executor_from_address
 
     curiosity = CausalCuriosity.preset(
         args.preset,
@@ -96,8 +106,22 @@ def _discover(args: argparse.Namespace) -> int:
         balance=args.balance,
         balance_minority=args.balance_minority,
     )
+    out = Path(args.out)
+    checkpoint, shallower = out / "checkpoint.json", None
+    if args.resume:
+        if _is_checkpoint(args.resume):
+            if Path(args.resume).resolve() != checkpoint.resolve():
+                raise ValueError(f"--resume {args.resume}: a checkpoint resumes into its own folder (--out)")
+        else:
+            shallower = ExperimentTree.load(args.resume)
+    elif checkpoint.exists():
+        raise ValueError(
+            f"{out} holds the checkpoint of an earlier run: continue it with --resume {checkpoint}, "
+            "or choose another --out"
+        )
     start = time.perf_counter()
-    population = make_population(args.env, factors=args.factors, workers=args.workers)
+    executor, close_executor = executor_from_address(args.executor) if args.executor else (None, None)
+    population = make_population(args.env, factors=args.factors, workers=args.workers, executor=executor)
     try:
         tree = discover(
             population,
@@ -105,15 +129,21 @@ def _discover(args: argparse.Namespace) -> int:
             seed=args.seed,
             curiosity=curiosity,
             progress=not args.quiet,
-            resume=ExperimentTree.load(args.resume) if args.resume else None,
+            resume=shallower,
+            checkpoint=None if shallower is not None else checkpoint,
             **settings,
         )
         elapsed = time.perf_counter() - start
         report = write_outputs(
             tree, population, Path(args.out), wall_time_s=elapsed, videos=not args.no_video
         )
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: continue with the same flags and --resume {checkpoint}", file=sys.stderr)
+        return 130
     finally:
         population.close()
+        if close_executor is not None:
+            close_executor()
     print(report["table"])
     print(f"wrote {args.out}/tree.json, report.json, plots ({elapsed:.1f} s)")
     return 0
@@ -204,7 +234,14 @@ def build_parser() -> argparse.ArgumentParser:
     disc.add_argument(
         "--resume",
         default=None,
-        help="tree.json of a shallower run with the same env, seed and settings: deepen it to --levels",
+        help="OUT/checkpoint.json of an interrupted run (the same flags): continue it; or tree.json of a "
+        "shallower run with the same env, seed and settings: deepen it to --levels",
+    )
+    disc.add_argument(
+        "--executor",
+        default=None,
+        help="run rollouts on a cluster: ray://HOST:PORT, ray:auto, ray:local, dask://HOST:PORT or "
+        "dask:local (default: a process pool on this machine)",
     )
     add_cem_flags(disc)
     disc.add_argument(

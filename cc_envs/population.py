@@ -68,11 +68,13 @@ class Population(VectorEnv):
     factors
         One factor dict per sub-env (validated; missing factors take their defaults).
     workers
-        Processes, threads or tasks of :meth:`rollout` (default: one per core, at most N); 1 runs
-        in this process. See :class:`~cc_envs.rollout.RolloutEngine`.
+        Processes, threads or tasks of :meth:`rollout` (default: one per core, or what the
+        executor runs at once, at most N); 1 runs in this process. See
+        :class:`~cc_envs.rollout.RolloutEngine`.
     executor
         A :class:`concurrent.futures.Executor` to submit rollout tasks to (a thread or process pool,
-        Ray, Dask); its lifetime is the caller's. Results equal those of the default path.
+        :class:`~cc_envs.executors.RayExecutor`, :func:`~cc_envs.executors.dask_executor`); its
+        lifetime is the caller's. Results equal those of the default path.
     env_kwargs
         Passed to every ``gym.make`` call.
 
@@ -131,7 +133,9 @@ class Population(VectorEnv):
             probe.close()
 
         if workers is None:
-            workers = os.cpu_count() or 1
+            from cc_envs.executors import executor_capacity
+
+            workers = executor_capacity(executor) or os.cpu_count() or 1
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be an int >= 1, got {workers!r}")
         self.workers = int(min(workers, self.num_envs))

@@ -173,7 +173,12 @@ class RolloutEngine:
         Processes (``"processes"``), C threads of a batched rollout, or tasks per rollout
         (``"executor"``). Default: one per core. 1 without an executor is ``"local"``.
     executor
-        A caller's executor: the ``"executor"`` backend.
+        A caller's executor: the ``"executor"`` backend. ``workers`` defaults to what it can run at
+        once where it says (:func:`cc_envs.executors.executor_capacity`).
+    retries
+        ``"processes"``: times the unfinished tasks of a rollout are run again in a new pool after a
+        worker process died (a caller's executor retries by its own rules: Ray's task retries,
+        Dask's allowed failures). Then the rollout raises, naming the task.
     """
 
     def __init__(
@@ -182,9 +187,12 @@ class RolloutEngine:
         env_kwargs: Mapping[str, Any],
         workers: int | None = None,
         executor: Executor | None = None,
+        retries: int = 2,
     ) -> None:
         if workers is None:
-            workers = os.cpu_count() or 1
+            from cc_envs.executors import executor_capacity
+
+            workers = executor_capacity(executor) or os.cpu_count() or 1
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be an int >= 1, got {workers!r}")
         if executor is not None and not isinstance(executor, Executor):
@@ -193,6 +201,9 @@ class RolloutEngine:
         self.env_kwargs = dict(env_kwargs)
         self.workers = int(workers)
         self.executor = executor
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise ValueError(f"retries must be an int >= 0, got {retries!r}")
+        self.retries = retries
         if executor is not None:
             backend = "executor"
         elif getattr(_env_class(env_id, self.env_kwargs), "batched_rollout", None) is not None:
@@ -239,25 +250,41 @@ class RolloutEngine:
         # simulates all sub-envs, which also balances sub-envs of different cost), else by sub-envs.
         by_plans = len(plans) >= self.workers
         count = min(self.workers, len(plans) if by_plans else len(factors))
-        executor = self._executor()
-        futures = []
-        try:
-            # Inside the try: once a pool has noticed a dead worker, submit itself raises.
-            for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
-                task_factors = factors if by_plans else [factors[i] for i in chunk]
-                task_plans = plans[chunk] if by_plans else plans
-                futures.append(
-                    executor.submit(
+        tasks = []
+        for chunk in np.array_split(np.arange(len(plans) if by_plans else len(factors)), count):
+            task_factors = factors if by_plans else [factors[i] for i in chunk]
+            tasks.append((task_factors, plans[chunk] if by_plans else plans))
+        parts: list[np.ndarray | None] = [None] * len(tasks)
+        for attempt in range(self.retries + 1):
+            pending = [k for k, part in enumerate(parts) if part is None]
+            executor = self._executor()
+            futures = {}
+            try:
+                # Inside the try: once a pool has noticed a dead worker, submit itself raises.
+                for k in pending:
+                    task_factors, task_plans = tasks[k]
+                    futures[k] = executor.submit(
                         rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
                     )
-                )
-            parts = [future.result() for future in futures]
-        except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
-            for future in futures:
-                future.cancel()
-            if self._pool is not None and "BrokenProcessPool" in type(error).__name__:
-                self._pool = None  # a new pool is started on the next call
-            raise RuntimeError(f"population rollout failed in a worker: {error!r}") from error
+                for k, future in futures.items():
+                    parts[k] = future.result()
+            except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
+                for future in futures.values():
+                    future.cancel()
+                failed = next(k for k in pending if parts[k] is None)
+                broken = "BrokenProcessPool" in type(error).__name__
+                if self._pool is not None and broken:
+                    self._pool = None  # a new pool is started for the retry or the next call
+                if broken and attempt < self.retries:
+                    continue  # a worker process died: run the unfinished tasks again
+                task_factors, task_plans = tasks[failed]
+                raise RuntimeError(
+                    f"population rollout failed in a worker: task {failed + 1} of {len(tasks)} "
+                    f"({self.env_id}, {len(task_plans)} plan(s) x {len(task_factors)} sub-env(s), factors "
+                    f"{list(task_factors)[:3]}{' ...' if len(task_factors) > 3 else ''}) after "
+                    f"{attempt + 1} attempt(s): {error!r}"
+                ) from error
+            break
         return np.concatenate(parts, axis=0 if by_plans else 1)
 
     def close(self) -> None:

@@ -204,7 +204,10 @@ def ratio_lines(reached: dict[str, dict[int, int | None]], runs: dict[str, Any],
             logs.append(np.log((v if v is not None else budget) / c))
     discovery = [r["discovery"]["timesteps"] for r in runs["curious"].values() if r.get("discovery")]
     lines = ["Vanilla / Curious timesteps to the threshold: " + "; ".join(cells) + "."]
-    if logs:
+    if 0 < len(logs) < 3:
+        ratios = ", ".join(f"{np.exp(v):.2f}" for v in logs)
+        lines.append(f"Ratio where both reach it: {ratios} (n={len(logs)}: too few seeds for an interval).")
+    elif logs:
         mean, half = interval(logs)
         lines.append(
             f"Geometric mean ratio {np.exp(mean):.2f} (95 % interval {np.exp(mean - half):.2f}-"

@@ -232,16 +232,44 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
 def first_block_share(run: dict[str, Any], test: str, key: str) -> dict[str, float]:
     """Shares of a run's final zero-shot episodes on ``test`` whose ``key`` block (``first_lifted``
     or ``first_moved``) is the light block, the heavy block, or none."""
+    episodes = [
+        (entry["factors"], outcome)
+        for entry in run["zero_shot"][test]["per_factors"].values()
+        for outcome in entry["outcomes"]
+    ]
+    return _shares(episodes, key)
+
+
+def _shares(episodes: list[tuple[dict[str, Any], dict[str, Any]]], key: str) -> dict[str, float]:
     from cc_envs.manipulation.stacking_task import heavier_block
 
     counts = {"light": 0, "heavy": 0, "none": 0}
-    for entry in run["zero_shot"][test]["per_factors"].values():
-        heavy = heavier_block(entry["factors"])
-        for outcome in entry["outcomes"]:
-            first = outcome[key]
-            counts["none" if first < 0 else "heavy" if first == heavy else "light"] += 1
-    total = sum(counts.values())
-    return {k: v / total for k, v in counts.items()}
+    for factors, outcome in episodes:
+        first, heavy = outcome[key], heavier_block(factors)
+        counts["none" if first < 0 else "heavy" if first == heavy else "light"] += 1
+    return {k: v / sum(counts.values()) for k, v in counts.items()}
+
+
+def random_first_blocks(setup: Any, test: str, episodes: int, seed: int) -> list[tuple[dict, dict]]:
+    """(factors, last info's outcome keys) of uniformly random actions on the zero-shot episodes."""
+    from cc_agents.transfer.agents import make_agent_env
+    from cc_agents.transfer.run import EVAL_SEED
+
+    env = make_agent_env(setup, "generalist")
+    env.action_space.seed(seed)
+    out = []
+    try:
+        for factors in setup.test[test]:
+            for e in range(episodes):
+                env.reset(seed=EVAL_SEED + e, options={"factors": dict(factors)})
+                done = False
+                while not done:
+                    _, _, terminated, truncated, info = env.step(env.action_space.sample())
+                    done = terminated or truncated
+                out.append((dict(factors), {k: info[k] for k in setup.outcome_keys}))
+    finally:
+        env.close()
+    return out
 
 
 def first_block_table(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> list[str]:
@@ -262,6 +290,15 @@ def first_block_table(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> 
                 shares = [first_block_share(r, test, key) for r in runs]
                 cells += [fmt_interval([s[k] for s in shares], 2) for k in ("light", "heavy", "none")]
             lines.append(f"| {agent} | `{test}` | " + " | ".join(cells) + " |")
+    episodes = next(iter(by_agent.values()))[0]["config"]["eval_episodes"]
+    for test in setup.test:
+        # Five draws of random actions on the same episodes: the share a policy that knows nothing gets.
+        draws = [random_first_blocks(setup, test, episodes, seed) for seed in range(5)]
+        cells = []
+        for key in ("first_lifted", "first_moved"):
+            shares = [_shares(d, key) for d in draws]
+            cells += [fmt_interval([s[k] for s in shares], 2) for k in ("light", "heavy", "none")]
+        lines.append(f"| random actions (5 draws) | `{test}` | " + " | ".join(cells) + " |")
     return lines
 
 

@@ -159,3 +159,28 @@ def test_start_from_centres_the_search_and_asks_the_plan_first(refit: str) -> No
         cem.start_from(np.full((6, 9), 2.0), 0.1)
     with pytest.raises(ValueError, match="width"):
         cem.start_from(plan, 0.0)
+
+
+@pytest.mark.parametrize("refit", ["uniform", "gaussian"])
+def test_a_search_saved_midway_continues_to_the_same_result(refit: str) -> None:
+    import json
+
+    target = np.random.default_rng(3).uniform(-0.8, 0.8, size=(3, 2))
+    whole = CEM(action_dim=2, horizon=3, iterations=8, refit=refit, seed=4).optimize(_quadratic(target))
+    first = CEM(action_dim=2, horizon=3, iterations=8, refit=refit, seed=4)
+    history: list = []
+
+    def stop_at_three(iteration: int, entry: dict) -> None:
+        if iteration == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        first.optimize(_quadratic(target), callback=stop_at_three, history=history)
+    saved = json.loads(json.dumps(first.state_dict()))  # through a JSON file
+    again = CEM(action_dim=2, horizon=3, iterations=8, refit=refit, seed=99)
+    again.load_state_dict(saved)
+    result = again.optimize(_quadratic(target), history=json.loads(json.dumps(history)))
+    # The same search as one uninterrupted run.
+    np.testing.assert_array_equal(result.best_plan, whole.best_plan)
+    assert result.history == whole.history
+    assert len(result.history) == 8 and [h["iteration"] for h in result.history] == list(range(8))

@@ -817,3 +817,54 @@ def test_rest_shown_references_follow_whether_an_ancestor_split_is_what_the_rest
             if expected:
                 np.testing.assert_array_equal(found[0], rest[members])
         assert _references(root, config, curiosity, nodes, rest, distances) is None
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _stop_after(iterations: int):
+    """A progress factory that interrupts the run after ``iterations`` CEM iterations in all."""
+    count = {"n": 0}
+
+    class Bar:
+        def update(self, n: int) -> None:
+            count["n"] += n
+            if n and count["n"] >= iterations:
+                raise _Interrupt
+
+        def set_postfix_str(self, text: str) -> None:
+            pass
+
+        def close(self) -> None:
+            pass
+
+    return lambda description, total: Bar()
+
+
+def test_a_checkpointed_discovery_stopped_anywhere_resumes_to_the_same_tree(tmp_path) -> None:
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    settings = {**SMALL, "iterations": 3}
+    try:
+        whole = discover(pop, levels=2, seed=1, progress=False, **settings).to_dict()
+        for stop in (1, 3, 4, 7):  # inside the root, at its end, inside a child, inside the last
+            checkpoint = tmp_path / f"stop{stop}.json"
+            with pytest.raises(_Interrupt):
+                discover(pop, levels=2, seed=1, progress=_stop_after(stop), checkpoint=checkpoint, **settings)
+            saved = json.loads(checkpoint.read_text())
+            assert saved["format"] == "cc-discovery-checkpoint"
+            running = saved["running"]
+            assert running is None or len(running["history"]) >= 1
+            resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+            assert resumed.to_dict() == whole
+        # A checkpoint of another run is refused, naming what differs.
+        with pytest.raises(ValueError, match="seed"):
+            discover(pop, levels=2, seed=2, progress=False, checkpoint=checkpoint, **settings)
+        with pytest.raises(ValueError, match="not both"):
+            discover(pop, levels=2, seed=1, checkpoint=checkpoint, resume=ExperimentTree.from_dict(whole))
+        (tmp_path / "junk.json").write_text("{}")
+        with pytest.raises(ValueError, match="not a discovery checkpoint"):
+            discover(pop, levels=2, seed=1, progress=False, checkpoint=tmp_path / "junk.json", **settings)
+    finally:
+        pop.close()

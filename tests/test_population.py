@@ -120,19 +120,20 @@ def _kill_children() -> None:
 
 
 @pytest.mark.slow
-def test_crashed_worker_raises_instead_of_hanging() -> None:
+def test_crashed_workers_are_replaced_or_raise_instead_of_hanging() -> None:
     pop = make_population("CausalMass-v0", factors=MASSES, workers=2)
-    assert pop.engine.backend == "processes"
-    pop.rollout(_plans(0, 1), action_repeat=1)
+    assert pop.engine.backend == "processes" and pop.engine.retries == 2
+    expected = pop.rollout(_plans(0, 1), action_repeat=1).observations
+    # Dead workers: the rollout runs again in a new pool, and gives the same result.
     _kill_children()
-    with pytest.raises(RuntimeError, match="worker"):
-        pop.rollout(_plans(0, 1), action_repeat=1)
-    # A new pool is started on the next call.
-    assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
-    # Once the pool has noticed the dead workers (after a while), submitting raises: the same error.
+    np.testing.assert_array_equal(pop.rollout(_plans(0, 1), action_repeat=1).observations, expected)
     _kill_children()
-    time.sleep(2.0)
-    with pytest.raises(RuntimeError, match="worker"):
+    time.sleep(2.0)  # once the pool has noticed the dead workers, submitting itself raises: the same
+    np.testing.assert_array_equal(pop.rollout(_plans(0, 1), action_repeat=1).observations, expected)
+    # Without retries the rollout raises, naming the task; a new pool is started on the next call.
+    pop.engine.retries = 0
+    _kill_children()
+    with pytest.raises(RuntimeError, match=r"worker: task 1 of \d \(CausalMass-v0"):
         pop.rollout(_plans(0, 1), action_repeat=1)
     assert pop.rollout(_plans(0, 1), action_repeat=1).observations.shape == (1, 3, 3, 45)
     pop.close()

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from cc_agents.cem import CEM
+from cc_agents.discovery.checkpoint import DiscoveryCheckpoint
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
@@ -39,6 +41,7 @@ def discover(
     curiosity: CausalCuriosity | None = None,
     progress: bool | ProgressFactory = True,
     resume: ExperimentTree | None = None,
+    checkpoint: str | os.PathLike | None = None,
     **settings: Any,
 ) -> ExperimentTree:
     """Discover experiments that split ``population`` by its causal factors (Algorithm 1).
@@ -62,6 +65,12 @@ def discover(
         ``levels``: its nodes are kept and only the deeper levels are searched. Its experiments are
         rerun once (for the novelty term's distances) and must reproduce its bits. Since every
         node's planner is seeded by its path, the result equals a run from scratch.
+    checkpoint
+        A file rewritten atomically after every CEM iteration and every node
+        (:mod:`~cc_agents.discovery.checkpoint`). If it exists, the run resumes from it -- the
+        finished nodes kept, the running node's planner restored -- and gives the tree an
+        uninterrupted run gives; it must come from a run with the same population, seed, levels,
+        settings and curiosity.
     **settings
         Fields of :class:`DiscoverySettings` (``novelty``, ``min_split_size``, ``cem``, ...) and CEM
         settings by name (``num_plans``, ``iterations``, ``horizon``, ...), which override the
@@ -70,9 +79,9 @@ def discover(
     Raises
     ------
     ValueError
-        For unknown or invalid settings, ``levels < 1``, an unknown feature name, or a ``resume``
+        For unknown or invalid settings, ``levels < 1``, an unknown feature name, a ``resume``
         tree that does not match the population, seed, settings or curiosity, or is deeper than
-        ``levels``.
+        ``levels``, a ``checkpoint`` of another run, or both ``resume`` and ``checkpoint``.
     """
     config = DiscoverySettings.for_population(population, **settings)
     if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
@@ -92,6 +101,21 @@ def discover(
     experiment_distances: ExperimentDistances = {}
     frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
     start = 0
+    saved = None
+    if checkpoint is not None:
+        if resume is not None:
+            raise ValueError("pass resume (a shallower tree) or checkpoint, not both")
+        header = {
+            "env_id": population.env_id,
+            "env_kwargs": population.env_kwargs,
+            "frame_skip": population.frame_skip,
+            "factors": [dict(f) for f in population.factors],
+            "levels": int(levels),
+            "seed": int(seed),
+            "settings": config.to_dict(),
+            "curiosity": curiosity.to_dict(),
+        }
+        saved = DiscoveryCheckpoint.open(checkpoint, header)
     if resume is not None:
         _check_resumable(resume, population, levels, seed, config, curiosity)
         nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
@@ -105,13 +129,26 @@ def discover(
     for _ in range(start, levels):
         next_frontier = []
         for node in frontier:
+            if saved is not None and node.path in saved.finished:  # done before the interruption
+                node = nodes[node.path] = saved.finished[node.path]
+                if node.is_split:
+                    distances = _rerun(population, node, curiosity, features)
+                    experiment_distances[node.path] = (node.env_indices, distances)
+                    next_frontier.extend(_children(node))
+                continue
             nodes[node.path] = node
             if len(node.env_indices) < config.min_split_size:
+                if saved is not None:
+                    saved.finished[node.path] = node
+                    saved.save()
                 continue
             references = _references(node, config, curiosity, nodes, rest_distances, experiment_distances)
             distances = _run_experiment(
-                population, node, config, curiosity, features, seed, progress, references
+                population, node, config, curiosity, features, seed, progress, references, saved
             )
+            if saved is not None:
+                saved.finished[node.path] = node
+                saved.save()
             if distances is None:  # no plan split the node: its envs carry -1 from here on
                 continue
             experiment_distances[node.path] = (node.env_indices, distances)
@@ -175,14 +212,21 @@ def _resumed(
     for path, node in sorted(nodes.items(), key=lambda item: (len(item[0]), item[0])):
         if not node.is_split:
             continue
-        rerun = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
-        outcome = curiosity.evaluate(rerun.features(features)[0])
-        if not np.array_equal(outcome.labels, node.bits):
-            raise ValueError(f"cannot resume: node {path or 'root'!r} no longer reproduces its bits")
-        experiment_distances[path] = (node.env_indices, outcome.distances)
+        experiment_distances[path] = (node.env_indices, _rerun(population, node, curiosity, features))
         if node.level == tree.levels - 1:
             frontier.extend(_children(node))
     return nodes, experiment_distances, frontier
+
+
+def _rerun(
+    population: Population, node: ExperimentNode, curiosity: CausalCuriosity, features: tuple[str, ...]
+) -> np.ndarray:
+    """A finished node's experiment run again: its distances, once its bits are reproduced."""
+    rerun = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+    outcome = curiosity.evaluate(rerun.features(features)[0])
+    if not np.array_equal(outcome.labels, node.bits):
+        raise ValueError(f"cannot resume: node {node.path or 'root'!r} no longer reproduces its bits")
+    return outcome.distances
 
 
 def _children(node: ExperimentNode) -> list[ExperimentNode]:
@@ -254,6 +298,7 @@ def _run_experiment(
     seed: int,
     progress: bool | ProgressFactory,
     references: list[np.ndarray] | None,
+    saved: DiscoveryCheckpoint | None = None,
 ) -> np.ndarray | None:
     """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances.
 
@@ -275,15 +320,23 @@ def _run_experiment(
         x = population.rollout(plans, repeat, indices=node.env_indices).features(features)
         return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
 
+    history: list[dict[str, float]] = []
+    state = saved.running_state(node.path) if saved is not None else None
+    if state is not None:  # the node that was running when the run was interrupted
+        cem.load_state_dict(state["cem"])
+        history = state["history"]
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
     bar = progress_bar(progress, description, cem.iterations)
+    bar.update(len(history))
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
+        if saved is not None:
+            saved.save(running=(node.path, cem, history))
         bar.update(1)
         bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
 
     try:
-        result = cem.optimize(objective, callback=callback)
+        result = cem.optimize(objective, callback=callback, history=history)
     finally:
         bar.close()
     # Re-run the best plan once (deterministic) for its labels and clustering model.

@@ -1,0 +1,112 @@
+"""The checkpoint of a running discovery: its finished nodes and the running node's planner.
+
+``discover(..., checkpoint=path)`` rewrites ``path`` atomically after every CEM iteration and after
+every node. Called again with the same population, seed, levels, settings and curiosity after an
+interruption (Ctrl-C, a kill at any point), it keeps the finished nodes (their experiments rerun
+once for the novelty term's distances, which must reproduce their bits), restores the running
+node's CEM (generator state, sampling distribution, best plan, history) and continues: the tree is
+the one an uninterrupted run gives.
+
+The file is JSON: ``format`` (:data:`CHECKPOINT_FORMAT`), ``header`` (what a resumed run must
+match), ``nodes`` (the finished nodes, in the tree file's node format) and ``running`` (None, or
+the node's ``path``, its ``cem`` state and its ``history``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cc_agents.cem import CEM
+from cc_agents.discovery.tree import (
+    TREE_FORMAT,
+    TREE_VERSION,
+    ExperimentNode,
+    ExperimentTree,
+    json_ready_history,
+)
+from cc_agents.io import write_json_atomic
+
+CHECKPOINT_FORMAT = "cc-discovery-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+def _same(a: Any, b: Any) -> bool:
+    return json.dumps(a, sort_keys=True, default=repr) == json.dumps(b, sort_keys=True, default=repr)
+
+
+@dataclass
+class DiscoveryCheckpoint:
+    """A discovery's checkpoint file (see the module doc)."""
+
+    path: Path
+    header: dict[str, Any]
+    finished: dict[str, ExperimentNode] = field(default_factory=dict)
+    running: dict[str, Any] | None = None
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, header: dict[str, Any]) -> DiscoveryCheckpoint:
+        """The checkpoint at ``path``: the saved one if the file exists (its header must equal
+        ``header``), else a new, empty one.
+
+        Raises
+        ------
+        ValueError
+            If the file is not a discovery checkpoint or was written by a run with another env,
+            population, seed, levels, settings or curiosity (the message names which).
+        """
+        path = Path(path)
+        if not path.exists():
+            return cls(path, dict(header))
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise ValueError(f"cannot read discovery checkpoint {path}: {error}") from None
+        if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path} is not a discovery checkpoint (format {CHECKPOINT_FORMAT!r})")
+        if data.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{path}: unsupported checkpoint version {data.get('version')!r}")
+        for key, value in header.items():
+            if not _same(data["header"].get(key), value):
+                raise ValueError(
+                    f"cannot resume {path}: its {key} {data['header'].get(key)!r} differs from this run's "
+                    f"{value!r} (resume with the same flags)"
+                )
+        finished: dict[str, ExperimentNode] = {}
+        if data["nodes"]:
+            tree = ExperimentTree.from_dict(
+                {"format": TREE_FORMAT, "version": TREE_VERSION, **header, "nodes": data["nodes"]}
+            )
+            finished = dict(tree.nodes)
+        return cls(path, dict(header), finished, data.get("running"))
+
+    def save(self, running: tuple[str, CEM, list[dict[str, float]]] | None = None) -> None:
+        """Write the finished nodes and, if given, the running node's ``(path, cem, history)``."""
+        nodes = ExperimentTree(**self.header, nodes=self.finished).to_dict()["nodes"]
+        state = None
+        if running is not None:
+            node_path, cem, history = running
+            state = {"path": node_path, "cem": cem.state_dict(), "history": json_ready_history(history)}
+        write_json_atomic(
+            self.path,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "version": CHECKPOINT_VERSION,
+                "header": self.header,
+                "nodes": nodes,
+                "running": state,
+            },
+        )
+
+    def running_state(self, node_path: str) -> dict[str, Any] | None:
+        """The saved CEM state and history of ``node_path`` if it was the running node."""
+        if self.running is None or self.running["path"] != node_path:
+            return None
+        history = [
+            {k: (-float("inf") if v is None else v) for k, v in h.items()} for h in self.running["history"]
+        ]
+        return {"cem": self.running["cem"], "history": history}
+

@@ -1,0 +1,237 @@
+"""Rollouts and discovery on real engines (a local Ray runtime, a Dask LocalCluster), lost workers, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cc_envs  # noqa: F401
+from cc_agents import discover
+from cc_envs import make_population
+from cc_envs.executors import RayExecutor, dask_executor, executor_capacity, executor_from_address
+from cc_envs.rollout import RolloutEngine
+
+REPO = Path(__file__).resolve().parents[1]
+BLOCKS = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
+WALKERS = [{"mass_scale": s} for s in (0.5, 0.8, 1.1, 1.4)]
+SMALL = {"num_plans": 4, "iterations": 2}
+
+
+def _plans(env_id: str, count: int, horizon: int) -> np.ndarray:
+    population = make_population(env_id, factors=BLOCKS[:2] if "Mass" in env_id else WALKERS[:2], workers=1)
+    act_dim = population.single_action_space.shape[0]
+    population.close()
+    return np.random.default_rng(1).uniform(-1, 1, (count, horizon, act_dim))
+
+
+CASES = {
+    "CausalMass-v0": (BLOCKS, _plans("CausalMass-v0", 5, 3), 10),
+    "CausalHopper-v0": (WALKERS, _plans("CausalHopper-v0", 5, 10), 5),
+}
+
+
+def _local(env_id: str) -> np.ndarray:
+    factors, plans, repeat = CASES[env_id]
+    population = make_population(env_id, factors=factors, workers=1)
+    try:
+        return population.rollout(plans, repeat).observations
+    finally:
+        population.close()
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    """A local Ray runtime of 2 CPUs, started by the executor (which shuts it down)."""
+    executor = RayExecutor(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield executor
+    executor.shutdown()
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(CASES))
+def test_rollouts_through_ray_and_dask_equal_the_local_ones(env_id: str, ray_executor, dask_client) -> None:
+    expected = _local(env_id)
+    factors, plans, repeat = CASES[env_id]
+    assert executor_capacity(ray_executor) == 2 and executor_capacity(dask_executor(dask_client)) == 2
+    for executor in (ray_executor, dask_executor(dask_client)):
+        for workers in (1, 2, 4):
+            population = make_population(env_id, factors=factors, workers=workers, executor=executor)
+            try:
+                assert population.engine.backend == "executor"
+                np.testing.assert_array_equal(population.rollout(plans, repeat).observations, expected)
+            finally:
+                population.close()
+
+
+def test_a_discovery_level_through_ray_and_dask_is_the_local_tree(ray_executor, dask_client) -> None:
+    trees = []
+    for executor in (None, ray_executor, dask_executor(dask_client)):
+        population = make_population("CausalMass-v0", workers=1 if executor is None else 2, executor=executor)
+        try:
+            trees.append(discover(population, levels=1, seed=4, progress=False, **SMALL).to_dict())
+        finally:
+            population.close()
+    assert trees[1] == trees[0] and trees[2] == trees[0]
+
+
+def _kill_a_worker_during(run, pids) -> np.ndarray:
+    """Run ``run()`` in a thread and SIGKILL one of ``pids()`` while it works."""
+    out: dict = {}
+
+    def target() -> None:
+        try:
+            out["result"] = run()
+        except Exception as error:  # re-raised in the test's thread
+            out["error"] = error
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not pids():
+        time.sleep(0.05)
+    time.sleep(0.5)  # the tasks are running
+    os.kill(pids()[0], signal.SIGKILL)
+    thread.join(timeout=120)
+    assert not thread.is_alive(), "the rollout hung after a worker died"
+    if "error" in out:
+        raise out["error"]
+    return out["result"]
+
+
+def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> None:
+    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
+    expected = make_population("CausalMass-v0", factors=factors, workers=1)
+    try:
+        want = expected.rollout(plans, repeat).observations
+    finally:
+        expected.close()
+    engine = RolloutEngine("CausalMass-v0", {}, workers=2)
+    try:
+        got = _kill_a_worker_during(
+            lambda: engine.run(factors, plans, repeat),
+            lambda: [p.pid for p in (engine._pool._processes.values() if engine._pool else [])],
+        )
+        np.testing.assert_array_equal(got, want)
+    finally:
+        engine.close()
+    # Without retries the rollout stops with an error naming the task, and never hangs.
+    engine = RolloutEngine("CausalMass-v0", {}, workers=2, retries=0)
+    try:
+        with pytest.raises(RuntimeError, match=r"task \d of 2 \(CausalMass-v0"):
+            _kill_a_worker_during(
+                lambda: engine.run(factors, plans, repeat),
+                lambda: [p.pid for p in (engine._pool._processes.values() if engine._pool else [])],
+            )
+    finally:
+        engine.close()
+
+
+def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_executor) -> None:
+    import psutil
+
+    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
+    local = make_population("CausalMass-v0", factors=factors, workers=1)
+    try:
+        want = local.rollout(plans, repeat).observations
+    finally:
+        local.close()
+    population = make_population("CausalMass-v0", factors=factors, workers=2, executor=ray_executor)
+
+    def ray_workers() -> list[int]:
+        # Ray's task workers are this process's grandchildren named ray::rollout_task while they run.
+        return [
+            p.pid
+            for p in psutil.Process().children(recursive=True)
+            if "rollout_task" in " ".join(p.cmdline() if p.is_running() else [])
+        ]
+
+    try:
+        got = _kill_a_worker_during(lambda: population.rollout(plans, repeat).observations, ray_workers)
+        np.testing.assert_array_equal(got, want)
+    finally:
+        population.close()
+
+
+def test_executor_addresses_are_checked() -> None:
+    with pytest.raises(ValueError, match="unknown executor"):
+        executor_from_address("spark://x")
+    with pytest.raises(ValueError, match="retries"):
+        dask_executor(object(), retries=-1)
+
+
+def _discover_cli(out: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "cc_agents.cli",
+        "discover",
+        "--env",
+        "CausalSizeMass-v0",
+        "--levels",
+        "2",
+        "--factors",
+        json.dumps([{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2),
+        "--plans",
+        "4",
+        "--iterations",
+        "3",
+        "--seed",
+        "1",
+        "--workers",
+        "1",
+        "--no-video",
+        "--quiet",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+@pytest.mark.slow
+def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_path: Path) -> None:
+    whole = tmp_path / "whole"
+    subprocess.run(_discover_cli(whole), check=True, cwd=REPO, capture_output=True)
+    expected = json.loads((whole / "tree.json").read_text())
+    rng = np.random.default_rng(0)
+    for k, how in enumerate([signal.SIGKILL, signal.SIGINT, signal.SIGKILL]):
+        out = tmp_path / f"cut{k}"
+        process = subprocess.Popen(
+            _discover_cli(out), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
+        # Wait for the first checkpoint, then stop the run at a random moment after it.
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoint.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(float(rng.uniform(0.0, 1.5)))
+        process.send_signal(how)
+        process.communicate(timeout=60)
+        resumed = subprocess.run(
+            _discover_cli(out, "--resume", str(out / "checkpoint.json")),
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+        )
+        assert resumed.returncode == 0, resumed.stderr
+        assert json.loads((out / "tree.json").read_text()) == expected
+    # A folder with a checkpoint is not silently restarted.
+    again = subprocess.run(_discover_cli(whole), cwd=REPO, capture_output=True, text=True)
+    assert again.returncode == 2 and "--resume" in again.stderr
