@@ -169,6 +169,12 @@ def _infer(args: argparse.Namespace) -> int:
     return 0
 
 
+EXECUTOR_HELP = (
+    "run rollouts on a cluster: ray://HOST:PORT, ray:auto, ray:local, dask://HOST:PORT or dask:local "
+    "(default: a process pool on this machine; docs/cluster.md)"
+)
+
+
 def add_cem_flags(parser: argparse.ArgumentParser) -> None:
     """One flag per :class:`~cc_envs.core.CEMSettings` field (dest: the field's name, None when not
     given): ``--horizon``, ``--action-repeat``, ``--plans``, ``--elite-fraction``, ``--iterations``,
@@ -237,12 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="OUT/checkpoint.json of an interrupted run (the same flags): continue it; or tree.json of a "
         "shallower run with the same env, seed and settings: deepen it to --levels",
     )
-    disc.add_argument(
-        "--executor",
-        default=None,
-        help="run rollouts on a cluster: ray://HOST:PORT, ray:auto, ray:local, dask://HOST:PORT or "
-        "dask:local (default: a process pool on this machine)",
-    )
+    disc.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     add_cem_flags(disc)
     disc.add_argument(
         "--novelty",

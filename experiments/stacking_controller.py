@@ -284,7 +284,8 @@ DOC_HEADER = (
     "intervals are 95 % Wilson intervals over episodes. Robot time is the simulated time the robot ran\n"
     "for real; planning in saved copies of the physics is counted apart, and so are the code pick's\n"
     "experiments (two of 6 actions x 3 steps x 40 ms, 1.44 s, run by `infer` in a twin env).\n"
-    'Runs recorded before the per-episode outcomes were kept show counts only ("-" for times).\n\n'
+    'Runs recorded before the per-episode outcomes were kept show counts only ("-" for times).\n'
+    "PPO on the same task (causal, Generalist and Oracle agents): [transfer.md](transfer.md).\n\n"
 )
 
 

@@ -235,3 +235,22 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
     # A folder with a checkpoint is not silently restarted.
     again = subprocess.run(_discover_cli(whole), cwd=REPO, capture_output=True, text=True)
     assert again.returncode == 2 and "--resume" in again.stderr
+
+
+def test_a_downstream_planner_through_ray_and_dask_gives_the_local_curve(ray_executor, dask_client) -> None:
+    from cc_agents.downstream import plan_task
+
+    curves = []
+    for executor in (None, ray_executor, dask_executor(dask_client)):
+        population = make_population(
+            "CausalTravel-v0",
+            factors=BLOCKS[:2],
+            workers=1 if executor is None else 2,
+            executor=executor,
+            goal_seed=3,
+        )
+        try:
+            curves.append(plan_task(population, "vanilla", seed=2, progress=False, **SMALL).curve)
+        finally:
+            population.close()
+    assert curves[1] == curves[0] and curves[2] == curves[0]

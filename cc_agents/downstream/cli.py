@@ -10,7 +10,7 @@ from cc_agents.downstream.planners import PLANNERS, TASK_ENVS, DownstreamSetting
 
 def add_parser(sub: Any) -> None:
     """Add the ``downstream`` sub-command to an argparse sub-parser group."""
-    from cc_agents.cli import add_cem_flags
+    from cc_agents.cli import EXECUTOR_HELP, add_cem_flags
 
     defaults = DownstreamSettings()
     p = sub.add_parser(
@@ -44,6 +44,7 @@ def add_parser(sub: Any) -> None:
         help="Additive: curiosity's weight, in units of the rest plan's summed task error (%(default)s)",
     )
     p.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
+    p.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     add_cem_flags(p)
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -51,11 +52,24 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cc_envs.executors import executor_from_address
+
+    out = args.out or f"runs/downstream/{args.task}_{args.planner}_{args.seed}"
+    executor, close = executor_from_address(args.executor) if args.executor else (None, None)
+    try:
+        record = _run(args, out, executor)
+    finally:
+        if close is not None:
+            close()
+    _print(args, out, record)
+    return 0
+
+
+def _run(args: argparse.Namespace, out: str, executor: Any) -> dict[str, Any]:
     from cc_agents.cli import cem_flags
     from cc_agents.downstream.run import run_downstream
 
-    out = args.out or f"runs/downstream/{args.task}_{args.planner}_{args.seed}"
-    record = run_downstream(
+    return run_downstream(
         args.task,
         args.planner,
         out,
@@ -66,8 +80,12 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         video=not args.no_video,
         progress=not args.quiet,
+        executor=executor,
         **cem_flags(args),
     )
+
+
+def _print(args: argparse.Namespace, out: str, record: dict[str, Any]) -> None:
     curve = record["curve"]
     print(f"{args.planner} on {record['env_id']}, seed {args.seed}: {record['timesteps']} timesteps")
     if record["discovery"] is not None:
@@ -78,4 +96,3 @@ def run(args: argparse.Namespace) -> int:
     for name, row in record["final"].items():
         print(f"final plan on {name}: reward per trajectory {row['reward']:.3f}")
     print(f"wrote {out}/curve.csv, curve.png, result.json")
-    return 0

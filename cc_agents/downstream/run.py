@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -52,11 +53,16 @@ def task_env(task: str) -> str:
 
 
 def curious_tree(
-    seed: int, workers: int | None = None, progress: bool | ProgressFactory = True
+    seed: int,
+    workers: int | None = None,
+    progress: bool | ProgressFactory = True,
+    executor: Executor | None = None,
 ) -> ExperimentTree:
     """Curious's pre-training: a one-level tree on the Mass grid (``CausalMass-v0`` with the tasks'
     fingertip friction, so that the discovered plan meets the same physics), default settings."""
-    population = make_population(DISCOVERY_ENV, workers=workers, fingertip_friction=FINGERTIP_FRICTION)
+    population = make_population(
+        DISCOVERY_ENV, workers=workers, executor=executor, fingertip_friction=FINGERTIP_FRICTION
+    )
     try:
         return discover(population, levels=1, seed=seed, progress=progress)
     finally:
@@ -87,11 +93,14 @@ def run_downstream(
     workers: int | None = None,
     video: bool = True,
     progress: bool | ProgressFactory = True,
+    executor: Executor | None = None,
     **cem_settings: Any,
 ) -> dict[str, Any]:
     """Run ``planner`` on ``task`` with ``seed`` and write the folder ``out`` (see the module doc).
 
     ``goal_seed`` fixes the task's goal (default: ``seed``), the same for every planner of a seed.
+    ``executor`` runs the rollouts (a :class:`~cc_envs.executors.RayExecutor`, a Dask client's
+    executor, ...); the curves are the same for any executor and number of workers.
     ``tree`` gives Curious its discovered plan; without one Curious discovers it first
     (:func:`curious_tree`, seeded with ``seed``), and ``result.json`` counts that apart. Returns
     ``result.json``'s content.
@@ -120,7 +129,7 @@ def run_downstream(
             discovery = {"discovered": True}
         if tree is None:
             began = time.perf_counter()
-            tree = curious_tree(seed, workers=workers, progress=progress)
+            tree = curious_tree(seed, workers=workers, progress=progress, executor=executor)
             discovery = {"discovered": True, "wall_s": time.perf_counter() - began}
         elif not isinstance(tree, ExperimentTree):
             tree = ExperimentTree.load(tree)
@@ -130,7 +139,11 @@ def run_downstream(
 
     populations = {
         name: make_population(
-            env_id, factors=[dict(f) for f in SPLITS[name]], workers=workers, goal_seed=goal_seed
+            env_id,
+            factors=[dict(f) for f in SPLITS[name]],
+            workers=workers,
+            executor=executor,
+            goal_seed=goal_seed,
         )
         for name in ("train", "unseen_mass")
     }
