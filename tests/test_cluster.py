@@ -171,6 +171,24 @@ def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_exec
         population.close()
 
 
+def test_a_dask_worker_killed_mid_rollout_is_rescheduled_and_changes_nothing(dask_client) -> None:
+    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
+    local = make_population("CausalMass-v0", factors=factors, workers=1)
+    try:
+        want = local.rollout(plans, repeat).observations
+    finally:
+        local.close()
+    population = make_population(
+        "CausalMass-v0", factors=factors, workers=2, executor=dask_executor(dask_client)
+    )
+    pids = list(dask_client.run(os.getpid).values())  # the worker processes (their nannies restart them)
+    try:
+        got = _kill_a_worker_during(lambda: population.rollout(plans, repeat).observations, lambda: pids)
+        np.testing.assert_array_equal(got, want)
+    finally:
+        population.close()
+
+
 def test_executor_addresses_are_checked() -> None:
     with pytest.raises(ValueError, match="unknown executor"):
         executor_from_address("spark://x")
