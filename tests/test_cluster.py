@@ -117,13 +117,34 @@ def _kill_a_worker_during(run, pids) -> np.ndarray:
     return out["result"]
 
 
-def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> None:
-    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
-    expected = make_population("CausalMass-v0", factors=factors, workers=1)
+LONG = (BLOCKS, _plans("CausalMass-v0", 8, 6), 33)
+"""A rollout long enough (8 plans of 198 steps in 5 envs) to kill a worker while it runs."""
+
+
+def _local_long() -> np.ndarray:
+    factors, plans, repeat = LONG
+    local = make_population("CausalMass-v0", factors=factors, workers=1)
     try:
-        want = expected.rollout(plans, repeat).observations
+        return local.rollout(plans, repeat).observations
     finally:
-        expected.close()
+        local.close()
+
+
+def _kill_during_rollout(executor, pids) -> None:
+    """A worker of ``executor`` (its pid one of ``pids()``) SIGKILLed mid-rollout: the same result."""
+    factors, plans, repeat = LONG
+    want = _local_long()
+    population = make_population("CausalMass-v0", factors=factors, workers=2, executor=executor)
+    try:
+        got = _kill_a_worker_during(lambda: population.rollout(plans, repeat).observations, pids)
+        np.testing.assert_array_equal(got, want)
+    finally:
+        population.close()
+
+
+def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> None:
+    factors, plans, repeat = LONG
+    want = _local_long()
     engine = RolloutEngine("CausalMass-v0", {}, workers=2)
     try:
         got = _kill_a_worker_during(
@@ -148,14 +169,6 @@ def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> No
 def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_executor) -> None:
     import psutil
 
-    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
-    local = make_population("CausalMass-v0", factors=factors, workers=1)
-    try:
-        want = local.rollout(plans, repeat).observations
-    finally:
-        local.close()
-    population = make_population("CausalMass-v0", factors=factors, workers=2, executor=ray_executor)
-
     def ray_workers() -> list[int]:
         # Ray's task workers are this process's grandchildren named ray::rollout_task while they run.
         return [
@@ -164,29 +177,12 @@ def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_exec
             if "rollout_task" in " ".join(p.cmdline() if p.is_running() else [])
         ]
 
-    try:
-        got = _kill_a_worker_during(lambda: population.rollout(plans, repeat).observations, ray_workers)
-        np.testing.assert_array_equal(got, want)
-    finally:
-        population.close()
+    _kill_during_rollout(ray_executor, ray_workers)
 
 
 def test_a_dask_worker_killed_mid_rollout_is_rescheduled_and_changes_nothing(dask_client) -> None:
-    factors, plans, repeat = BLOCKS, _plans("CausalMass-v0", 8, 6), 33
-    local = make_population("CausalMass-v0", factors=factors, workers=1)
-    try:
-        want = local.rollout(plans, repeat).observations
-    finally:
-        local.close()
-    population = make_population(
-        "CausalMass-v0", factors=factors, workers=2, executor=dask_executor(dask_client)
-    )
     pids = list(dask_client.run(os.getpid).values())  # the worker processes (their nannies restart them)
-    try:
-        got = _kill_a_worker_during(lambda: population.rollout(plans, repeat).observations, lambda: pids)
-        np.testing.assert_array_equal(got, want)
-    finally:
-        population.close()
+    _kill_during_rollout(dask_executor(dask_client), lambda: pids)
 
 
 def test_executor_addresses_are_checked() -> None:
@@ -233,7 +229,11 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
     for k, how in enumerate([signal.SIGKILL, signal.SIGINT, signal.SIGKILL]):
         out = tmp_path / f"cut{k}"
         process = subprocess.Popen(
-            _discover_cli(out), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+            _discover_cli(out),
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # see test_transfer's Ctrl-C
         )
         # Wait for the first checkpoint, then stop the run at a random moment after it.
         deadline = time.monotonic() + 120
@@ -241,7 +241,11 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
             time.sleep(0.02)
         time.sleep(float(rng.uniform(0.0, 1.5)))
         process.send_signal(how)
-        process.communicate(timeout=60)
+        _, stderr = process.communicate(timeout=60)
+        # Stopped mid-run: Ctrl-C exits 130 with a hint, a kill leaves no chance to say anything.
+        assert process.returncode == (130 if how == signal.SIGINT else -signal.SIGKILL), stderr
+        if how == signal.SIGINT:
+            assert b"--resume" in stderr
         resumed = subprocess.run(
             _discover_cli(out, "--resume", str(out / "checkpoint.json")),
             cwd=REPO,

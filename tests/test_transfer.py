@@ -281,7 +281,16 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
         "normalize_reward=true",
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    process = subprocess.Popen(command, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
+    # The child gets Python's own Ctrl-C handler even if an earlier test left SIGINT ignored here
+    # (a child inherits an ignored signal, and Python then installs no KeyboardInterrupt).
+    process = subprocess.Popen(
+        command,
+        cwd=REPO,
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 120
     while not (out / "checkpoint.zip").exists() and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.2)

@@ -327,7 +327,8 @@ def _run_experiment(
         history = state["history"]
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
     bar = progress_bar(progress, description, cem.iterations)
-    bar.update(len(history))
+    if history:  # a resumed node's iterations already run
+        bar.update(len(history))
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         if saved is not None:
