@@ -71,8 +71,6 @@ def run_campaign(args: argparse.Namespace) -> None:
                         progress=not args.quiet,
                         **cem_overrides(args),
                     )
-                if record["discovery"] is not None:  # the tree's discovery, measured once per seed
-                    record["discovery"]["discovered"] = True
                 runs = load_records(args.records)
                 runs.append(record)
                 write_json_atomic(args.records, {"runs": runs})

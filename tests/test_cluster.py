@@ -26,16 +26,13 @@ WALKERS = [{"mass_scale": s} for s in (0.5, 0.8, 1.1, 1.4)]
 SMALL = {"num_plans": 4, "iterations": 2}
 
 
-def _plans(env_id: str, count: int, horizon: int) -> np.ndarray:
-    population = make_population(env_id, factors=BLOCKS[:2] if "Mass" in env_id else WALKERS[:2], workers=1)
-    act_dim = population.single_action_space.shape[0]
-    population.close()
+def _plans(act_dim: int, count: int, horizon: int) -> np.ndarray:
     return np.random.default_rng(1).uniform(-1, 1, (count, horizon, act_dim))
 
 
 CASES = {
-    "CausalMass-v0": (BLOCKS, _plans("CausalMass-v0", 5, 3), 10),
-    "CausalHopper-v0": (WALKERS, _plans("CausalHopper-v0", 5, 10), 5),
+    "CausalMass-v0": (BLOCKS, _plans(9, 5, 3), 10),
+    "CausalHopper-v0": (WALKERS, _plans(3, 5, 10), 5),
 }
 
 
@@ -117,7 +114,7 @@ def _kill_a_worker_during(run, pids) -> np.ndarray:
     return out["result"]
 
 
-LONG = (BLOCKS, _plans("CausalMass-v0", 8, 6), 33)
+LONG = (BLOCKS, _plans(9, 8, 6), 33)
 """A rollout long enough (8 plans of 198 steps in 5 envs) to kill a worker while it runs."""
 
 
