@@ -10,11 +10,16 @@ envs), then timed ``--repeats`` times in turn:
 - ``dask``: :func:`cc_envs.executors.dask_executor` over a ``LocalCluster`` of W single-threaded
   worker processes.
 
+Every engine runs the iteration as discovery does, ``Population.rollout_features`` (only the
+curiosity features travel back); the process pool also runs it returning the whole observations
+(``Population.rollout``), the path before features were computed in the workers.
+
 Reported: env steps/s (median, with the spread), each engine's throughput as a fraction of the
 process pool's in the same run (the acceptance bar is 0.8), results checked bit-identical; and, for
 the scaling model, the tasks per iteration, the bytes each task moves (arguments pickled out,
-observations back), and the serial part of an iteration (the curiosity scores of the 30 plans, run
-in the driver) measured here, from which Amdahl's law gives the speed-up W workers can reach.
+features or observations back), and the serial part of an iteration (the curiosity scores of the
+30 plans, run in the driver) measured here, from which Amdahl's law gives the speed-up W workers
+can reach.
 
 Usage::
 
@@ -65,25 +70,34 @@ def main() -> None:
     act_dim = first.single_action_space.shape[0]
     plans = np.random.default_rng(0).uniform(-1, 1, (args.plans, horizon, act_dim))
     steps = args.plans * first.num_envs * horizon * repeat
+    features = first.default_curiosity_features
+    runs = {name: (population, True) for name, population in populations.items()}
+    runs["process pool, whole observations"] = (first, False)
+
+    def run(population, only_features: bool) -> np.ndarray:
+        if only_features:
+            return population.rollout_features(plans, features, repeat)
+        return population.rollout(plans, repeat).features(features)
+
     try:
         reference = None
-        for name, population in populations.items():  # warm-up: every worker builds its envs
-            observations = population.rollout(plans, repeat).observations
+        for name, (population, only_features) in runs.items():  # warm-up: every worker builds its envs
+            values = run(population, only_features)
             if reference is None:
-                reference = observations
-            assert np.array_equal(observations, reference), f"{name} differs from the process pool"
-        times: dict[str, list[float]] = {name: [] for name in populations}
+                reference = values
+            assert np.array_equal(values, reference), f"{name} differs from the process pool"
+        whole_bytes = first.rollout(plans[:1], repeat).observations.nbytes * args.plans
+        times: dict[str, list[float]] = {name: [] for name in runs}
         for _ in range(args.repeats):
-            for name, population in populations.items():
+            for name, (population, only_features) in runs.items():
                 start = time.perf_counter()
-                population.rollout(plans, repeat)
+                run(population, only_features)
                 times[name].append(time.perf_counter() - start)
         # The serial part: the driver scores the 30 plans' outcomes (soft-DTW distances, 2-medoids).
         curiosity = CausalCuriosity()
-        features = first.rollout(plans[:1], repeat).features(first.default_curiosity_features)[0]
         start = time.perf_counter()
-        for _ in range(args.plans):
-            curiosity.evaluate(features)
+        for p in range(args.plans):
+            curiosity.evaluate(reference[p])
         serial = time.perf_counter() - start
     finally:
         for population in populations.values():
@@ -100,18 +114,22 @@ def main() -> None:
         f"{ENV}: one CEM iteration, {args.plans} plans x {first.num_envs} envs = {steps:,} env steps, "
         f"{w} workers"
     )
-    print(f"{'engine':<14} {'steps/s':>10} {'spread':>16} {'vs process pool':>16}")
+    print(f"{'engine':<34} {'steps/s':>10} {'spread':>16} {'vs process pool':>16}")
     for name, values in times.items():
         median = statistics.median(values)
         results[name] = {"seconds": values, "steps_per_s": steps / median, "ratio": base / median}
         spread = f"{steps / max(values):,.0f}-{steps / min(values):,.0f}"
-        print(f"{name:<14} {steps / median:>10,.0f} {spread:>16} {base / median:>16.2f}")
-    per_task_args = len(pickle.dumps((ENV, {}, first.factors, plans[: -(-args.plans // w)], repeat)))
-    per_task_back = reference.nbytes // w
+        print(f"{name:<34} {steps / median:>10,.0f} {spread:>16} {base / median:>16.2f}")
+    task = (ENV, {}, first.factors, plans[: -(-args.plans // w)], repeat, tuple(features))
+    per_task_args = len(pickle.dumps(task))
+    per_task_back, per_task_whole = reference.nbytes // w, whole_bytes // w
     iteration = base + serial
     fraction = serial / iteration
     print(f"\nscaling model: {w} tasks per iteration here (plans split across workers)")
-    print(f"bytes per task: {per_task_args:,} out (env spec, 60 factor dicts, plans), {per_task_back:,} back")
+    print(
+        f"bytes per task: {per_task_args:,} out (env spec, 60 factor dicts, plans, feature names), "
+        f"{per_task_back:,} back ({per_task_whole:,} with the whole observations)"
+    )
     print(
         f"serial part (curiosity scores in the driver): {serial:.2f} s of {iteration:.2f} s ({fraction:.1%})"
     )
@@ -129,6 +147,8 @@ def main() -> None:
                 "engines": results,
                 "serial_s": serial,
                 "bytes_out": per_task_args,
+                "bytes_back": per_task_back,
+                "bytes_back_whole_observations": per_task_whole,
             },
         )
 

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -33,13 +35,64 @@ __all__ = [
     "PeriodicCheckpoint",
     "ReturnProgressBar",
     "ZeroShotEvalCallback",
+    "evaluation_task",
     "factor_key",
+    "run_episode",
 ]
+
+EpisodeRecord = tuple[float, "bool | None", "float | None", dict[str, Any]]
+"""One episode: its return, final ``is_success`` and ``goal_distance`` (None where not reported)
+and the final values of the asked ``info`` keys."""
 
 
 def _plain(value: Any) -> Any:
     """A JSON-ready value: numpy scalars and arrays as Python numbers and lists."""
     return value.tolist() if isinstance(value, (np.generic, np.ndarray)) else value
+
+
+def run_episode(
+    env: gym.Env,
+    policy: Any,
+    factors: Mapping[str, Any],
+    seed: int,
+    deterministic: bool = True,
+    info_keys: Sequence[str] = (),
+) -> EpisodeRecord:
+    """One episode of ``policy`` (anything with SB3's ``predict``) in ``env`` reset with ``seed`` and
+    ``options={"factors": factors}``: ``(return, is_success, goal_distance, {key: final info[key]})``."""
+    obs, info = env.reset(seed=seed, options={"factors": dict(factors)})
+    total, done = 0.0, False
+    while not done:
+        action, _ = policy.predict(obs, deterministic=deterministic)
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        done = terminated or truncated
+    success, distance = info.get("is_success"), info.get("goal_distance")
+    return (
+        total,
+        None if success is None else bool(success),
+        None if distance is None else float(distance),
+        {key: _plain(info.get(key)) for key in info_keys},
+    )
+
+
+def evaluation_task(
+    env: bytes,
+    policy: bytes,
+    factors: Mapping[str, Any],
+    seeds: Sequence[int],
+    deterministic: bool = True,
+    info_keys: Sequence[str] = (),
+) -> list[EpisodeRecord]:
+    """One executor task of a zero-shot evaluation: :func:`run_episode` for every seed, with the
+    pickled ``env`` and ``policy`` (SB3's policy module) rebuilt in the worker. Pure: the same
+    arguments give the same records on any worker."""
+    worker_env, worker_policy = pickle.loads(env), pickle.loads(policy)
+    worker_policy.set_training_mode(False)
+    try:
+        return [run_episode(worker_env, worker_policy, factors, s, deterministic, info_keys) for s in seeds]
+    finally:
+        worker_env.close()
 
 
 class ZeroShotEvalCallback(BaseCallback):
@@ -80,6 +133,11 @@ class ZeroShotEvalCallback(BaseCallback):
     info_keys
         Keys of the last step's ``info`` to keep per episode, e.g. ``("first_lifted",)`` on
         ``CausalStackingTower-v0`` (None where the env does not report one).
+    executor
+        Run the episodes as tasks of this :class:`concurrent.futures.Executor` (a process pool, a
+        :class:`~cc_envs.executors.RayExecutor`, a Dask executor): one :func:`evaluation_task` per
+        factor set, carrying the pickled ``eval_env`` and policy. The records equal the in-process
+        evaluation's (None: every episode in this process).
     """
 
     def __init__(
@@ -93,9 +151,12 @@ class ZeroShotEvalCallback(BaseCallback):
         log_path: str | os.PathLike | None = None,
         final: bool = True,
         info_keys: Sequence[str] = (),
+        executor: Executor | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
+        if executor is not None and not isinstance(executor, Executor):
+            raise ValueError(f"executor must be a concurrent.futures.Executor, got {executor!r}")
         if not test_sets or any(not sets for sets in test_sets.values()):
             raise ValueError("test_sets must map each set name to at least one factor dict")
         for name, value in (("eval_freq", eval_freq), ("n_episodes", n_episodes)):
@@ -107,6 +168,7 @@ class ZeroShotEvalCallback(BaseCallback):
         self.deterministic, self.final = deterministic, final
         self.log_path = None if log_path is None else Path(log_path)
         self.info_keys = tuple(info_keys)
+        self.executor = executor
         self.evaluations: list[dict[str, Any]] = []
         self._last = 0
 
@@ -130,34 +192,42 @@ class ZeroShotEvalCallback(BaseCallback):
         total, success, distance, _ = self._episode_record(factors, seed)
         return total, success, distance
 
-    def _episode_record(
-        self, factors: Mapping[str, Any], seed: int
-    ) -> tuple[float, bool | None, float | None, dict[str, Any]]:
+    def _episode_record(self, factors: Mapping[str, Any], seed: int) -> EpisodeRecord:
         """:meth:`episode`'s values and the last info's ``info_keys``."""
-        obs, info = self.eval_env.reset(seed=seed, options={"factors": dict(factors)})
-        total, done = 0.0, False
-        while not done:
-            action, _ = self.model.predict(obs, deterministic=self.deterministic)
-            obs, reward, terminated, truncated, info = self.eval_env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        success, distance = info.get("is_success"), info.get("goal_distance")
-        outcome = {key: _plain(info.get(key)) for key in self.info_keys}
-        return (
-            total,
-            None if success is None else bool(success),
-            None if distance is None else float(distance),
-            outcome,
-        )
+        return run_episode(self.eval_env, self.model, factors, seed, self.deterministic, self.info_keys)
+
+    def _records(self) -> list[list[list[EpisodeRecord]]]:
+        """Per test set, per factor set, the episodes (seeds ``seed, seed + 1, ...``)."""
+        seeds = [self.seed + e for e in range(self.n_episodes)]
+        sets = list(self.test_sets.values())
+        if self.executor is None:
+            return [[[self._episode_record(f, s) for s in seeds] for f in group] for group in sets]
+        env, policy = pickle.dumps(self.eval_env), pickle.dumps(self.model.policy)
+        args = (seeds, self.deterministic, self.info_keys)
+        submit = self.executor.submit
+        futures = [[submit(evaluation_task, env, policy, f, *args) for f in group] for group in sets]
+        out: list[list[list[EpisodeRecord]]] = []
+        for group, row in zip(sets, futures):
+            out.append([])
+            for factors, future in zip(group, row):
+                try:
+                    out[-1].append(future.result())
+                except Exception as error:
+                    for pending in (f for r in futures for f in r):
+                        pending.cancel()
+                    raise RuntimeError(
+                        f"zero-shot evaluation failed in a worker on factors {factors} (seeds {seeds}): "
+                        f"{error!r}"
+                    ) from error
+        return out
 
     def evaluate(self, final: bool = False) -> dict[str, Any]:
         """Evaluate now; logs, appends to :attr:`evaluations` and writes the JSON."""
         self._last = self.num_timesteps
         record: dict[str, Any] = {"timesteps": int(self.num_timesteps), "final": final, "sets": {}}
-        for name, sets in self.test_sets.items():
+        for (name, sets), per_set in zip(self.test_sets.items(), self._records()):
             rows = []
-            for factors in sets:
-                episodes = [self._episode_record(factors, self.seed + e) for e in range(self.n_episodes)]
+            for factors, episodes in zip(sets, per_set):
                 row = {
                     "factors": factors,
                     "returns": [r for r, _, _, _ in episodes],

@@ -10,6 +10,7 @@ every sub-env from the common start state, run by a :class:`~cc_envs.rollout.Rol
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from cc_envs.core import CausalEnv, CEMSettings, FactorRelation
 from cc_envs.factors import FactorValue
-from cc_envs.features import DerivedFeature, select_features
+from cc_envs.features import DerivedFeature, select_features, validate_features
 from cc_envs.rollout import RolloutEngine
 
 __all__ = ["Population", "Trajectories", "make_population", "population_from_registry"]
@@ -56,6 +57,9 @@ class Trajectories:
     def features(self, spec: str | Sequence[str]) -> np.ndarray:
         """The named features of every trajectory, (P, N, T, F); see :mod:`cc_envs.features`."""
         return select_features(self.observations, spec, self.observation_slices, self.derived_features)
+
+
+_COUNTING = threading.Lock()
 
 
 class Population(VectorEnv):
@@ -199,6 +203,48 @@ class Population(VectorEnv):
         RuntimeError
             If a worker process crashed (never hangs).
         """
+        plans, action_repeat, factors = self._check_rollout(plans, action_repeat, indices)
+        observations = self.engine.run(factors, plans, action_repeat)
+        self._count(plans, factors, action_repeat)
+        return Trajectories(
+            observations=observations,
+            action_repeat=action_repeat,
+            factors=[dict(f) for f in factors],
+            observation_slices=self.observation_slices,
+            derived_features=self.derived_features,
+        )
+
+    def rollout_features(
+        self,
+        plans: np.ndarray,
+        features: str | Sequence[str],
+        action_repeat: int = 1,
+        indices: Sequence[int] | None = None,
+    ) -> np.ndarray:
+        """:meth:`rollout`'s ``.features(features)``, computed where the rollouts run: only the
+        features travel back from the workers (a small part of the observations, e.g. 3 of 45
+        values per step for the block position). Bit-identical to ``rollout(...).features(...)``.
+
+        Returns
+        -------
+        np.ndarray
+            (P, n, H x action_repeat, F).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`rollout`, and for an unknown feature name.
+        """
+        names = validate_features(features, self.observation_slices, self.derived_features)
+        plans, action_repeat, factors = self._check_rollout(plans, action_repeat, indices)
+        values = self.engine.run(factors, plans, action_repeat, features=names)
+        self._count(plans, factors, action_repeat)
+        return values
+
+    def _check_rollout(
+        self, plans: np.ndarray, action_repeat: int, indices: Sequence[int] | None
+    ) -> tuple[np.ndarray, int, list[dict[str, FactorValue]]]:
+        """The checked plans, action repeat and selected factor dicts of a rollout."""
         plans = self._check_plans(plans)
         if (
             isinstance(action_repeat, bool)
@@ -212,16 +258,11 @@ class Population(VectorEnv):
         indices = [int(i) for i in indices]
         if not indices or min(indices) < 0 or max(indices) >= self.num_envs:
             raise ValueError(f"indices must be a non-empty list of sub-envs in [0, {self.num_envs})")
-        factors = [self.factors[i] for i in indices]
-        observations = self.engine.run(factors, plans, action_repeat)
-        self.simulated_steps += len(plans) * len(factors) * plans.shape[1] * action_repeat
-        return Trajectories(
-            observations=observations,
-            action_repeat=action_repeat,
-            factors=[dict(f) for f in factors],
-            observation_slices=self.observation_slices,
-            derived_features=self.derived_features,
-        )
+        return plans, action_repeat, [self.factors[i] for i in indices]
+
+    def _count(self, plans: np.ndarray, factors: list[dict[str, FactorValue]], action_repeat: int) -> None:
+        with _COUNTING:  # rollouts may come from several threads (the nodes of a tree level)
+            self.simulated_steps += len(plans) * len(factors) * plans.shape[1] * action_repeat
 
     def _check_plans(self, plans: np.ndarray) -> np.ndarray:
         act_dim = self.single_action_space.shape[0]

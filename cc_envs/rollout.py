@@ -17,9 +17,9 @@ Backends (:attr:`RolloutEngine.backend`):
     A pool of ``workers`` spawned processes that the engine starts on first use and shuts down in
     :meth:`RolloutEngine.close` (``workers > 1``, the default: one per core).
 
-Every task is pure, ``(env ID, kwargs, factor dicts, plans) -> observations``, and starts each
-sub-env from its saved start state, so results are bit-identical for every backend and any number
-of workers or tasks.
+Every task is pure, ``(env ID, kwargs, factor dicts, plans[, features]) -> observations`` (or only
+the named features, computed in the worker), and starts each sub-env from its saved start state,
+so results are bit-identical for every backend and any number of workers or tasks.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
 from cc_envs.factors import FactorValue
+from cc_envs.features import select_features
 
 BACKENDS = ("executor", "batched", "local", "processes")
 
@@ -98,6 +99,9 @@ class EnvCache:
         self._envs.clear()
 
 
+_POOL_LOCK = threading.Lock()
+"""Guards the engines' own process pools: rollouts may be run from several threads at once."""
+
 _WORKER = threading.local()
 """Each worker thread's own :class:`EnvCache`: two threads of one executor never share an env."""
 
@@ -119,17 +123,29 @@ def rollout_envs(envs: Sequence[gym.Env], plans: np.ndarray, action_repeat: int,
     return np.stack([run_plans(env, plans, action_repeat) for env in envs], axis=1)
 
 
+def envs_features(
+    envs: Sequence[gym.Env], observations: np.ndarray, features: Sequence[str] | None
+) -> np.ndarray:
+    """``observations`` of ``envs`` (unwrapped, one class) as the named features, or whole (None)."""
+    if features is None:
+        return observations
+    base = envs[0]
+    return select_features(observations, features, base.observation_slices, base.derived_features)
+
+
 def rollout_task(
     env_id: str,
     env_kwargs: Mapping[str, Any],
     factors: Sequence[Mapping[str, FactorValue]],
     plans: np.ndarray,
     action_repeat: int,
+    features: Sequence[str] | None = None,
 ) -> np.ndarray:
-    """One executor task: roll ``plans`` out in one sub-env per factor dict; (P, n, T, obs_dim)."""
+    """One executor task: roll ``plans`` out in one sub-env per factor dict; (P, n, T, obs_dim), or
+    (P, n, T, F) of the named ``features`` (computed in the worker: only they travel back)."""
     cache = _worker_cache()
     envs = [cache.get(env_id, env_kwargs, f) for f in factors]
-    return rollout_envs(envs, plans, action_repeat, threads=1)
+    return envs_features(envs, rollout_envs(envs, plans, action_repeat, threads=1), features)
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -216,23 +232,35 @@ class RolloutEngine:
         self._pool: ProcessPoolExecutor | None = None
 
     def run(
-        self, factors: Sequence[Mapping[str, FactorValue]], plans: np.ndarray, action_repeat: int
+        self,
+        factors: Sequence[Mapping[str, FactorValue]],
+        plans: np.ndarray,
+        action_repeat: int,
+        features: Sequence[str] | None = None,
     ) -> np.ndarray:
-        """Observations (P, n, H x action_repeat, obs_dim) of every plan in one sub-env per factor dict.
+        """Observations (P, n, H x action_repeat, obs_dim) of every plan in one sub-env per factor dict,
+        or only the named ``features`` (P, n, H x action_repeat, F) (see :mod:`cc_envs.features`),
+        which tasks then compute where they run.
 
         Raises
         ------
         RuntimeError
             If a task failed or a worker process died (never hangs); the message names the error.
         """
+        features = None if features is None else tuple(features)
         if self.backend in ("batched", "local"):
             envs = [self._local.get(self.env_id, self.env_kwargs, f) for f in factors]
-            return rollout_envs(envs, plans, action_repeat, threads=self.workers)
-        return self._run_tasks(list(factors), plans, action_repeat)
+            observations = rollout_envs(envs, plans, action_repeat, threads=self.workers)
+            return envs_features(envs, observations, features)
+        return self._run_tasks(list(factors), plans, action_repeat, features)
 
     def _executor(self) -> Executor:
         if self.executor is not None:
             return self.executor
+        with _POOL_LOCK:  # several threads may run rollouts at once (the nodes of a tree level)
+            return self._own_pool()
+
+    def _own_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
             # spawn: a forked child would inherit this process's pybullet clients and threads.
             self._pool = ProcessPoolExecutor(
@@ -244,7 +272,11 @@ class RolloutEngine:
         return self._pool
 
     def _run_tasks(
-        self, factors: list[Mapping[str, FactorValue]], plans: np.ndarray, action_repeat: int
+        self,
+        factors: list[Mapping[str, FactorValue]],
+        plans: np.ndarray,
+        action_repeat: int,
+        features: tuple[str, ...] | None,
     ) -> np.ndarray:
         # Split the (plan, sub-env) grid evenly: by plans when there are enough (every task then
         # simulates all sub-envs, which also balances sub-envs of different cost), else by sub-envs.
@@ -263,9 +295,8 @@ class RolloutEngine:
                 # Inside the try: once a pool has noticed a dead worker, submit itself raises.
                 for k in pending:
                     task_factors, task_plans = tasks[k]
-                    futures[k] = executor.submit(
-                        rollout_task, self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat
-                    )
+                    args = (self.env_id, self.env_kwargs, task_factors, task_plans, action_repeat, features)
+                    futures[k] = executor.submit(rollout_task, *args)
                 for k, future in futures.items():
                     parts[k] = future.result()
             except Exception as error:  # BrokenProcessPool and errors raised inside the tasks
@@ -273,8 +304,10 @@ class RolloutEngine:
                     future.cancel()
                 failed = next(k for k in pending if parts[k] is None)
                 broken = "BrokenProcessPool" in type(error).__name__
-                if self._pool is not None and broken:
-                    self._pool = None  # a new pool is started for the retry or the next call
+                if broken:
+                    with _POOL_LOCK:  # a new pool is started for the retry or the next call
+                        if self._pool is executor:
+                            self._pool = None
                 if broken and attempt < self.retries:
                     continue  # a worker process died: run the unfinished tasks again
                 task_factors, task_plans = tasks[failed]

@@ -32,9 +32,11 @@ from typing import Any
 import numpy as np
 from campaign_stats import fmt_interval
 
+from cc_agents.cli import EXECUTOR_HELP
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer import AGENTS, TransferConfig, get_setup, setup_tree, train_agent
 from cc_agents.transfer.cli import ppo_from_flags, ppo_override
+from cc_envs.executors import executor_from_address
 
 RUNS = Path("runs/campaign")
 DOC = Path("docs/transfer.md")
@@ -67,6 +69,17 @@ def run_campaign(args: argparse.Namespace) -> None:
     records = records_path(args.records, setup.name, args.tag)
     done = {_key(r) for r in load_records(records)}
     ppo = ppo_from_flags(setup.name, args.preset, args.ppo)
+    executor, close = executor_from_address(args.executor) if args.executor else (None, None)
+    try:
+        _run_jobs(args, setup, root, records, done, ppo, executor)
+    finally:
+        if close is not None:
+            close()
+
+
+def _run_jobs(
+    args: argparse.Namespace, setup: Any, root: Path, records: Path, done: set, ppo: Any, executor: Any
+) -> None:
     jobs = []
     for seed in args.seeds:
         for agent in args.agents:
@@ -89,7 +102,7 @@ def run_campaign(args: argparse.Namespace) -> None:
             result = json.loads((out / "result.json").read_text())
         else:
             resume = (out / "checkpoint.zip").exists()
-            result = train_agent(config, out, resume=resume, progress=not args.quiet)
+            result = train_agent(config, out, resume=resume, progress=not args.quiet, executor=executor)
         result["run_dir"] = str(out)
         result["evaluations"] = json.loads((out / "zero_shot.json").read_text())["evaluations"]
         with locked(records):  # campaigns on other seeds may share the records file
@@ -396,6 +409,7 @@ def main() -> None:
     parser.add_argument(
         "--records", type=Path, default=Path("experiments/records"), help="folder of the records"
     )
+    parser.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--tabulate", action="store_true", help="print the tables from the records")
     parser.add_argument("--doc", action="store_true", help="with --tabulate: update docs/transfer.md")

@@ -36,11 +36,13 @@ CASES = {
 }
 
 
-def _local(env_id: str) -> np.ndarray:
+def _local(env_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """The local rollout's observations and its default curiosity features."""
     factors, plans, repeat = CASES[env_id]
     population = make_population(env_id, factors=factors, workers=1)
     try:
-        return population.rollout(plans, repeat).observations
+        trajectories = population.rollout(plans, repeat)
+        return trajectories.observations, trajectories.features(population.default_curiosity_features)
     finally:
         population.close()
 
@@ -66,7 +68,7 @@ def dask_client():
 
 @pytest.mark.parametrize("env_id", sorted(CASES))
 def test_rollouts_through_ray_and_dask_equal_the_local_ones(env_id: str, ray_executor, dask_client) -> None:
-    expected = _local(env_id)
+    expected, expected_features = _local(env_id)
     factors, plans, repeat = CASES[env_id]
     assert executor_capacity(ray_executor) == 2 and executor_capacity(dask_executor(dask_client)) == 2
     for executor in (ray_executor, dask_executor(dask_client)):
@@ -75,19 +77,65 @@ def test_rollouts_through_ray_and_dask_equal_the_local_ones(env_id: str, ray_exe
             try:
                 assert population.engine.backend == "executor"
                 np.testing.assert_array_equal(population.rollout(plans, repeat).observations, expected)
+                # Only the features travel back, computed in the workers: the same values.
+                features = population.rollout_features(plans, population.default_curiosity_features, repeat)
+                assert features.shape[-1] < expected.shape[-1] or env_id == "CausalHopper-v0"  # all of it
+                np.testing.assert_array_equal(features, expected_features)
             finally:
                 population.close()
 
 
-def test_a_discovery_level_through_ray_and_dask_is_the_local_tree(ray_executor, dask_client) -> None:
-    trees = []
-    for executor in (None, ray_executor, dask_executor(dask_client)):
-        population = make_population("CausalMass-v0", workers=1 if executor is None else 2, executor=executor)
+DISCOVERY_CASES = {
+    "CausalMass-v0": [{"mass": m} for m in (0.1, 0.15, 0.2, 0.25, 0.35, 0.4, 0.45, 0.5)],
+    "CausalHopper-v0": [{"mass_scale": s} for s in (0.5, 0.6, 0.7, 0.8, 1.1, 1.2, 1.3, 1.4)],
+}
+
+
+@pytest.mark.parametrize("env_id", sorted(DISCOVERY_CASES))
+def test_a_tree_through_ray_and_dask_is_the_local_tree(env_id: str, ray_executor, dask_client) -> None:
+    def tree(executor, workers: int) -> dict:
+        population = make_population(
+            env_id, factors=DISCOVERY_CASES[env_id], workers=workers, executor=executor
+        )
         try:
-            trees.append(discover(population, levels=1, seed=4, progress=False, **SMALL).to_dict())
+            settings = {**SMALL, "horizon": 2, "action_repeat": 40}
+            return discover(population, levels=2, seed=4, progress=False, **settings).to_dict()
         finally:
             population.close()
-    assert trees[1] == trees[0] and trees[2] == trees[0]
+
+    expected = tree(None, 1)
+    assert sum(node["bits"] is not None for node in expected["nodes"]) >= 2  # below the root too
+    for executor in (ray_executor, dask_executor(dask_client)):
+        for workers in (1, 2, 4):
+            assert tree(executor, workers) == expected
+
+
+def test_a_zero_shot_evaluation_through_ray_and_dask_equals_the_local_one(ray_executor, dask_client) -> None:
+    from stable_baselines3 import PPO
+
+    from cc_agents.callbacks import ZeroShotEvalCallback
+    from cc_agents.transfer import get_setup, make_agent_env
+
+    population = make_population("CausalMass-v0", factors=BLOCKS, workers=1)
+    try:
+        tree = discover(population, levels=1, seed=0, progress=False, **SMALL)
+    finally:
+        population.close()
+    setup = get_setup("transfer_mass")
+    env = make_agent_env(setup, "causal", tree)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, seed=0, device="cpu")
+    model.learn(64)
+    evaluations = []
+    for executor in (None, ray_executor, dask_executor(dask_client)):
+        callback = ZeroShotEvalCallback(
+            make_agent_env(setup, "causal", tree), setup.test, n_episodes=2, seed=5, executor=executor
+        )
+        callback.init_callback(model)
+        evaluations.append(callback.evaluate()["sets"])
+    rows = evaluations[0]["unseen_mass"]
+    assert [row["factors"] for row in rows] == [{"mass": 0.7}, {"mass": 0.75}]
+    assert all(len(row["returns"]) == 2 and row["returns"][0] != row["returns"][1] for row in rows)
+    assert evaluations[1] == evaluations[0] and evaluations[2] == evaluations[0]
 
 
 def _kill_a_worker_during(run, pids) -> np.ndarray:
@@ -189,7 +237,7 @@ def test_executor_addresses_are_checked() -> None:
         dask_executor(object(), retries=-1)
 
 
-def _discover_cli(out: Path, *extra: str) -> list[str]:
+def _discover_cli(out: Path, *extra: str, workers: int = 1) -> list[str]:
     return [
         sys.executable,
         "-m",
@@ -208,7 +256,7 @@ def _discover_cli(out: Path, *extra: str) -> list[str]:
         "--seed",
         "1",
         "--workers",
-        "1",
+        str(workers),
         "--no-video",
         "--quiet",
         "--out",
@@ -217,24 +265,35 @@ def _discover_cli(out: Path, *extra: str) -> list[str]:
     ]
 
 
+def _checkpointed(path: Path, finished: int) -> bool:
+    """Whether ``path`` holds a checkpoint with at least ``finished`` finished nodes."""
+    try:
+        return len(json.loads(path.read_text())["nodes"]) >= finished
+    except (OSError, ValueError, KeyError):  # not written yet
+        return False
+
+
 @pytest.mark.slow
 def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_path: Path) -> None:
     whole = tmp_path / "whole"
     subprocess.run(_discover_cli(whole), check=True, cwd=REPO, capture_output=True)
     expected = json.loads((whole / "tree.json").read_text())
     rng = np.random.default_rng(0)
-    for k, how in enumerate([signal.SIGKILL, signal.SIGINT, signal.SIGKILL]):
+    # With 2 workers (a process pool) the two nodes of level 1 run at once: both can be cut mid-search.
+    cuts = [(signal.SIGKILL, 1), (signal.SIGINT, 2), (signal.SIGKILL, 2), (signal.SIGINT, 1)]
+    for k, (how, workers) in enumerate(cuts):
         out = tmp_path / f"cut{k}"
         process = subprocess.Popen(
-            _discover_cli(out),
+            _discover_cli(out, workers=workers),
             cwd=REPO,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # see test_transfer's Ctrl-C
         )
-        # Wait for the first checkpoint, then stop the run at a random moment after it.
+        # Wait for the first checkpoint (with 2 workers: for the root to be finished), then stop the
+        # run at a random moment after it.
         deadline = time.monotonic() + 120
-        while not (out / "checkpoint.json").exists() and time.monotonic() < deadline:
+        while not _checkpointed(out / "checkpoint.json", workers - 1) and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(float(rng.uniform(0.0, 1.5)))
         process.send_signal(how)
@@ -244,7 +303,7 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
         if how == signal.SIGINT:
             assert b"--resume" in stderr
         resumed = subprocess.run(
-            _discover_cli(out, "--resume", str(out / "checkpoint.json")),
+            _discover_cli(out, "--resume", str(out / "checkpoint.json"), workers=3 - workers),
             cwd=REPO,
             capture_output=True,
             text=True,

@@ -854,8 +854,7 @@ def test_a_checkpointed_discovery_stopped_anywhere_resumes_to_the_same_tree(tmp_
                 discover(pop, levels=2, seed=1, progress=_stop_after(stop), checkpoint=checkpoint, **settings)
             saved = json.loads(checkpoint.read_text())
             assert saved["format"] == "cc-discovery-checkpoint"
-            running = saved["running"]
-            assert running is None or len(running["history"]) >= 1
+            assert all(len(state["history"]) >= 1 for state in saved["running"])
             resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
             assert resumed.to_dict() == whole
         # A checkpoint of another run is refused, naming what differs.
@@ -868,3 +867,52 @@ def test_a_checkpointed_discovery_stopped_anywhere_resumes_to_the_same_tree(tmp_
             discover(pop, levels=2, seed=1, progress=False, checkpoint=tmp_path / "junk.json", **settings)
     finally:
         pop.close()
+
+
+def test_the_nodes_of_a_level_run_at_once_and_give_the_serial_tree(tmp_path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    settings = {**SMALL, "iterations": 2}
+    serial = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        whole = discover(serial, levels=2, seed=1, progress=False, **settings).to_dict()
+    finally:
+        serial.close()
+    events: list[tuple[str, str]] = []
+
+    def recording(description: str, total: int):
+        events.append(("open", description.split(" (")[0]))
+
+        class Bar:
+            def update(self, n: int) -> None:
+                pass
+
+            def set_postfix_str(self, text: str) -> None:
+                pass
+
+            def close(self) -> None:
+                events.append(("close", description.split(" (")[0]))
+
+        return Bar()
+
+    with ThreadPoolExecutor(2) as pool:
+        pop = make_population("CausalSizeMass-v0", factors=factors, executor=pool)
+        try:
+            assert discover(pop, levels=2, seed=1, progress=recording, **settings).to_dict() == whole
+            # Both children of the root were searched at once: each opened before the other closed.
+            assert set(events[2:]) == {(e, f"experiment {p}") for e in ("open", "close") for p in "01"}
+            assert events[2][0] == events[3][0] == "open"
+            # Interrupted with both running, then resumed: the same tree.
+            for stop in (3, 4):
+                checkpoint = tmp_path / f"concurrent{stop}.json"
+                interrupting = _stop_after(stop)
+                with pytest.raises(_Interrupt):
+                    discover(pop, levels=2, seed=1, progress=interrupting, checkpoint=checkpoint, **settings)
+                saved = json.loads(checkpoint.read_text())
+                assert {state["path"] for state in saved["running"]} <= {"0", "1"}
+                assert all(len(state["history"]) >= 1 for state in saved["running"])
+                resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+                assert resumed.to_dict() == whole
+        finally:
+            pop.close()

@@ -232,3 +232,26 @@ def test_bad_population_input_raises() -> None:
     with pytest.raises(ValueError, match="workers"):
         make_population("CausalMass-v0", factors=MASSES, workers=0)
     assert cc_envs.Population is type(make_population("CausalMass-v0", factors=MASSES, workers=1))
+
+
+def test_rollout_features_equal_the_rollouts_features_on_every_backend_and_are_counted() -> None:
+    plans = _plans(4, 3)
+    features = ("block_position", "block_displacement")
+    local = make_population("CausalMass-v0", factors=MASSES, workers=1)
+    pool = make_population("CausalMass-v0", factors=MASSES, workers=2)
+    try:
+        expected = local.rollout(plans, 5, indices=[2, 0]).features(features)
+        assert expected.shape == (3, 2, 15, 6)
+        for pop in (local, pool):
+            before = pop.simulated_steps
+            values = pop.rollout_features(plans, features, 5, indices=[2, 0])
+            np.testing.assert_array_equal(values, expected)
+            assert pop.simulated_steps - before == 3 * 2 * 15
+        assert pool.engine.backend == "processes"
+        with pytest.raises(ValueError, match="unknown feature 'wheel'"):
+            local.rollout_features(plans, "wheel", 5)
+        with pytest.raises(ValueError, match="action_repeat"):
+            local.rollout_features(plans, features, 0)
+    finally:
+        local.close()
+        pool.close()

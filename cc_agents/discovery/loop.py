@@ -6,6 +6,11 @@ an open-loop plan whose outcome splits the population in two, assigns each env a
 a degenerate split (no plan told its envs apart) is left unsplit, like a node below
 ``min_split_size``: its envs carry -1 from its level on. A shallower saved tree can be deepened
 (``resume``) with the same result as a run from scratch.
+
+Where the population's rollouts go to workers (a process pool, Ray, Dask), the nodes of one level
+are searched at once, a thread each, so that their rollouts share the workers; every node's
+planner is seeded by its path and its novelty term sees only its ancestors, so the tree is the one
+a node-by-node run gives.
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
+from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
@@ -124,36 +131,37 @@ def discover(
     if config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1:
         horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
         plan = np.broadcast_to(population.rest_action, (1, horizon, act_dim))
-        still = population.rollout(plan, config.cem.action_repeat).features(features)[0]
+        still = population.rollout_features(plan, features, config.cem.action_repeat)[0]
         rest_distances = curiosity.distances(still)
+    concurrent = population.engine.backend in ("executor", "processes")
     for _ in range(start, levels):
-        next_frontier = []
-        for node in frontier:
+        pending = []
+        for k, node in enumerate(frontier):
             if saved is not None and node.path in saved.finished:  # done before the interruption
-                node = nodes[node.path] = saved.finished[node.path]
+                node = frontier[k] = nodes[node.path] = saved.finished[node.path]
                 if node.is_split:
                     distances = _rerun(population, node, curiosity, features)
                     experiment_distances[node.path] = (node.env_indices, distances)
-                    next_frontier.extend(_children(node))
                 continue
             nodes[node.path] = node
             if len(node.env_indices) < config.min_split_size:
                 if saved is not None:
-                    saved.finished[node.path] = node
-                    saved.save()
+                    saved.finish(node)
                 continue
+            pending.append(node)
+
+        def search(node: ExperimentNode, stop: threading.Event) -> None:
             references = _references(node, config, curiosity, nodes, rest_distances, experiment_distances)
             distances = _run_experiment(
-                population, node, config, curiosity, features, seed, progress, references, saved
+                population, node, config, curiosity, features, seed, progress, references, saved, stop
             )
             if saved is not None:
-                saved.finished[node.path] = node
-                saved.save()
-            if distances is None:  # no plan split the node: its envs carry -1 from here on
-                continue
-            experiment_distances[node.path] = (node.env_indices, distances)
-            next_frontier.extend(_children(node))
-        frontier = next_frontier
+                saved.finish(node)
+            if distances is not None:  # else no plan split the node: its envs carry -1 from here on
+                experiment_distances[node.path] = (node.env_indices, distances)
+
+        _search_level(search, pending, concurrent)
+        frontier = [child for node in frontier if node.is_split for child in _children(node)]
     return ExperimentTree(
         env_id=population.env_id,
         env_kwargs=population.env_kwargs,
@@ -222,8 +230,8 @@ def _rerun(
     population: Population, node: ExperimentNode, curiosity: CausalCuriosity, features: tuple[str, ...]
 ) -> np.ndarray:
     """A finished node's experiment run again: its distances, once its bits are reproduced."""
-    rerun = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
-    outcome = curiosity.evaluate(rerun.features(features)[0])
+    rerun = population.rollout_features(node.plan, features, node.action_repeat, indices=node.env_indices)
+    outcome = curiosity.evaluate(rerun[0])
     if not np.array_equal(outcome.labels, node.bits):
         raise ValueError(f"cannot resume: node {node.path or 'root'!r} no longer reproduces its bits")
     return outcome.distances
@@ -238,6 +246,60 @@ def _children(node: ExperimentNode) -> list[ExperimentNode]:
         )
         for bit in (0, 1)
     ]
+
+
+class _Stopped(Exception):
+    """Raised inside a node's search when another node of its level failed or the run was interrupted."""
+
+
+_SCORING = threading.Lock()
+"""Scoring runs in this process: concurrent nodes take turns (their rollouts still overlap), which
+keeps numba's threading layers (not all of them thread-safe) to one caller at a time."""
+
+
+def _search_level(
+    search: Callable[[ExperimentNode, threading.Event], None], pending: list[ExperimentNode], concurrent: bool
+) -> None:
+    """Run ``search`` on every node of a level: one after another, or -- where the rollouts go to
+    workers (a process pool or a caller's executor) -- all at once, one thread each, so that a
+    node's rollouts fill the workers while another is scored (a node's result depends only on its
+    path, its ancestors and the seed, never on its siblings or the order).
+
+    The threads are daemons: on Ctrl-C (or a failure in one node) the others stop after their
+    running iteration, and the process can exit without waiting for them. The first failure, in
+    node order, is raised."""
+    stop = threading.Event()
+    if not concurrent or len(pending) < 2:
+        for node in pending:
+            search(node, stop)
+        return
+    errors: dict[str, BaseException] = {}
+
+    def target(node: ExperimentNode) -> None:
+        try:
+            search(node, stop)
+        except _Stopped:
+            pass
+        except BaseException as error:
+            errors[node.path] = error
+            stop.set()
+
+    threads = [
+        threading.Thread(target=target, args=(node,), daemon=True, name=f"node-{node.path or 'root'}")
+        for node in pending
+    ]
+    try:
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            while thread.is_alive():
+                thread.join(0.1)  # a timed join lets Ctrl-C through to this thread
+    except BaseException:
+        stop.set()
+        raise
+    for node in pending:
+        if node.path in errors:
+            raise errors[node.path]
 
 
 def _references(
@@ -299,6 +361,7 @@ def _run_experiment(
     progress: bool | ProgressFactory,
     references: list[np.ndarray] | None,
     saved: DiscoveryCheckpoint | None = None,
+    stop: threading.Event | None = None,
 ) -> np.ndarray | None:
     """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances.
 
@@ -317,8 +380,11 @@ def _run_experiment(
         return value
 
     def objective(plans: np.ndarray) -> np.ndarray:
-        x = population.rollout(plans, repeat, indices=node.env_indices).features(features)
-        return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
+        if stop is not None and stop.is_set():
+            raise _Stopped
+        x = population.rollout_features(plans, features, repeat, indices=node.env_indices)
+        with _SCORING:
+            return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
 
     history: list[dict[str, float]] = []
     state = saved.running_state(node.path) if saved is not None else None
@@ -332,7 +398,9 @@ def _run_experiment(
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         if saved is not None:
-            saved.save(running=(node.path, cem, history))
+            saved.iterated(node.path, cem, history)
+        if stop is not None and stop.is_set():
+            raise _Stopped
         bar.update(1)
         bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
 
@@ -341,9 +409,10 @@ def _run_experiment(
     finally:
         bar.close()
     # Re-run the best plan once (deterministic) for its labels and clustering model.
-    best = population.rollout(result.best_plan, repeat, indices=node.env_indices)
-    outcome = curiosity.evaluate(best.features(features)[0])
-    node.score = score(outcome)
+    best = population.rollout_features(result.best_plan, features, repeat, indices=node.env_indices)
+    with _SCORING:
+        outcome = curiosity.evaluate(best[0])
+        node.score = score(outcome)
     node.score_history = result.history
     if not math.isfinite(node.score):
         return None

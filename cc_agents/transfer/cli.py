@@ -87,11 +87,18 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--executor",
+        default=None,
+        help="run the discovery rollouts and zero-shot evaluations on a cluster: ray://HOST:PORT, "
+        "ray:auto, ray:local, dask://HOST:PORT or dask:local (training stays on this machine)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from cc_agents.transfer.run import TransferConfig, train_agent
+    from cc_envs.executors import executor_from_address
 
     name = setup_name(args.env)
     ppo = ppo_from_flags(name, args.preset, args.ppo)
@@ -110,11 +117,15 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs=args.env_kwargs,
     )
     out = args.out or f"runs/transfer/{name}_{args.agent}_{args.seed}"
+    executor, close = executor_from_address(args.executor) if args.executor else (None, None)
     try:
-        result = train_agent(config, out, resume=args.resume, progress=not args.quiet)
+        result = train_agent(config, out, resume=args.resume, progress=not args.quiet, executor=executor)
     except KeyboardInterrupt:
         print(f"\ninterrupted: checkpoint saved in {out}; continue with --resume", file=sys.stderr)
         return 130
+    finally:
+        if close is not None:
+            close()
     steps, wall = result["timesteps"], result["wall_s"]
     print(f"{args.agent} on {result['env_id']}, seed {args.seed}: {steps} steps in {wall:.0f} s")
     trained, random = result["final_training_return"], result["random_return"]

@@ -33,6 +33,7 @@ import json
 import os
 import pickle
 import time
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -127,13 +128,18 @@ class TransferConfig:
         return cls(**data)
 
 
-def setup_tree(setup: TransferSetup, seed: int, progress: bool = True) -> ExperimentTree:
+def setup_tree(
+    setup: TransferSetup, seed: int, progress: bool = True, executor: Executor | None = None
+) -> ExperimentTree:
     """Discover the setup's tree: its experiment env over the training factors, ``setup.levels`` deep,
-    with the default curiosity and settings. (With the paper's score the 10 training masses of
-    TransferMass split non-monotonically, 0,0,1,1,0,0,1,1,1,1.)"""
+    with the default curiosity and settings, its rollouts on ``executor`` where given (the same
+    tree). (With the paper's score the 10 training masses of TransferMass split non-monotonically,
+    0,0,1,1,0,0,1,1,1,1.)"""
     from cc_envs import make_population
 
-    population = make_population(setup.experiment_env_id, factors=[dict(f) for f in setup.train])
+    population = make_population(
+        setup.experiment_env_id, factors=[dict(f) for f in setup.train], executor=executor
+    )
     try:
         return discover(
             population,
@@ -304,9 +310,17 @@ def _per_factors(row: dict[str, Any], summary: Any) -> dict[str, Any]:
 
 
 def train_agent(
-    config: TransferConfig, out: str | os.PathLike, resume: bool = False, progress: bool = True
+    config: TransferConfig,
+    out: str | os.PathLike,
+    resume: bool = False,
+    progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Train, evaluate and save one run (see the module doc); returns ``result.json``'s content.
+
+    ``executor`` (a :class:`concurrent.futures.Executor`: Ray, Dask, a process pool) runs the
+    causal agent's discovery rollouts and the zero-shot evaluations' episodes; the results are the
+    same as without it. Training itself stays on this machine's sub-env processes.
 
     Raises
     ------
@@ -358,7 +372,7 @@ def train_agent(
             tree = ExperimentTree.load(config.tree)
             tree.save(out / "tree.json")
         else:
-            tree = setup_tree(setup, config.seed, progress=progress)
+            tree = setup_tree(setup, config.seed, progress=progress, executor=executor)
             tree.save(out / "tree.json")
 
     torch.set_num_threads(1)
@@ -398,6 +412,7 @@ def train_agent(
             seed=EVAL_SEED,
             log_path=out,
             info_keys=setup.outcome_keys,
+            executor=executor,
         )
         zero_shot.evaluations = state["evaluations"]
         start = time.perf_counter()
