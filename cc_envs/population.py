@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import Executor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
@@ -166,6 +167,22 @@ class Population(VectorEnv):
     def step(self, actions: np.ndarray):
         """Step every sub-env with its row of ``actions`` (N, act_dim); autoresets on the next step."""
         return self.vector_env.step(actions)
+
+    @contextmanager
+    def executing_on(self, executor: Executor | None, workers: int | None = None) -> Iterator[Population]:
+        """Within the block, :meth:`rollout` runs on ``executor`` (None: this population's own engine)
+        in ``workers`` tasks (default: what the executor runs at once); the results are the same.
+        The population's own engine is back afterwards; a caller's executor stays open."""
+        if executor is None:
+            yield self
+            return
+        own = self.engine
+        self.engine = RolloutEngine(self.env_id, self.env_kwargs, workers=workers, executor=executor)
+        try:
+            yield self
+        finally:
+            self.engine.close()
+            self.engine = own
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._vector is not None:

@@ -85,6 +85,7 @@ def test_rollouts_through_ray_and_dask_equal_the_local_ones(env_id: str, ray_exe
                 population.close()
 
 
+TWO_LEVELS = {**SMALL, "horizon": 2, "action_repeat": 40}
 DISCOVERY_CASES = {
     "CausalMass-v0": [{"mass": m} for m in (0.1, 0.15, 0.2, 0.25, 0.35, 0.4, 0.45, 0.5)],
     "CausalHopper-v0": [{"mass_scale": s} for s in (0.5, 0.6, 0.7, 0.8, 1.1, 1.2, 1.3, 1.4)],
@@ -98,8 +99,7 @@ def test_a_tree_through_ray_and_dask_is_the_local_tree(env_id: str, ray_executor
             env_id, factors=DISCOVERY_CASES[env_id], workers=workers, executor=executor
         )
         try:
-            settings = {**SMALL, "horizon": 2, "action_repeat": 40}
-            return discover(population, levels=2, seed=4, progress=False, **settings).to_dict()
+            return discover(population, levels=2, seed=4, progress=False, **TWO_LEVELS).to_dict()
         finally:
             population.close()
 
@@ -108,6 +108,14 @@ def test_a_tree_through_ray_and_dask_is_the_local_tree(env_id: str, ray_executor
     for executor in (ray_executor, dask_executor(dask_client)):
         for workers in (1, 2, 4):
             assert tree(executor, workers) == expected
+    # discover(..., executor=) runs a local population's rollouts there for one discovery.
+    population = make_population(env_id, factors=DISCOVERY_CASES[env_id], workers=1)
+    try:
+        on_ray = discover(population, levels=2, seed=4, progress=False, executor=ray_executor, **TWO_LEVELS)
+        assert population.engine.backend != "executor"  # its own engine is back
+        assert on_ray.to_dict() == expected
+    finally:
+        population.close()
 
 
 def test_a_zero_shot_evaluation_through_ray_and_dask_equals_the_local_one(ray_executor, dask_client) -> None:

@@ -20,6 +20,7 @@ import math
 import os
 import threading
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import fields
 from typing import Any
 
@@ -49,6 +50,7 @@ def discover(
     progress: bool | ProgressFactory = True,
     resume: ExperimentTree | None = None,
     checkpoint: str | os.PathLike | None = None,
+    executor: Executor | None = None,
     **settings: Any,
 ) -> ExperimentTree:
     """Discover experiments that split ``population`` by its causal factors (Algorithm 1).
@@ -78,6 +80,10 @@ def discover(
         finished nodes kept, the running node's planner restored -- and gives the tree an
         uninterrupted run gives; it must come from a run with the same population, seed, levels,
         settings and curiosity.
+    executor
+        Run this discovery's rollouts on a :class:`concurrent.futures.Executor` (Ray's
+        :class:`~cc_envs.executors.RayExecutor`, :func:`~cc_envs.executors.dask_executor`, a pool)
+        instead of the population's own engine (:meth:`Population.executing_on`); the same tree.
     **settings
         Fields of :class:`DiscoverySettings` (``novelty``, ``min_split_size``, ``cem``, ...) and CEM
         settings by name (``num_plans``, ``iterations``, ``horizon``, ...), which override the
@@ -90,6 +96,20 @@ def discover(
         tree that does not match the population, seed, settings or curiosity, or is deeper than
         ``levels``, a ``checkpoint`` of another run, or both ``resume`` and ``checkpoint``.
     """
+    with population.executing_on(executor):
+        return _discover(population, levels, seed, curiosity, progress, resume, checkpoint, settings)
+
+
+def _discover(
+    population: Population,
+    levels: int,
+    seed: int,
+    curiosity: CausalCuriosity | None,
+    progress: bool | ProgressFactory,
+    resume: ExperimentTree | None,
+    checkpoint: str | os.PathLike | None,
+    settings: dict[str, Any],
+) -> ExperimentTree:
     config = DiscoverySettings.for_population(population, **settings)
     if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
         raise ValueError(f"levels must be an int >= 1, got {levels!r}")
