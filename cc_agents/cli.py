@@ -105,6 +105,8 @@ def _discover(args: argparse.Namespace) -> int:
         novelty_reference=args.novelty_reference,
         balance=args.balance,
         balance_minority=args.balance_minority,
+        split_choice=args.split_choice,
+        consensus_margin=args.consensus_margin,
     )
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
@@ -278,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="charge the balance penalty only on splits whose smaller side holds less than this fraction "
         "of the envs, by the excess over that split's penalty (0.5: every uneven split)",
     )
+    disc.add_argument(
+        "--split-choice",
+        default=None,
+        help="best (the best-scoring plan's split) or consensus (of the plans within --consensus-margin "
+        "of the best, the one whose split the others agree with most)",
+    )
+    disc.add_argument("--consensus-margin", type=float, default=None, help="see --split-choice (0.1)")
     cur = disc.add_argument_group("curiosity")
     cur.add_argument(
         "--preset",

@@ -264,6 +264,11 @@ def _settings_text(record: dict) -> str:
             if (minority := resolved.get("balance_minority", 0.5)) != 0.5
             else ""
         )
+        + (
+            f", split=consensus (margin {resolved.get('consensus_margin', 0.1):.3g})"
+            if resolved.get("split_choice", "best") == "consensus"
+            else ""
+        )
     )
 
 
@@ -335,6 +340,8 @@ def main() -> None:
     parser.add_argument("--novelty-reference", default=None)
     parser.add_argument("--balance", type=float, default=None)
     parser.add_argument("--balance-minority", type=float, default=None)
+    parser.add_argument("--split-choice", default=None)
+    parser.add_argument("--consensus-margin", type=float, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
@@ -378,6 +385,8 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "novelty_reference": args.novelty_reference,
             "balance": args.balance,
             "balance_minority": args.balance_minority,
+            "split_choice": args.split_choice,
+            "consensus_margin": args.consensus_margin,
             "score": args.score,
             "resolution": args.resolution,
         }.items()

@@ -557,6 +557,8 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             "balance",
             "novelty_measure",
             "balance_minority",
+            "split_choice",
+            "consensus_margin",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
         assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
@@ -648,6 +650,10 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "0.002",
         "--score",
         "silhouette",
+        "--split-choice",
+        "consensus",
+        "--consensus-margin",
+        "0.05",
     ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
@@ -657,6 +663,8 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "balance": 0.25,
         "novelty_measure": "neighbours",
         "balance_minority": 0.3,
+        "split_choice": "consensus",
+        "consensus_margin": 0.05,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -916,3 +924,40 @@ def test_the_nodes_of_a_level_run_at_once_and_give_the_serial_tree(tmp_path) -> 
                 assert resumed.to_dict() == whole
         finally:
             pop.close()
+
+
+def test_consensus_takes_the_split_the_good_plans_agree_on_and_resumes_to_the_same_tree(tmp_path) -> None:
+    from cc_agents.discovery.consensus import adjusted_rand, consensus_choice
+
+    labels = np.array(
+        [[0, 0, 1, 1, 1, 1], [0, 0, 0, 1, 1, 1], [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 1], [0, 1, 0, 1, 0, 1]]
+    )
+    ari = adjusted_rand(labels)
+    assert np.allclose(np.diag(ari), 1) and ari[1, 2] == ari[1, 3] == 1.0  # a relabelled split is the same
+    assert np.isclose(ari[0, 1], 0.324, atol=1e-3) and ari[1, 4] < 0
+    scores = np.array([0.95, 0.9, 0.88, 0.86, 0.5])
+    assert consensus_choice(scores, labels, 0.1) == 1  # three good plans agree; the best one stands alone
+    assert consensus_choice(scores, labels, 0.0) == 0  # no margin: the best plan
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    settings = {**SMALL, "iterations": 2, "split_choice": "consensus", "consensus_margin": 0.2}
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        with pytest.raises(ValueError, match="consensus_margin"):
+            discover(pop, consensus_margin=-1.0)
+        with pytest.raises(ValueError, match="split_choice"):
+            discover(pop, split_choice="vote")
+        whole = discover(pop, levels=2, seed=1, progress=False, **settings)
+        root = whole.nodes[""]
+        assert whole.settings["split_choice"] == "consensus"
+        best = max(h["best_so_far"] for h in root.score_history)
+        assert best - 0.2 <= root.score <= best
+        for stop in (1, 3):
+            checkpoint = tmp_path / f"consensus{stop}.json"
+            with pytest.raises(_Interrupt):
+                discover(pop, levels=2, seed=1, progress=_stop_after(stop), checkpoint=checkpoint, **settings)
+            running = json.loads(checkpoint.read_text())["running"]
+            assert all(len(state["extra"]["scored"]["scores"]) >= 1 for state in running)
+            resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+            assert resumed.to_dict() == whole.to_dict()
+    finally:
+        pop.close()

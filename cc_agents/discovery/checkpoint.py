@@ -96,9 +96,14 @@ class DiscoveryCheckpoint:
         with self._lock:
             self._write()
 
-    def iterated(self, node_path: str, cem: CEM, history: list[dict[str, float]]) -> None:
-        """Record that ``node_path``'s CEM finished an iteration (its state now) and write."""
+    def iterated(
+        self, node_path: str, cem: CEM, history: list[dict[str, float]], extra: dict[str, Any] | None = None
+    ) -> None:
+        """Record that ``node_path``'s CEM finished an iteration (its state now, and JSON-ready
+        ``extra`` state of the node's search) and write."""
         state = {"path": node_path, "cem": cem.state_dict(), "history": json_ready_history(history)}
+        if extra:
+            state["extra"] = extra
         with self._lock:
             self.running[node_path] = state
             self._write()
@@ -130,5 +135,5 @@ class DiscoveryCheckpoint:
         if saved is None:
             return None
         history = [{k: (-float("inf") if v is None else v) for k, v in h.items()} for h in saved["history"]]
-        return {"cem": saved["cem"], "history": history}
+        return {"cem": saved["cem"], "history": history, "extra": saved.get("extra", {})}
 

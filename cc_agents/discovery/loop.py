@@ -28,6 +28,7 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_agents.discovery.checkpoint import DiscoveryCheckpoint
+from cc_agents.discovery.consensus import consensus_choice
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
@@ -399,18 +400,31 @@ def _run_experiment(
             value -= config.balance * balance_charge(outcome.labels, config.balance_minority)
         return value
 
+    # With split_choice="consensus", every scored plan with a split (its score, bits and actions).
+    consensus = config.split_choice == "consensus"
+    scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": []}
+
     def objective(plans: np.ndarray) -> np.ndarray:
         if stop is not None and stop.is_set():
             raise _Stopped
         x = population.rollout_features(plans, features, repeat, indices=node.env_indices)
         with _SCORING:
-            return np.array([score(curiosity.evaluate(x[p])) for p in range(len(plans))])
+            outcomes = [curiosity.evaluate(x[p]) for p in range(len(plans))]
+            values = np.array([score(o) for o in outcomes])
+        if consensus:
+            for plan, outcome, value in zip(plans, outcomes, values):
+                if np.isfinite(value):
+                    scored["scores"].append(float(value))
+                    scored["labels"].append([int(b) for b in outcome.labels])
+                    scored["plans"].append(plan.tolist())
+        return values
 
     history: list[dict[str, float]] = []
     state = saved.running_state(node.path) if saved is not None else None
     if state is not None:  # the node that was running when the run was interrupted
         cem.load_state_dict(state["cem"])
         history = state["history"]
+        scored = state["extra"].get("scored", scored)
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
     bar = progress_bar(progress, description, cem.iterations)
     if history:  # a resumed node's iterations already run
@@ -418,7 +432,7 @@ def _run_experiment(
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         if saved is not None:
-            saved.iterated(node.path, cem, history)
+            saved.iterated(node.path, cem, history, {"scored": scored} if consensus else None)
         if stop is not None and stop.is_set():
             raise _Stopped
         bar.update(1)
@@ -429,14 +443,18 @@ def _run_experiment(
     finally:
         bar.close()
     # Re-run the best plan once (deterministic) for its labels and clustering model.
-    best = population.rollout_features(result.best_plan, features, repeat, indices=node.env_indices)
+    chosen = result.best_plan
+    if consensus and scored["scores"]:
+        k = consensus_choice(np.array(scored["scores"]), np.array(scored["labels"]), config.consensus_margin)
+        chosen = np.array(scored["plans"][k])
+    best = population.rollout_features(chosen, features, repeat, indices=node.env_indices)
     with _SCORING:
         outcome = curiosity.evaluate(best[0])
         node.score = score(outcome)
     node.score_history = result.history
     if not math.isfinite(node.score):
         return None
-    node.plan = result.best_plan
+    node.plan = chosen
     node.action_repeat = repeat
     node.features = features
     node.model = outcome.model

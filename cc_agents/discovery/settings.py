@@ -18,6 +18,7 @@ settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart 
 (8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
 NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette", "groups")
 NOVELTY_REFERENCES = ("rest", "rest_shown", "ancestors")
+SPLIT_CHOICES = ("best", "consensus")
 REST_SHOWN = 0.5
 """``novelty_reference="rest_shown"`` charges the rest reference below an ancestor whose split
 depends on what the rest shows at least this much (``neighbourhood_dependence``; 1 for a split by
@@ -91,6 +92,13 @@ class DiscoverySettings:
     nothing when p >= ``balance_minority``. 0.5 charges every uneven split; 1/3 lets a threshold on
     one factor fall anywhere between 1 : 2 and 2 : 1 for free while still charging the 1 : 3 cell of
     two factors. In (0, 0.5]."""
+    split_choice: str = "best"
+    """Which of the plans a node's CEM scored gives the node its split: ``"best"`` (the best-scoring
+    one, the paper's) or ``"consensus"`` (of those within ``consensus_margin`` of the best, the one
+    whose split the others agree with most; :mod:`~cc_agents.discovery.consensus`)."""
+    consensus_margin: float = 0.1
+    """``split_choice="consensus"``: plans scoring within this much of the best are candidates (in
+    the score's units: the silhouette below the root)."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
@@ -98,7 +106,7 @@ class DiscoverySettings:
         size = self.min_split_size
         if isinstance(size, bool) or not isinstance(size, int) or size < 2:
             raise ValueError(f"min_split_size must be an int >= 2, got {size!r}")
-        for name in ("novelty", "balance"):
+        for name in ("novelty", "balance", "consensus_margin"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
@@ -110,7 +118,11 @@ class DiscoverySettings:
         minority = self.balance_minority
         if isinstance(minority, bool) or not isinstance(minority, (int, float)) or not 0 < minority <= 0.5:
             raise ValueError(f"balance_minority must be a number in (0, 0.5], got {minority!r}")
-        choices = {"novelty_reference": NOVELTY_REFERENCES, "novelty_measure": NOVELTY_MEASURES}
+        choices = {
+            "novelty_reference": NOVELTY_REFERENCES,
+            "novelty_measure": NOVELTY_MEASURES,
+            "split_choice": SPLIT_CHOICES,
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; choose one of {allowed}")
