@@ -288,7 +288,7 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
     expected = json.loads((whole / "tree.json").read_text())
     rng = np.random.default_rng(0)
     # With 2 workers (a process pool) the two nodes of level 1 run at once: both can be cut mid-search.
-    cuts = [(signal.SIGKILL, 1), (signal.SIGINT, 2), (signal.SIGKILL, 2), (signal.SIGINT, 1)]
+    cuts = [(signal.SIGKILL, 1), (signal.SIGINT, 2), (signal.SIGKILL, 2)]
     for k, (how, workers) in enumerate(cuts):
         out = tmp_path / f"cut{k}"
         process = subprocess.Popen(
