@@ -207,6 +207,16 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
     every = [r for rs in by_agent.values() for r in rs]
     cells = ["random policy (the zero-shot episodes)", str(len(every)), "", ""]
     cells += [fmt_interval([r["random_zero_shot"][t] for r in every]) for t in setup.test]
+    if any_run["zero_shot"][next(iter(setup.test))].get("goal_distance") is not None:
+        # Where the task reports the outcome: 5 draws of random actions on the same episodes.
+        episodes = any_run["config"]["eval_episodes"]
+        cells[0] = "random policy (return: the runs' random baseline; outcomes: 5 draws of random actions)"
+        keys = ("is_success", "goal_distance")
+        for k, test in enumerate(setup.test):
+            draws = [random_last_infos(setup, test, episodes, seed, keys) for seed in range(5)]
+            success = fmt_interval([np.mean([info["is_success"] for _, info in d]) for d in draws], 2)
+            distance = fmt_interval([100 * np.mean([i["goal_distance"] for _, i in d]) for d in draws], 1)
+            cells[4 + k] += f" (success {success}) (goal distance {distance} cm)"
     lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Paired differences of zero-shot return (same seed):", ""]
     lines += [
@@ -263,8 +273,11 @@ def _shares(episodes: list[tuple[dict[str, Any], dict[str, Any]]], key: str) -> 
     return {k: v / sum(counts.values()) for k, v in counts.items()}
 
 
-def random_first_blocks(setup: Any, test: str, episodes: int, seed: int) -> list[tuple[dict, dict]]:
-    """(factors, last info's outcome keys) of uniformly random actions on the zero-shot episodes."""
+def random_last_infos(
+    setup: Any, test: str, episodes: int, seed: int, keys: tuple[str, ...]
+) -> list[tuple[dict, dict]]:
+    """(factors, the last info's ``keys``) of uniformly random actions (drawn from ``seed``) on the
+    zero-shot episodes of ``test``."""
     from cc_agents.transfer.agents import make_agent_env
     from cc_agents.transfer.run import EVAL_SEED
 
@@ -279,7 +292,7 @@ def random_first_blocks(setup: Any, test: str, episodes: int, seed: int) -> list
                 while not done:
                     _, _, terminated, truncated, info = env.step(env.action_space.sample())
                     done = terminated or truncated
-                out.append((dict(factors), {k: info[k] for k in setup.outcome_keys}))
+                out.append((dict(factors), {k: info[k] for k in keys}))
     finally:
         env.close()
     return out
@@ -306,7 +319,7 @@ def first_block_table(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> 
     episodes = next(iter(by_agent.values()))[0]["config"]["eval_episodes"]
     for test in setup.test:
         # Five draws of random actions on the same episodes: the share a policy that knows nothing gets.
-        draws = [random_first_blocks(setup, test, episodes, seed) for seed in range(5)]
+        draws = [random_last_infos(setup, test, episodes, seed, setup.outcome_keys) for seed in range(5)]
         cells = []
         for key in ("first_lifted", "first_moved"):
             shares = [_shares(d, key) for d in draws]
