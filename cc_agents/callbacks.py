@@ -40,7 +40,7 @@ __all__ = [
     "run_episode",
 ]
 
-EpisodeRecord = tuple[float, "bool | None", "float | None", dict[str, Any]]
+EpisodeRecord = tuple[float, bool | None, float | None, dict[str, Any]]
 """One episode: its return, final ``is_success`` and ``goal_distance`` (None where not reported)
 and the final values of the asked ``info`` keys."""
 

@@ -91,11 +91,6 @@ class DiscoveryCheckpoint:
         running = [running] if isinstance(running, dict) else running  # version 1: one node or None
         return cls(path, dict(header), finished, {state["path"]: state for state in running})
 
-    def save(self) -> None:
-        """Write the finished nodes and the running nodes' last states."""
-        with self._lock:
-            self._write()
-
     def iterated(
         self, node_path: str, cem: CEM, history: list[dict[str, float]], extra: dict[str, Any] | None = None
     ) -> None:
