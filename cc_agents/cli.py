@@ -283,8 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     disc.add_argument(
         "--split-choice",
         default=None,
-        help="best (the best-scoring plan's split) or consensus (of the plans within --consensus-margin "
-        "of the best, the one whose split the others agree with most)",
+        help="best (the best-scoring plan's split), consensus (of the plans within --consensus-margin "
+        "of the best, the one whose split the others agree with most) or support (of those, the one "
+        "the CEM's first, uniformly drawn plans show most, weighted by their scores)",
     )
     disc.add_argument("--consensus-margin", type=float, default=None, help="see --split-choice (0.1)")
     cur = disc.add_argument_group("curiosity")

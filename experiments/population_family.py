@@ -265,8 +265,8 @@ def _settings_text(record: dict) -> str:
             else ""
         )
         + (
-            f", split=consensus (margin {resolved.get('consensus_margin', 0.1):.3g})"
-            if resolved.get("split_choice", "best") == "consensus"
+            f", split={choice} (margin {resolved.get('consensus_margin', 0.1):.3g})"
+            if (choice := resolved.get("split_choice", "best")) != "best"
             else ""
         )
     )

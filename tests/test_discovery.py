@@ -961,3 +961,41 @@ def test_consensus_takes_the_split_the_good_plans_agree_on_and_resumes_to_the_sa
             assert resumed.to_dict() == whole.to_dict()
     finally:
         pop.close()
+
+
+def test_support_takes_the_split_independent_experiments_show_and_resumes_to_the_same_tree(tmp_path) -> None:
+    from cc_agents.discovery.consensus import support_choice
+
+    labels = np.array([[0, 0, 1, 1, 1, 1], [0, 0, 0, 1, 1, 1], [0, 1, 0, 1, 0, 1]])
+    scores = np.array([0.95, 0.9, 0.5])
+    voters = np.array([[1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 1], [0, 0, 1, 1, 1, 1], [0, 1, 0, 1, 0, 1]])
+    assert support_choice(scores, labels, np.array([0.6, 0.5, 0.2, 0.9]), voters, 0.1) == 1
+    # A voter's weight is its score: the best plan's split wins when its voter counts most ...
+    assert support_choice(scores, labels, np.array([0.1, 0.1, 0.9, 0.0]), voters, 0.1) == 0
+    # ... and a voter with a score <= 0 has no say; no voter with a say, no margin: the best plan.
+    assert support_choice(scores, labels, np.array([-1.0, 0.0, 0.0, 0.0]), voters, 0.1) == 0
+    assert support_choice(scores, labels, np.array([0.6, 0.5, 0.2, 0.9]), voters, 0.0) == 0
+    # The candidates are those within the margin: the third split, however supported, is not one.
+    assert support_choice(scores, labels, np.array([0.0, 0.0, 0.0, 1.0]), voters, 0.1) == 0
+    with pytest.raises(ValueError, match="one score per voter"):
+        support_choice(scores, labels, np.array([0.5]), voters, 0.1)
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    settings = {**SMALL, "iterations": 2, "split_choice": "support", "consensus_margin": 0.2}
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        whole = discover(pop, levels=2, seed=1, progress=False, **settings)
+        root = whole.nodes[""]
+        assert whole.settings["split_choice"] == "support"
+        best = max(h["best_so_far"] for h in root.score_history)
+        assert best - 0.2 <= root.score <= best
+        checkpoint = tmp_path / "support.json"
+        with pytest.raises(_Interrupt):
+            discover(pop, levels=2, seed=1, progress=_stop_after(1), checkpoint=checkpoint, **settings)
+        running = json.loads(checkpoint.read_text())["running"]
+        kept = [state["extra"]["scored"] for state in running]
+        assert all(len(k["iterations"]) == len(k["scores"]) >= 1 for k in kept)
+        assert all(set(k["iterations"]) == {0} for k in kept)  # stopped after the first iteration
+        resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+        assert resumed.to_dict() == whole.to_dict()
+    finally:
+        pop.close()

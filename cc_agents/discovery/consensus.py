@@ -1,11 +1,18 @@
-"""A node's split by consensus: of the good experiments, the one whose split the others agree with.
+"""A node's split by agreement: of the good experiments, the one whose split other experiments show.
 
-``DiscoverySettings.split_choice = "consensus"`` keeps every plan a node's CEM scored. Of those
-within ``consensus_margin`` of the best score, the node takes the plan whose split agrees most with
-the others' (the mean adjusted Rand index), the best score breaking ties. A split along one factor
-is shown by many different experiments (any push that the size changes splits by size), a split
-of an interaction cell by few: among splits that score about as well, the one most experiments
-reproduce is the likelier to be a factor's.
+A split along one factor is shown by many different experiments (any push that the size changes
+splits by size), a split of an interaction cell by few: among splits that score about as well, the
+one most experiments reproduce is the likelier to be a factor's. Both choices keep every plan a
+node's CEM scored; the candidates are those within ``consensus_margin`` of the best score, and the
+best score breaks ties.
+
+- ``split_choice="consensus"`` (:func:`consensus_choice`): the candidate whose split agrees most
+  (mean adjusted Rand index) with the other candidates'. The candidates come mostly from the CEM's
+  later iterations, which sample around its elites: they are variations of a few experiments.
+- ``split_choice="support"`` (:func:`support_choice`): the voters are the plans of the CEM's first
+  iteration, drawn uniformly over the action bounds and so independent experiments. Each votes
+  for the candidates by its agreement with them, weighted by its own score (nothing for a
+  score <= 0: an experiment that shows nothing new, or shows it badly, has no say).
 """
 
 from __future__ import annotations
@@ -46,4 +53,33 @@ def consensus_choice(scores: np.ndarray, labels: np.ndarray, margin: float) -> i
     agreement = (adjusted_rand(np.asarray(labels)[candidates]).sum(axis=1) - 1.0) / (len(candidates) - 1)
     # lexsort sorts by its last key first: agreement, then score, both descending.
     order = np.lexsort((-scores[candidates], -np.round(agreement, 12)))
+    return int(candidates[order[0]])
+
+
+def support_choice(
+    scores: np.ndarray,
+    labels: np.ndarray,
+    voter_scores: np.ndarray,
+    voter_labels: np.ndarray,
+    margin: float,
+) -> int:
+    """The index of the chosen experiment among K scored ones (``scores`` (K,), all finite, with
+    splits ``labels`` (K, n)): of those within ``margin`` of the best score, the one with the most
+    support from the V independent experiments ``voter_labels`` (V, n), each weighing its adjusted
+    Rand index with the candidate (0 if below chance) by ``max(voter_score, 0)``. Without a
+    positive voter, or with a single candidate, the best score wins; ties go to the higher score."""
+    scores = np.asarray(scores, dtype=np.float64)
+    voter_scores = np.asarray(voter_scores, dtype=np.float64)
+    if scores.ndim != 1 or len(scores) == 0 or len(scores) != len(labels):
+        raise ValueError("support_choice needs one score per split, at least one")
+    if voter_scores.ndim != 1 or len(voter_scores) != len(voter_labels):
+        raise ValueError("support_choice needs one score per voter split")
+    candidates = np.flatnonzero(scores >= scores.max() - margin)
+    weights = np.maximum(voter_scores, 0.0)
+    if len(candidates) < 2 or not weights.sum() > 0:
+        return int(candidates[np.argmax(scores[candidates])])
+    both = np.concatenate([np.asarray(labels)[candidates], np.asarray(voter_labels)])
+    agreement = adjusted_rand(both)[: len(candidates), len(candidates) :]
+    support = np.maximum(agreement, 0.0) @ weights  # a voter that disagrees gives nothing
+    order = np.lexsort((-scores[candidates], -np.round(support, 12)))
     return int(candidates[order[0]])

@@ -28,7 +28,7 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_agents.discovery.checkpoint import DiscoveryCheckpoint
-from cc_agents.discovery.consensus import consensus_choice
+from cc_agents.discovery.consensus import consensus_choice, support_choice
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
@@ -372,6 +372,15 @@ def _node_rng(seed: int, path: str) -> np.random.Generator:
     return np.random.default_rng([seed, len(path), int(path, 2) if path else 0])
 
 
+def _agreed_split(scored: dict[str, list[Any]], config: DiscoverySettings) -> int:
+    """The index, among a node's ``scored`` plans, of the split that ``config.split_choice`` picks."""
+    scores, labels = np.array(scored["scores"]), np.array(scored["labels"])
+    if config.split_choice == "consensus":
+        return consensus_choice(scores, labels, config.consensus_margin)
+    first = np.array(scored["iterations"]) == 0
+    return support_choice(scores, labels, scores[first], labels[first], config.consensus_margin)
+
+
 def _run_experiment(
     population: Population,
     node: ExperimentNode,
@@ -400,9 +409,10 @@ def _run_experiment(
             value -= config.balance * balance_charge(outcome.labels, config.balance_minority)
         return value
 
-    # With split_choice="consensus", every scored plan with a split (its score, bits and actions).
-    consensus = config.split_choice == "consensus"
-    scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": []}
+    # Unless split_choice="best", every scored plan with a split (its score, bits, actions, iteration).
+    keep_scored = config.split_choice != "best"
+    scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": [], "iterations": []}
+    history: list[dict[str, float]] = []
 
     def objective(plans: np.ndarray) -> np.ndarray:
         if stop is not None and stop.is_set():
@@ -411,20 +421,22 @@ def _run_experiment(
         with _SCORING:
             outcomes = [curiosity.evaluate(x[p]) for p in range(len(plans))]
             values = np.array([score(o) for o in outcomes])
-        if consensus:
+        if keep_scored:
             for plan, outcome, value in zip(plans, outcomes, values):
                 if np.isfinite(value):
                     scored["scores"].append(float(value))
                     scored["labels"].append([int(b) for b in outcome.labels])
                     scored["plans"].append(plan.tolist())
+                    scored["iterations"].append(len(history))  # the CEM appends after scoring
         return values
 
-    history: list[dict[str, float]] = []
     state = saved.running_state(node.path) if saved is not None else None
     if state is not None:  # the node that was running when the run was interrupted
         cem.load_state_dict(state["cem"])
         history = state["history"]
         scored = state["extra"].get("scored", scored)
+        # Consensus checkpoints written before the iterations were kept: iteration unknown (-1).
+        scored.setdefault("iterations", [-1] * len(scored["scores"]))
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
     bar = progress_bar(progress, description, cem.iterations)
     if history:  # a resumed node's iterations already run
@@ -432,7 +444,7 @@ def _run_experiment(
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         if saved is not None:
-            saved.iterated(node.path, cem, history, {"scored": scored} if consensus else None)
+            saved.iterated(node.path, cem, history, {"scored": scored} if keep_scored else None)
         if stop is not None and stop.is_set():
             raise _Stopped
         bar.update(1)
@@ -444,9 +456,8 @@ def _run_experiment(
         bar.close()
     # Re-run the best plan once (deterministic) for its labels and clustering model.
     chosen = result.best_plan
-    if consensus and scored["scores"]:
-        k = consensus_choice(np.array(scored["scores"]), np.array(scored["labels"]), config.consensus_margin)
-        chosen = np.array(scored["plans"][k])
+    if keep_scored and scored["scores"]:
+        chosen = np.array(scored["plans"][_agreed_split(scored, config)])
     best = population.rollout_features(chosen, features, repeat, indices=node.env_indices)
     with _SCORING:
         outcome = curiosity.evaluate(best[0])

@@ -18,7 +18,7 @@ settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart 
 (8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
 NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette", "groups")
 NOVELTY_REFERENCES = ("rest", "rest_shown", "ancestors")
-SPLIT_CHOICES = ("best", "consensus")
+SPLIT_CHOICES = ("best", "consensus", "support")
 REST_SHOWN = 0.5
 """``novelty_reference="rest_shown"`` charges the rest reference below an ancestor whose split
 depends on what the rest shows at least this much (``neighbourhood_dependence``; 1 for a split by
@@ -94,11 +94,13 @@ class DiscoverySettings:
     two factors. In (0, 0.5]."""
     split_choice: str = "best"
     """Which of the plans a node's CEM scored gives the node its split: ``"best"`` (the best-scoring
-    one, the paper's) or ``"consensus"`` (of those within ``consensus_margin`` of the best, the one
-    whose split the others agree with most; :mod:`~cc_agents.discovery.consensus`)."""
+    one, the paper's), ``"consensus"`` (of those within ``consensus_margin`` of the best, the one
+    whose split the others agree with most) or ``"support"`` (of those, the one whose split the
+    CEM's first, uniformly drawn plans show most, weighted by their scores); see
+    :mod:`~cc_agents.discovery.consensus`."""
     consensus_margin: float = 0.1
-    """``split_choice="consensus"``: plans scoring within this much of the best are candidates (in
-    the score's units: the silhouette below the root)."""
+    """``split_choice="consensus"`` or ``"support"``: plans scoring within this much of the best are
+    candidates (in the score's units: the silhouette below the root)."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
