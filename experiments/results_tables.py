@@ -33,6 +33,9 @@ from cc_envs.curiosity import CausalCuriosity
 NOVELTY_SETTINGS = ("novelty", "novelty_measure", "novelty_reference", "balance")
 """The settings every table states (resolved, so that a table keeps its meaning when defaults change),
 with the curiosity's ``score``."""
+FLAG_SETTINGS = (*NOVELTY_SETTINGS, "balance_minority", "split_choice", "consensus_margin")
+"""The discovery settings the command line can set; a table states the last three where they are not
+the defaults'."""
 
 
 def run(
@@ -100,6 +103,7 @@ def run(
                     "codes": tree.codes.tolist(),
                     "novelty_settings": {
                         **{k: tree.settings[k] for k in NOVELTY_SETTINGS},
+                        **_choice_settings(tree.settings),
                         "score": tree.curiosity["score"],
                         "resolution": tree.curiosity["resolution"],
                     },
@@ -115,6 +119,17 @@ def run(
     finally:
         population.close()
     return rows
+
+
+def _choice_settings(settings: dict) -> dict:
+    """The balance minority and the split choice of a tree's ``settings``, where not the defaults."""
+    stated = {}
+    if settings.get("balance_minority", 0.5) != 0.5:
+        stated["balance_minority"] = settings["balance_minority"]
+    if settings.get("split_choice", "best") != "best":
+        stated["split_choice"] = settings["split_choice"]
+        stated["consensus_margin"] = settings["consensus_margin"]
+    return stated
 
 
 def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None = None) -> str:
@@ -208,6 +223,13 @@ def main() -> None:
     parser.add_argument("--novelty-measure", default=None, help="DiscoverySettings.novelty_measure")
     parser.add_argument("--novelty-reference", default=None, help="DiscoverySettings.novelty_reference")
     parser.add_argument("--balance", type=float, default=None, help="DiscoverySettings.balance")
+    parser.add_argument(
+        "--balance-minority", type=float, default=None, help="DiscoverySettings.balance_minority"
+    )
+    parser.add_argument("--split-choice", default=None, help="DiscoverySettings.split_choice")
+    parser.add_argument(
+        "--consensus-margin", type=float, default=None, help="DiscoverySettings.consensus_margin"
+    )
     parser.add_argument("--score", default=None, help="the curiosity's score (CausalCuriosity.score)")
     parser.add_argument("--resolution", type=float, default=None, help="CausalCuriosity.resolution")
     parser.add_argument("--out", default=None, help="write the rows as JSON")
@@ -238,7 +260,7 @@ def main() -> None:
         )
     else:
         env_id, levels = args.env, args.levels
-        given = {name: getattr(args, name) for name in NOVELTY_SETTINGS}
+        given = {name: getattr(args, name) for name in FLAG_SETTINGS}
         settings = {name: value for name, value in given.items() if value is not None}
         trees = Path(args.trees) if args.trees else None
         out = Path(args.out) if args.out else None
