@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from population_family import ENV_ID, FAMILY, TUNED
 
+from cc_agents.discovery.consensus import support_choice
 from cc_agents.discovery.novelty import balance_charge, imbalance, novelty_score
 from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
@@ -128,6 +129,10 @@ CANDIDATES = {
 }
 """Scores of one plan's outcome at a node, given the rest reference's distances among its envs."""
 
+CANDIDATES_FOR_SUPPORT = "sil. - rest groups - bal."
+"""The score (today's default) under which the ``support`` line shows ``split_choice="support"``."""
+SUPPORT_MARGINS = (0.1, 0.2, 0.3)
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -150,6 +155,7 @@ def main() -> None:
         results = [curiosity.evaluate(x[p]) for p in range(len(x))]
         align = [factor_alignment(o.labels, factors, MIN_SIDE_FRACTION) for o in results]
         clean = [isolated_factor(a, ISOLATION_THRESHOLD) for a in align]
+        labels = np.array([o.labels for o in results])
         print(
             f"\n== {name}: {len(factors)} envs, {sum(c is not None for c in clean)} of {len(x)} plans "
             f"isolate a factor ({', '.join(sorted({c for c in clean if c}))})"
@@ -163,6 +169,18 @@ def main() -> None:
                 sizes = np.bincount(results[p].labels, minlength=2)
                 tops.append(f"{clean[p] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})")
             print(f"  {cname:>20}: " + "  ".join(tops))
+        # split_choice="support" among these plans: all are candidates, the first half votes.
+        score = np.array([CANDIDATES[CANDIDATES_FOR_SUPPORT](o, rest, curiosity) for o in results])
+        valid = np.flatnonzero(np.isfinite(score))
+        voters = valid[valid < len(x) // 2]
+        chosen = []
+        for margin in SUPPORT_MARGINS:
+            k = valid[support_choice(score[valid], labels[valid], score[voters], labels[voters], margin)]
+            best = max(align[k].items(), key=lambda kv: kv[1])
+            sizes = np.bincount(labels[k], minlength=2)
+            what = f"{clean[k] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})"
+            chosen.append(f"margin {margin}: {what}")
+        print(f"  {'support':>20}: " + "  ".join(chosen))
 
 
 if __name__ == "__main__":
