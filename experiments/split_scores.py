@@ -166,7 +166,7 @@ def main() -> None:
             tops = []
             for p in order:
                 best = max(align[p].items(), key=lambda kv: kv[1])
-                sizes = np.bincount(results[p].labels, minlength=2)
+                sizes = np.bincount(labels[p], minlength=2)
                 tops.append(f"{clean[p] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})")
             print(f"  {cname:>20}: " + "  ".join(tops))
         # split_choice="support" among these plans: all are candidates, the first half votes.
