@@ -132,6 +132,25 @@ CANDIDATES = {
 CANDIDATES_FOR_SUPPORT = "sil. - rest groups - bal."
 """The score (today's default) under which the ``support`` line shows ``split_choice="support"``."""
 SUPPORT_MARGINS = (0.1, 0.2, 0.3)
+ORDERING_WEIGHTS = (0.5, 1.0, 2.0)
+
+
+def ordering(distances: np.ndarray) -> np.ndarray:
+    """The envs' first classical-MDS coordinate (n,): the one-dimensional outcome an experiment
+    shows most, whose rank order a one-factor response shares with other experiments."""
+    n = len(distances)
+    centring = np.eye(n) - 1.0 / n
+    values, vectors = np.linalg.eigh(-0.5 * centring @ (distances**2) @ centring)
+    return vectors[:, -1] * np.sqrt(max(values[-1], 0.0))
+
+
+def ordering_agreement(orders: np.ndarray, voter_orders: np.ndarray, voter_scores: np.ndarray) -> np.ndarray:
+    """Per plan (K,), the mean |Spearman correlation| of its ordering with the voters', each voter
+    weighted by its score clipped at 0 (a plan is not its own voter)."""
+    ranks = np.argsort(np.argsort(np.concatenate([orders, voter_orders]), axis=1), axis=1).astype(float)
+    corr = np.abs(np.corrcoef(ranks))[: len(orders), len(orders) :]
+    weights = np.maximum(voter_scores, 0.0)
+    return corr @ weights / max(weights.sum(), 1e-12)
 
 
 def main() -> None:
@@ -181,6 +200,16 @@ def main() -> None:
             what = f"{clean[k] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})"
             chosen.append(f"margin {margin}: {what}")
         print(f"  {'support':>20}: " + "  ".join(chosen))
+        # A plan's score plus w x how well independent plans share its ordering of the envs.
+        orders = np.array([ordering(o.distances) for o in results])
+        agreement = ordering_agreement(orders, orders[voters], score[voters])
+        agreement[voters] -= np.maximum(score[voters], 0.0) / max(np.maximum(score[voters], 0.0).sum(), 1e-12)
+        chosen = []
+        for weight in ORDERING_WEIGHTS:
+            k = valid[np.argmax(score[valid] + weight * agreement[valid])]
+            best = max(align[k].items(), key=lambda kv: kv[1])
+            chosen.append(f"weight {weight}: {clean[k] or 'mixed'}({best[0][:2]} {best[1]:.2f})")
+        print(f"  {'ordering':>20}: " + "  ".join(chosen))
 
 
 if __name__ == "__main__":
