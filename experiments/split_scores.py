@@ -144,13 +144,22 @@ def ordering(distances: np.ndarray) -> np.ndarray:
     return vectors[:, -1] * np.sqrt(max(values[-1], 0.0))
 
 
-def ordering_agreement(orders: np.ndarray, voter_orders: np.ndarray, voter_scores: np.ndarray) -> np.ndarray:
-    """Per plan (K,), the mean |Spearman correlation| of its ordering with the voters', each voter
-    weighted by its score clipped at 0 (a plan is not its own voter)."""
-    ranks = np.argsort(np.argsort(np.concatenate([orders, voter_orders]), axis=1), axis=1).astype(float)
-    corr = np.abs(np.corrcoef(ranks))[: len(orders), len(orders) :]
+def ordering_agreement(orders: np.ndarray, voters: np.ndarray, voter_scores: np.ndarray) -> np.ndarray:
+    """Per plan (K,), the mean |Spearman correlation| of its ordering (``orders`` (K, n)) with those
+    of the plans ``voters`` (V,) indexes, each weighted by its score (``voter_scores`` (V,)) clipped
+    at 0; a plan is not its own voter."""
+    ranks = np.argsort(np.argsort(orders, axis=1), axis=1).astype(float)
+    corr = np.abs(np.corrcoef(ranks))[:, voters]
+    corr[voters, np.arange(len(voters))] = 0.0
     weights = np.maximum(voter_scores, 0.0)
     return corr @ weights / max(weights.sum(), 1e-12)
+
+
+def split_text(alignment: dict[str, float], isolated: str | None, labels: np.ndarray) -> str:
+    """One split as the table prints it: what it isolates, its best alignment and cluster sizes."""
+    best = max(alignment.items(), key=lambda kv: kv[1])
+    sizes = np.bincount(labels, minlength=2)
+    return f"{isolated or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})"
 
 
 def main() -> None:
@@ -182,12 +191,7 @@ def main() -> None:
         for cname, fn in CANDIDATES.items():
             s = np.array([fn(o, rest, curiosity) for o in results])
             order = np.argsort(-np.where(np.isfinite(s), s, -np.inf), kind="stable")[: args.top]
-            tops = []
-            for p in order:
-                best = max(align[p].items(), key=lambda kv: kv[1])
-                sizes = np.bincount(labels[p], minlength=2)
-                tops.append(f"{clean[p] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})")
-            print(f"  {cname:>20}: " + "  ".join(tops))
+            print(f"  {cname:>20}: " + "  ".join(split_text(align[p], clean[p], labels[p]) for p in order))
         # split_choice="support" among these plans: all are candidates, the first half votes.
         score = np.array([CANDIDATES[CANDIDATES_FOR_SUPPORT](o, rest, curiosity) for o in results])
         valid = np.flatnonzero(np.isfinite(score))
@@ -195,20 +199,15 @@ def main() -> None:
         chosen = []
         for margin in SUPPORT_MARGINS:
             k = valid[support_choice(score[valid], labels[valid], score[voters], labels[voters], margin)]
-            best = max(align[k].items(), key=lambda kv: kv[1])
-            sizes = np.bincount(labels[k], minlength=2)
-            what = f"{clean[k] or 'mixed'}({best[0][:2]} {best[1]:.2f}, {sizes[0]}/{sizes[1]})"
-            chosen.append(f"margin {margin}: {what}")
+            chosen.append(f"margin {margin}: {split_text(align[k], clean[k], labels[k])}")
         print(f"  {'support':>20}: " + "  ".join(chosen))
         # A plan's score plus w x how well independent plans share its ordering of the envs.
         orders = np.array([ordering(o.distances) for o in results])
-        agreement = ordering_agreement(orders, orders[voters], score[voters])
-        agreement[voters] -= np.maximum(score[voters], 0.0) / max(np.maximum(score[voters], 0.0).sum(), 1e-12)
+        agreement = ordering_agreement(orders, voters, score[voters])
         chosen = []
         for weight in ORDERING_WEIGHTS:
             k = valid[np.argmax(score[valid] + weight * agreement[valid])]
-            best = max(align[k].items(), key=lambda kv: kv[1])
-            chosen.append(f"weight {weight}: {clean[k] or 'mixed'}({best[0][:2]} {best[1]:.2f})")
+            chosen.append(f"weight {weight}: {split_text(align[k], clean[k], labels[k])}")
         print(f"  {'ordering':>20}: " + "  ".join(chosen))
 
 
