@@ -107,6 +107,7 @@ def _discover(args: argparse.Namespace) -> int:
         balance_minority=args.balance_minority,
         split_choice=args.split_choice,
         consensus_margin=args.consensus_margin,
+        crossing=args.crossing,
     )
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
@@ -288,6 +289,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the CEM's first, uniformly drawn plans show most, weighted by their scores)",
     )
     disc.add_argument("--consensus-margin", type=float, default=None, help="see --split-choice (0.1)")
+    disc.add_argument(
+        "--crossing",
+        type=float,
+        default=None,
+        help="weight of the charge on a split that crosses the CEM's first, uniformly drawn plans' splits "
+        "while depending on them (a split along a combination of factors; 0: off)",
+    )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument(
         "--preset",

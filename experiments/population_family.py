@@ -269,6 +269,7 @@ def _settings_text(record: dict) -> str:
             if (choice := resolved.get("split_choice", "best")) != "best"
             else ""
         )
+        + (f", crossing={weight:.3g}" if (weight := resolved.get("crossing", 0)) else "")
     )
 
 
@@ -342,6 +343,7 @@ def main() -> None:
     parser.add_argument("--balance-minority", type=float, default=None)
     parser.add_argument("--split-choice", default=None)
     parser.add_argument("--consensus-margin", type=float, default=None)
+    parser.add_argument("--crossing", type=float, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
@@ -387,6 +389,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "balance_minority": args.balance_minority,
             "split_choice": args.split_choice,
             "consensus_margin": args.consensus_margin,
+            "crossing": args.crossing,
             "score": args.score,
             "resolution": args.resolution,
         }.items()

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from population_family import ENV_ID, FAMILY, TUNED
 
-from cc_agents.discovery.consensus import support_choice
+from cc_agents.discovery.consensus import crossing_charge, support_choice
 from cc_agents.discovery.novelty import balance_charge, imbalance, novelty_score
 from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION
@@ -46,6 +46,8 @@ def nodes() -> dict[str, list[dict[str, Any]]]:
     small = sorted(f["size"] for f in s32)[len(s32) // 2 - 1]
     out = {
         "m3s2x2/root": FAMILY["m3s2x2"].factors(),
+        "sampled32/root": s32,
+        "sampled20cube/root": s20,
         "uneven8x2x2/size 0.05": [f for f in u if f["size"] == 0.05],
         "uneven8x2x2/size 0.05 cubes": [f for f in u if f["size"] == 0.05 and f["shape"] == "cube"],
         "uneven8x2x2/size 0.09 spheres": [f for f in u if f["size"] == 0.09 and f["shape"] == "sphere"],
@@ -133,6 +135,7 @@ CANDIDATES_FOR_SUPPORT = "sil. - rest groups - bal."
 """The score (today's default) under which the ``support`` line shows ``split_choice="support"``."""
 SUPPORT_MARGINS = (0.1, 0.2, 0.3)
 ORDERING_WEIGHTS = (0.5, 1.0, 2.0)
+CROSSING_WEIGHTS = (0.25, 0.5, 0.75)
 
 
 def ordering(distances: np.ndarray) -> np.ndarray:
@@ -209,6 +212,14 @@ def main() -> None:
             k = valid[np.argmax(score[valid] + weight * agreement[valid])]
             chosen.append(f"weight {weight}: {split_text(align[k], clean[k], labels[k])}")
         print(f"  {'ordering':>20}: " + "  ".join(chosen))
+        # DiscoverySettings.crossing: a plan's score less w x how much its split crosses the
+        # independent plans' splits while depending on them.
+        charge = crossing_charge(labels, labels[voters], score[voters])
+        chosen = []
+        for weight in CROSSING_WEIGHTS:
+            k = valid[np.argmax(score[valid] - weight * charge[valid])]
+            chosen.append(f"weight {weight}: {split_text(align[k], clean[k], labels[k])}")
+        print(f"  {'crossing':>20}: " + "  ".join(chosen))
 
 
 if __name__ == "__main__":

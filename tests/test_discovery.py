@@ -999,3 +999,70 @@ def test_support_takes_the_split_independent_experiments_show_and_resumes_to_the
         assert resumed.to_dict() == whole.to_dict()
     finally:
         pop.close()
+
+
+def test_crossing_charges_a_split_along_a_combination_of_factors_not_one_along_a_factor() -> None:
+    from cc_agents.discovery.consensus import crossing, crossing_charge
+
+    even = np.array([[0] * 10 + [1] * 10])
+    others = np.array(
+        [
+            [0] * 10 + [1] * 10,  # the same split
+            [1] * 10 + [0] * 10,  # the same, relabelled
+            [0] * 14 + [1] * 6,  # nested: a higher threshold on the same factor
+            [0, 1] * 10,  # independent
+            [0] * 8 + [1] * 2 + [0] * 2 + [1] * 8,  # agrees on 16 of 20 envs
+            [0] * 5 + [1] * 5 + [0] * 2 + [1] * 8,  # agrees on 13 of 20 envs
+            [1] * 20,  # one side empty
+        ]
+    )
+    # phi 0.6 and the smallest cell 2 of an expected 5: 4 x 0.6 x 0.4; phi 0.314, cell 2 of 3.5.
+    expected = [0, 0, 0, 0, 0.96, 4 * (3 / np.sqrt(91)) * (2 / 3.5), 0]
+    assert np.allclose(crossing(even, others)[0], expected)
+    with pytest.raises(ValueError, match="same envs"):
+        crossing(even, others[:, :10])
+    # Among two factors drawn independently for 40 envs, thresholds on either factor cross a
+    # threshold on one factor little (nested, or independent up to chance) and one on their sum
+    # much, on nearly every draw.
+    rng = np.random.default_rng(0)
+    charges = []
+    for _ in range(50):
+        mass, size = rng.uniform(size=(2, 40))
+        voters = np.array([x > q for x in (mass, size) for q in (0.3, 0.5, 0.7)], dtype=int)
+        one = (mass > np.median(mass)).astype(int)
+        both = (mass + size > np.median(mass + size)).astype(int)
+        charges.append(crossing_charge(np.array([one, both]), voters, np.ones(len(voters))))
+    charges = np.array(charges)
+    assert np.mean(charges[:, 1] > charges[:, 0]) >= 0.9
+    assert charges[:, 1].mean() > 2 * charges[:, 0].mean()
+    # Voters weigh by their scores clipped at 0; without a positive one, nothing is charged.
+    assert np.allclose(crossing_charge(even, others, np.array([0, 0, 0, 0, 2.0, 0, -1])), 0.96)
+    assert np.array_equal(crossing_charge(even, others, np.zeros(len(others))), [0.0])
+    with pytest.raises(ValueError, match="one score per voter"):
+        crossing_charge(even, others, np.ones(3))
+
+
+def test_the_crossing_charge_is_checkpointed_and_resumes_to_the_same_tree(tmp_path) -> None:
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    settings = {**SMALL, "iterations": 2, "crossing": 0.5}
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        with pytest.raises(ValueError, match="crossing"):
+            discover(pop, crossing=-0.5)
+        whole = discover(pop, levels=2, seed=1, progress=False, **settings)
+        plain = discover(pop, levels=1, seed=1, progress=False, **{**settings, "crossing": 0.0})
+        assert whole.settings["crossing"] == 0.5
+        # The CEM's first plans are the same with or without the charge (the same seed); each is
+        # charged at most its weight, so no plan's value rises and none falls by more than 0.5.
+        first, first_plain = whole.nodes[""].score_history[0], plain.nodes[""].score_history[0]
+        assert first_plain["best"] - 0.5 <= first["best"] <= first_plain["best"]
+        checkpoint = tmp_path / "crossing.json"
+        with pytest.raises(_Interrupt):
+            discover(pop, levels=2, seed=1, progress=_stop_after(1), checkpoint=checkpoint, **settings)
+        running = json.loads(checkpoint.read_text())["running"]
+        voters = [state["extra"]["voters"] for state in running]
+        assert all(1 <= len(v["scores"]) == len(v["labels"]) <= SMALL["num_plans"] for v in voters)
+        resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+        assert resumed.to_dict() == whole.to_dict()
+    finally:
+        pop.close()

@@ -13,6 +13,13 @@ best score breaks ties.
   iteration, drawn uniformly over the action bounds and so independent experiments. Each votes
   for the candidates by its agreement with them, weighted by its own score (nothing for a
   score <= 0: an experiment that shows nothing new, or shows it badly, has no say).
+
+The crossing charge (``DiscoverySettings.crossing``, :func:`crossing_charge`) asks the same
+independent experiments a different question. Two splits along one factor are nested (two
+thresholds of the mass) or equal, two splits along different factors are independent (in a grid,
+or among factors drawn independently); a split along a combination of two factors (the light *and*
+small blocks) crosses both factors' splits while depending on them. :func:`crossing` measures
+that, and the charge is its mean over the independent experiments, weighted by their scores.
 """
 
 from __future__ import annotations
@@ -83,3 +90,42 @@ def support_choice(
     support = np.maximum(agreement, 0.0) @ weights  # a voter that disagrees gives nothing
     order = np.lexsort((-scores[candidates], -np.round(support, 12)))
     return int(candidates[order[0]])
+
+
+def crossing(labels: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(K, V) how much each of K binary splits ``labels`` (K, n) crosses each of V splits ``others``
+    (V, n) of the same n envs while depending on it: 4 |phi| r, with phi the correlation of the two
+    splits' bits and r the smallest ratio of a cell of their 2 x 2 table to its count under
+    independence (at most 1). 0 for equal or nested splits (a cell is empty) and for independent
+    ones (phi = 0); at most 1, for two even splits that agree on 3 of every 4 envs. A split with
+    one side empty crosses nothing."""
+    a = np.asarray(labels, dtype=np.float64)
+    b = np.asarray(others, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
+        raise ValueError(
+            f"crossing needs (K, n) and (V, n) splits of the same envs, got {a.shape} and {b.shape}"
+        )
+    n = a.shape[1]
+    a1, b1 = a.sum(axis=1)[:, None], b.sum(axis=1)[None, :]
+    a0, b0 = n - a1, n - b1
+    n11 = a @ b.T
+    cells = np.stack([n11, a1 - n11, b1 - n11, n - a1 - b1 + n11])  # 11, 10, 01, 00
+    margins = np.stack([a1 * b1, a1 * b0, a0 * b1, a0 * b0]) / n  # each cell's count if independent
+    product = a1 * a0 * b1 * b0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.abs(cells[0] * cells[3] - cells[1] * cells[2]) / np.sqrt(product)
+        ratio = np.minimum((cells / margins).min(axis=0), 1.0)
+    return np.where(product > 0, 4.0 * phi * ratio, 0.0)
+
+
+def crossing_charge(labels: np.ndarray, voter_labels: np.ndarray, voter_scores: np.ndarray) -> np.ndarray:
+    """(K,) the crossing charge per unit of ``crossing`` of K splits ``labels`` (K, n): their
+    :func:`crossing` with the V independent experiments' splits ``voter_labels`` (V, n), averaged
+    with the weights ``max(voter_scores, 0)`` (V,); 0 without a positive weight."""
+    weights = np.maximum(np.asarray(voter_scores, dtype=np.float64), 0.0)
+    if weights.ndim != 1 or len(weights) != len(voter_labels):
+        raise ValueError("crossing_charge needs one score per voter split")
+    labels = np.asarray(labels)
+    if not weights.sum() > 0:
+        return np.zeros(len(labels))
+    return crossing(labels, np.asarray(voter_labels)) @ weights / weights.sum()

@@ -28,7 +28,7 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_agents.discovery.checkpoint import DiscoveryCheckpoint
-from cc_agents.discovery.consensus import consensus_choice, support_choice
+from cc_agents.discovery.consensus import consensus_choice, crossing_charge, support_choice
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
@@ -412,7 +412,16 @@ def _run_experiment(
     # Unless split_choice="best", every scored plan with a split (its score, bits, actions, iteration).
     keep_scored = config.split_choice != "best"
     scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": [], "iterations": []}
+    # With the crossing charge, the splits and scores of the CEM's first plans (the voters).
+    voters: dict[str, list[Any]] = {"scores": [], "labels": []}
     history: list[dict[str, float]] = []
+
+    def charged(values: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """``values`` (K,) less the crossing charge of their splits ``labels`` (K, n)."""
+        if config.crossing == 0 or not voters["scores"]:
+            return values
+        charge = crossing_charge(labels, np.array(voters["labels"]), np.array(voters["scores"]))
+        return np.where(np.isfinite(values), values - config.crossing * charge, values)
 
     def objective(plans: np.ndarray) -> np.ndarray:
         if stop is not None and stop.is_set():
@@ -421,6 +430,12 @@ def _run_experiment(
         with _SCORING:
             outcomes = [curiosity.evaluate(x[p]) for p in range(len(plans))]
             values = np.array([score(o) for o in outcomes])
+            labels = np.array([o.labels for o in outcomes])
+            if config.crossing > 0 and not history and not voters["scores"]:
+                finite = np.isfinite(values)
+                voters["scores"] = values[finite].tolist()
+                voters["labels"] = labels[finite].tolist()
+            values = charged(values, labels)
         if keep_scored:
             for plan, outcome, value in zip(plans, outcomes, values):
                 if np.isfinite(value):
@@ -435,6 +450,7 @@ def _run_experiment(
         cem.load_state_dict(state["cem"])
         history = state["history"]
         scored = state["extra"].get("scored", scored)
+        voters = state["extra"].get("voters", voters)
         # Consensus checkpoints written before the iterations were kept: iteration unknown (-1).
         scored.setdefault("iterations", [-1] * len(scored["scores"]))
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
@@ -444,7 +460,10 @@ def _run_experiment(
 
     def callback(iteration: int, entry: dict[str, float]) -> None:
         if saved is not None:
-            saved.iterated(node.path, cem, history, {"scored": scored} if keep_scored else None)
+            extra = {"scored": scored} if keep_scored else {}
+            if config.crossing:
+                extra["voters"] = voters
+            saved.iterated(node.path, cem, history, extra or None)
         if stop is not None and stop.is_set():
             raise _Stopped
         bar.update(1)
@@ -461,7 +480,7 @@ def _run_experiment(
     best = population.rollout_features(chosen, features, repeat, indices=node.env_indices)
     with _SCORING:
         outcome = curiosity.evaluate(best[0])
-        node.score = score(outcome)
+        node.score = float(charged(np.array([score(outcome)]), outcome.labels[None])[0])
     node.score_history = result.history
     if not math.isfinite(node.score):
         return None

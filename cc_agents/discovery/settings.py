@@ -101,6 +101,13 @@ class DiscoverySettings:
     consensus_margin: float = 0.1
     """``split_choice="consensus"`` or ``"support"``: plans scoring within this much of the best are
     candidates (in the score's units: the silhouette below the root)."""
+    crossing: float = 0.0
+    """Weight of the crossing charge: every plan of a node's CEM loses ``crossing`` x the mean over
+    the CEM's first, uniformly drawn plans (independent experiments), weighted by their scores
+    clipped at 0, of how much its split crosses theirs while depending on them (4 |phi| r, see
+    :func:`~cc_agents.discovery.consensus.crossing`). Splits along one factor are nested in or
+    independent of other experiments' splits; a split along a combination of factors (the light
+    *and* small blocks) crosses them. 0 switches it off."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
@@ -108,7 +115,7 @@ class DiscoverySettings:
         size = self.min_split_size
         if isinstance(size, bool) or not isinstance(size, int) or size < 2:
             raise ValueError(f"min_split_size must be an int >= 2, got {size!r}")
-        for name in ("novelty", "balance", "consensus_margin"):
+        for name in ("novelty", "balance", "consensus_margin", "crossing"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
