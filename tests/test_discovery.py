@@ -654,6 +654,8 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "consensus",
         "--consensus-margin",
         "0.05",
+        "--crossing",
+        "0.5",
     ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
@@ -665,6 +667,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "balance_minority": 0.3,
         "split_choice": "consensus",
         "consensus_margin": 0.05,
+        "crossing": 0.5,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -1016,9 +1019,16 @@ def test_crossing_charges_a_split_along_a_combination_of_factors_not_one_along_a
             [1] * 20,  # one side empty
         ]
     )
-    # phi 0.6 and the smallest cell 2 of an expected 5: 4 x 0.6 x 0.4; phi 0.314, cell 2 of 3.5.
-    expected = [0, 0, 0, 0, 0.96, 4 * (3 / np.sqrt(91)) * (2 / 3.5), 0]
+    # phi 0.6 and the smallest cell 2 of an expected 5; phi 3 / sqrt(91), a cell 2 of 3.5; the
+    # correlation counts beyond the mean |phi| of independent splits of 20 envs.
+    chance = np.sqrt(2 / (np.pi * 19))
+    beyond = [(phi - chance) / (1 - chance) for phi in (0.6, 3 / np.sqrt(91))]
+    expected = [0, 0, 0, 0, 4 * beyond[0] * 0.4, 4 * beyond[1] * (2 / 3.5), 0]
     assert np.allclose(crossing(even, others)[0], expected)
+    # phi 0.2, about chance among 20 envs, is charged little; among 200 envs, phi 0.2 is not chance.
+    slight = [0] * 6 + [1] * 4 + [0] * 4 + [1] * 6
+    assert 0 < crossing(even, np.array([slight]))[0, 0] < 0.1
+    assert crossing(np.repeat(even, 10, axis=1), np.repeat([slight], 10, axis=1))[0, 0] > 0.4
     with pytest.raises(ValueError, match="same envs"):
         crossing(even, others[:, :10])
     # Among two factors drawn independently for 40 envs, thresholds on either factor cross a
@@ -1036,7 +1046,7 @@ def test_crossing_charges_a_split_along_a_combination_of_factors_not_one_along_a
     assert np.mean(charges[:, 1] > charges[:, 0]) >= 0.9
     assert charges[:, 1].mean() > 2 * charges[:, 0].mean()
     # Voters weigh by their scores clipped at 0; without a positive one, nothing is charged.
-    assert np.allclose(crossing_charge(even, others, np.array([0, 0, 0, 0, 2.0, 0, -1])), 0.96)
+    assert np.allclose(crossing_charge(even, others, np.array([0, 0, 0, 0, 2.0, 0, -1])), expected[4])
     assert np.array_equal(crossing_charge(even, others, np.zeros(len(others))), [0.0])
     with pytest.raises(ValueError, match="one score per voter"):
         crossing_charge(even, others, np.ones(3))

@@ -24,6 +24,8 @@ that, and the charge is its mean over the independent experiments, weighted by t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -94,11 +96,12 @@ def support_choice(
 
 def crossing(labels: np.ndarray, others: np.ndarray) -> np.ndarray:
     """(K, V) how much each of K binary splits ``labels`` (K, n) crosses each of V splits ``others``
-    (V, n) of the same n envs while depending on it: 4 |phi| r, with phi the correlation of the two
-    splits' bits and r the smallest ratio of a cell of their 2 x 2 table to its count under
-    independence (at most 1). 0 for equal or nested splits (a cell is empty) and for independent
-    ones (phi = 0); at most 1, for two even splits that agree on 3 of every 4 envs. A split with
-    one side empty crosses nothing."""
+    (V, n) of the same n envs while depending on it: 4 d r, with r the smallest ratio of a cell of
+    their 2 x 2 table to its count under independence (at most 1) and d the correlation |phi| of
+    the two splits' bits beyond chance, (|phi| - c) / (1 - c) and never below 0, where
+    c = sqrt(2 / (pi (n - 1))) is the mean |phi| of independent splits. 0 for equal or nested splits
+    (a cell is empty) and for splits no more correlated than chance; below 1, highest for two even
+    splits that agree on about 3 of every 4 envs. A split with one side empty crosses nothing."""
     a = np.asarray(labels, dtype=np.float64)
     b = np.asarray(others, dtype=np.float64)
     if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
@@ -112,10 +115,12 @@ def crossing(labels: np.ndarray, others: np.ndarray) -> np.ndarray:
     cells = np.stack([n11, a1 - n11, b1 - n11, n - a1 - b1 + n11])  # 11, 10, 01, 00
     margins = np.stack([a1 * b1, a1 * b0, a0 * b1, a0 * b0]) / n  # each cell's count if independent
     product = a1 * a0 * b1 * b0
+    chance = math.sqrt(2.0 / (math.pi * max(n - 1, 1)))
     with np.errstate(divide="ignore", invalid="ignore"):
         phi = np.abs(cells[0] * cells[3] - cells[1] * cells[2]) / np.sqrt(product)
+        beyond = np.maximum(phi - chance, 0.0) / (1.0 - chance) if chance < 1 else np.zeros_like(phi)
         ratio = np.minimum((cells / margins).min(axis=0), 1.0)
-    return np.where(product > 0, 4.0 * phi * ratio, 0.0)
+    return np.where(product > 0, 4.0 * beyond * ratio, 0.0)
 
 
 def crossing_charge(labels: np.ndarray, voter_labels: np.ndarray, voter_scores: np.ndarray) -> np.ndarray:
