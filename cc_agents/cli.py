@@ -108,6 +108,7 @@ def _discover(args: argparse.Namespace) -> int:
         split_choice=args.split_choice,
         consensus_margin=args.consensus_margin,
         crossing=args.crossing,
+        rest_first=args.rest_first,
     )
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
@@ -289,6 +290,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the CEM's first, uniformly drawn plans show most, weighted by their scores)",
     )
     disc.add_argument("--consensus-margin", type=float, default=None, help="see --split-choice (0.1)")
+    disc.add_argument(
+        "--rest-first",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="split a node below no split the rest shows by what the population shows at rest "
+        "(a block's resting height), without an experiment, when the rest tells its envs apart",
+    )
     disc.add_argument(
         "--crossing",
         type=float,

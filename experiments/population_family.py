@@ -270,6 +270,7 @@ def _settings_text(record: dict) -> str:
             else ""
         )
         + (f", crossing={weight:.3g}" if (weight := resolved.get("crossing", 0)) else "")
+        + (", rest first" if resolved.get("rest_first") else "")
     )
 
 
@@ -344,6 +345,7 @@ def main() -> None:
     parser.add_argument("--split-choice", default=None)
     parser.add_argument("--consensus-margin", type=float, default=None)
     parser.add_argument("--crossing", type=float, default=None)
+    parser.add_argument("--rest-first", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
@@ -390,6 +392,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "split_choice": args.split_choice,
             "consensus_margin": args.consensus_margin,
             "crossing": args.crossing,
+            "rest_first": args.rest_first,
             "score": args.score,
             "resolution": args.resolution,
         }.items()

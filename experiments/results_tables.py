@@ -33,8 +33,15 @@ from cc_envs.curiosity import CausalCuriosity
 NOVELTY_SETTINGS = ("novelty", "novelty_measure", "novelty_reference", "balance")
 """The settings every table states (resolved, so that a table keeps its meaning when defaults change),
 with the curiosity's ``score``."""
-FLAG_SETTINGS = (*NOVELTY_SETTINGS, "balance_minority", "split_choice", "consensus_margin")
-"""The discovery settings the command line can set; a table states the last three where they are not
+FLAG_SETTINGS = (
+    *NOVELTY_SETTINGS,
+    "balance_minority",
+    "split_choice",
+    "consensus_margin",
+    "crossing",
+    "rest_first",
+)
+"""The discovery settings the command line can set; a table states the last five where they are not
 the defaults'."""
 
 
@@ -122,13 +129,18 @@ def run(
 
 
 def _choice_settings(settings: dict) -> dict:
-    """The balance minority and the split choice of a tree's ``settings``, where not the defaults."""
+    """The balance minority, the split choice and the crossing charge of a tree's ``settings``, where
+    not the defaults."""
     stated = {}
     if settings.get("balance_minority", 0.5) != 0.5:
         stated["balance_minority"] = settings["balance_minority"]
     if settings.get("split_choice", "best") != "best":
         stated["split_choice"] = settings["split_choice"]
         stated["consensus_margin"] = settings["consensus_margin"]
+    if settings.get("crossing", 0):
+        stated["crossing"] = settings["crossing"]
+    if settings.get("rest_first"):
+        stated["rest_first"] = True
     return stated
 
 
@@ -229,6 +241,13 @@ def main() -> None:
     parser.add_argument("--split-choice", default=None, help="DiscoverySettings.split_choice")
     parser.add_argument(
         "--consensus-margin", type=float, default=None, help="DiscoverySettings.consensus_margin"
+    )
+    parser.add_argument("--crossing", type=float, default=None, help="DiscoverySettings.crossing")
+    parser.add_argument(
+        "--rest-first",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="DiscoverySettings.rest_first",
     )
     parser.add_argument("--score", default=None, help="the curiosity's score (CausalCuriosity.score)")
     parser.add_argument("--resolution", type=float, default=None, help="CausalCuriosity.resolution")

@@ -559,6 +559,8 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             "balance_minority",
             "split_choice",
             "consensus_margin",
+            "rest_first",
+            "crossing",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
         assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
@@ -656,6 +658,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "0.05",
         "--crossing",
         "0.5",
+        "--rest-first",
     ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
@@ -668,6 +671,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "split_choice": "consensus",
         "consensus_margin": 0.05,
         "crossing": 0.5,
+        "rest_first": True,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -1074,5 +1078,51 @@ def test_the_crossing_charge_is_checkpointed_and_resumes_to_the_same_tree(tmp_pa
         assert all(1 <= len(v["scores"]) == len(v["labels"]) <= SMALL["num_plans"] for v in voters)
         resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
         assert resumed.to_dict() == whole.to_dict()
+    finally:
+        pop.close()
+
+
+def test_rest_first_splits_by_what_the_rest_shows_without_a_search_then_searches_below(tmp_path) -> None:
+    import gymnasium as gym
+
+    from cc_agents import infer
+    from cc_agents.downstream.planners import discovery_timesteps
+
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.065, 0.08)] * 2
+    settings = {**SMALL, "iterations": 2, "rest_first": True}
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        with pytest.raises(ValueError, match="rest_first"):
+            discover(pop, rest_first="yes")
+        before = pop.simulated_steps
+        tree = discover(pop, levels=2, seed=1, progress=False, **settings)
+        assert discovery_timesteps(tree) == pop.simulated_steps - before
+        root = tree.nodes[""]
+        # The root holds the rest action (no search) and splits by the resting heights: by size.
+        assert root.score_history == []
+        assert np.array_equal(root.plan, np.broadcast_to(pop.rest_action, root.plan.shape))
+        sizes = np.array([f["size"] for f in factors])
+        assert factor_alignment(root.bits, factors)["size"] == 1.0
+        assert len({tuple(sizes[root.bits == b]) for b in (0, 1)}) == 2
+        # Below a split the rest shows, the nodes search experiments (and the rest is charged).
+        children = [tree.nodes[p] for p in ("0", "1")]
+        assert all(len(c.score_history) == settings["iterations"] for c in children)
+        # The tree infers like any other: the rest plan codes an env by its size.
+        for f, code in list(zip(factors, tree.codes))[:3]:
+            env = gym.make("CausalSizeMass-v0", factors=f)
+            assert infer(env, tree)[0] == code[0]
+            env.close()
+        checkpoint = tmp_path / "rest_first.json"
+        with pytest.raises(_Interrupt):
+            discover(pop, levels=2, seed=1, progress=_stop_after(1), checkpoint=checkpoint, **settings)
+        resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+        assert resumed.to_dict() == tree.to_dict()
+    finally:
+        pop.close()
+    # Where the rest shows nothing (one size: every mass rests alike), the root searches as before.
+    pop = make_population("CausalMass-v0", factors=MASSES[:4], workers=1)
+    try:
+        tree = discover(pop, levels=1, seed=1, progress=False, **settings)
+        assert len(tree.nodes[""].score_history) == settings["iterations"]
     finally:
         pop.close()

@@ -148,12 +148,14 @@ def _discover(
         _check_resumable(resume, population, levels, seed, config, curiosity)
         nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
         start = resume.levels
-    rest_distances = None  # (N, N) of the population left still, when the novelty term uses them
-    if config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1:
-        horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
-        plan = np.broadcast_to(population.rest_action, (1, horizon, act_dim))
-        still = population.rollout_features(plan, features, config.cem.action_repeat)[0]
-        rest_distances = curiosity.distances(still)
+    # (N, N) distances of the population left still, when the novelty term or rest_first uses them.
+    rest_distances = None
+    rest_novelty = config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1
+    if rest_novelty or config.rest_first:
+        plan = _rest_plan(population, config)
+        rest_distances = curiosity.distances(
+            population.rollout_features(plan, features, config.cem.action_repeat)[0]
+        )
     concurrent = population.engine.backend in ("executor", "processes")
     for _ in range(start, levels):
         pending = []
@@ -172,10 +174,18 @@ def _discover(
             pending.append(node)
 
         def search(node: ExperimentNode, stop: threading.Event) -> None:
-            references = _references(node, config, curiosity, nodes, rest_distances, experiment_distances)
-            distances = _run_experiment(
-                population, node, config, curiosity, features, seed, progress, references, saved, stop
+            references = _references(
+                node, config, curiosity, nodes, rest_distances if rest_novelty else None, experiment_distances
             )
+            distances = None
+            if config.rest_first and not _below_rest_shown(
+                node, curiosity, nodes, rest_distances, experiment_distances
+            ):
+                distances = _split_at_rest(population, node, config, curiosity, features, references)
+            if distances is None:
+                distances = _run_experiment(
+                    population, node, config, curiosity, features, seed, progress, references, saved, stop
+                )
             if saved is not None:
                 saved.finish(node)
             if distances is not None:  # else no plan split the node: its envs carry -1 from here on
@@ -338,9 +348,8 @@ def _references(
         return None
     members = node.env_indices
     if rest_distances is not None:
-        ancestors = [nodes[node.path[:k]] for k in range(len(node.path))]
-        if config.novelty_reference == "rest_shown" and not any(
-            _rest_shows(a, curiosity, rest_distances, experiment_distances) for a in ancestors
+        if config.novelty_reference == "rest_shown" and not _below_rest_shown(
+            node, curiosity, nodes, rest_distances, experiment_distances
         ):
             return []
         return [rest_distances[np.ix_(members, members)]]
@@ -351,6 +360,56 @@ def _references(
         rows = [position[env] for env in members]
         references.append(distances[np.ix_(rows, rows)])
     return references
+
+
+def _below_rest_shown(
+    node: ExperimentNode,
+    curiosity: CausalCuriosity,
+    nodes: dict[str, ExperimentNode],
+    rest_distances: np.ndarray,
+    experiment_distances: ExperimentDistances,
+) -> bool:
+    """Whether an ancestor of ``node`` split what the rest rollout shows (see :func:`_rest_shows`)."""
+    ancestors = [nodes[node.path[:k]] for k in range(len(node.path))]
+    return any(_rest_shows(a, curiosity, rest_distances, experiment_distances) for a in ancestors)
+
+
+def _rest_plan(population: Population, config: DiscoverySettings) -> np.ndarray:
+    """(1, horizon, action_dim): the plan that holds ``population.rest_action`` throughout."""
+    horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
+    return np.broadcast_to(population.rest_action, (1, horizon, act_dim)).copy()
+
+
+def _split_at_rest(
+    population: Population,
+    node: ExperimentNode,
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+    references: list[np.ndarray] | None,
+) -> np.ndarray | None:
+    """``rest_first``: fill in the node's plan, bits and model from the rest rollout's split and
+    return its distances; None (the node untouched) if that split is degenerate."""
+    plan = _rest_plan(population, config)[0]
+    x = population.rollout_features(plan, features, config.cem.action_repeat, indices=node.env_indices)
+    with _SCORING:
+        outcome = curiosity.evaluate(x[0])
+        value = _plan_score(outcome, references, config, curiosity.min_size(len(node.env_indices)))
+    if not math.isfinite(value):
+        return None
+    node.plan, node.action_repeat, node.features = plan, config.cem.action_repeat, features
+    node.model, node.bits, node.score, node.score_history = outcome.model, outcome.labels, value, []
+    return outcome.distances
+
+
+def _plan_score(
+    outcome: Any, references: list[np.ndarray] | None, config: DiscoverySettings, min_size: int
+) -> float:
+    """A plan's score at a node before the crossing charge: the novelty score less the balance term."""
+    value = novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
+    if config.balance > 0 and np.isfinite(value):
+        value -= config.balance * balance_charge(outcome.labels, config.balance_minority)
+    return value
 
 
 def _rest_shows(
@@ -404,10 +463,7 @@ def _run_experiment(
     cem = CEM.from_settings(config.cem, population.single_action_space, seed=_node_rng(seed, node.path))
 
     def score(outcome: Any) -> float:
-        value = novelty_score(outcome, references, config.novelty, min_size, config.novelty_measure)
-        if config.balance > 0 and np.isfinite(value):
-            value -= config.balance * balance_charge(outcome.labels, config.balance_minority)
-        return value
+        return _plan_score(outcome, references, config, min_size)
 
     # Unless split_choice="best", every scored plan with a split (its score, bits, actions, iteration).
     keep_scored = config.split_choice != "best"

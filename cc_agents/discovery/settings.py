@@ -101,6 +101,14 @@ class DiscoverySettings:
     consensus_margin: float = 0.1
     """``split_choice="consensus"`` or ``"support"``: plans scoring within this much of the best are
     candidates (in the score's units: the silhouette below the root)."""
+    rest_first: bool = False
+    """Split by what the population shows at rest before searching an experiment: a node below no
+    ancestor whose split the rest shows takes the split of the rest rollout itself (the plan that
+    holds ``population.rest_action``; no CEM runs) when the rest tells its envs apart at the
+    curiosity's resolution. A factor that passive observation shows (a block's size: its resting
+    height) needs no experiment, and the rest's split is a threshold on it; below it the
+    experiments search for the factors the rest does not show. False: every node searches (the
+    paper's)."""
     crossing: float = 0.0
     """Weight of the crossing charge: every plan of a node's CEM loses ``crossing`` x the mean over
     the CEM's first, uniformly drawn plans (independent experiments), weighted by their scores
@@ -124,6 +132,8 @@ class DiscoverySettings:
                 or value < 0
             ):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.rest_first, bool):
+            raise ValueError(f"rest_first must be True or False, got {self.rest_first!r}")
         minority = self.balance_minority
         if isinstance(minority, bool) or not isinstance(minority, (int, float)) or not 0 < minority <= 0.5:
             raise ValueError(f"balance_minority must be a number in (0, 0.5], got {minority!r}")
