@@ -4,8 +4,9 @@
 an open-loop plan whose outcome splits the population in two, assigns each env a bit, and (for
 ``levels > 1``) recurses into each half with a new experiment. A node whose best plan still gives
 a degenerate split (no plan told its envs apart) is left unsplit, like a node below
-``min_split_size``: its envs carry -1 from its level on. A shallower saved tree can be deepened
-(``resume``) with the same result as a run from scratch.
+``min_split_size``: its envs carry -1 from its level on. With ``rest_first``, a node below no
+split the rest shows takes the rest rollout's split instead of a search. A shallower saved tree can
+be deepened (``resume``) with the same result as a run from scratch.
 
 Where the population's rollouts go to workers (a process pool, Ray, Dask), the nodes of one level
 are searched at once, a thread each, so that their rollouts share the workers; every node's
