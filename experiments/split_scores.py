@@ -52,6 +52,8 @@ def nodes() -> dict[str, list[dict[str, Any]]]:
         "uneven8x2x2/size 0.05 cubes": [f for f in u if f["size"] == 0.05 and f["shape"] == "cube"],
         "uneven8x2x2/size 0.09 spheres": [f for f in u if f["size"] == 0.09 and f["shape"] == "sphere"],
         "sampled32/small half": [f for f in s32 if f["size"] <= small],
+        # The level-1 node of the 17 smallest envs that rest_first's root leaves on every seed.
+        "sampled32/rest 0": sorted(s32, key=lambda f: f["size"])[:17],
         # Level-2 nodes of the screened sampled32 tree of seed 1 (records/family_tuned_reduced_v1).
         "sampled32/s1-00": [s32[i] for i in (0, 3, 6, 7, 8, 16, 17, 18, 21, 23, 24, 29)],
         "sampled32/s1-10": [s32[i] for i in (1, 10, 12, 13, 14, 15, 19, 26, 27)],

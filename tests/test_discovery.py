@@ -1126,3 +1126,38 @@ def test_rest_first_splits_by_what_the_rest_shows_without_a_search_then_searches
         assert len(tree.nodes[""].score_history) == settings["iterations"]
     finally:
         pop.close()
+
+
+def test_groups_beyond_chance_charges_what_the_rest_shows_only_beyond_random_splits() -> None:
+    from types import SimpleNamespace
+
+    from cc_agents.discovery.novelty import chance_silhouette, novelty_score
+    from cc_envs.curiosity.scores import silhouette_score
+
+    rng = np.random.default_rng(3)
+    sizes = np.sort(rng.uniform(0.05, 0.10, 17))  # what the rest shows: sampled sizes
+    rest = np.abs(sizes[:, None] - sizes[None, :])
+    by_size = (np.arange(17) >= 9).astype(int)
+    # Five envs that happen to be among the biggest: the rest's silhouette sees them somewhat.
+    chance_five = np.zeros(17, dtype=int)
+    chance_five[[9, 11, 13, 14, 16]] = 1
+    q = chance_silhouette(rest, chance_five)
+    assert q == chance_silhouette(rest, 1 - chance_five)  # deterministic, by split size only
+    assert 0 < silhouette_score(rest, chance_five, 1) < 0.3
+    # An experiment that splits either exactly (its own silhouette 1).
+    def outcome(labels: np.ndarray) -> SimpleNamespace:
+        d = (labels[:, None] != labels[None, :]).astype(float)
+        return SimpleNamespace(labels=labels, distances=d, score=1.0)
+
+    def charge(labels: np.ndarray, measure: str) -> float:
+        return 1.0 - novelty_score(outcome(labels), [rest], 1.0, 4, measure)
+
+    # The size split stays charged; the chance one is charged far less, and less than by "groups".
+    assert charge(by_size, "groups_beyond_chance") > 0.4
+    assert charge(by_size, "groups_beyond_chance") > 4 * charge(chance_five, "groups_beyond_chance")
+    assert charge(chance_five, "groups_beyond_chance") < charge(chance_five, "groups") / 2
+    assert charge(chance_five, "groups_beyond_chance") == pytest.approx(
+        max(silhouette_score(rest, chance_five, 1) - q, 0) / (1 - q)
+    )
+    with pytest.raises(ValueError, match="groups_beyond_chance"):
+        novelty_score(outcome(by_size), [rest], 1.0, 4, "by_chance")

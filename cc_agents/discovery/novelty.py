@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -59,14 +60,51 @@ def novelty_score(
         seen = max(neighbourhood_dependence(d, outcome.labels, min_size) for d in references)
     elif measure == "silhouette":
         seen = max(silhouette_score(d, outcome.labels, 1) for d in references)
-    elif measure == "groups":
+    elif measure in ("groups", "groups_beyond_chance"):
+        beyond = measure == "groups_beyond_chance"
         seen = max(
-            max(silhouette_score(d, outcome.labels, 1), group_dependence(d, outcome.labels, max(min_size, 2)))
+            max(
+                _beyond(silhouette_score(d, outcome.labels, 1), chance_silhouette(d, outcome.labels))
+                if beyond
+                else silhouette_score(d, outcome.labels, 1),
+                group_dependence(d, outcome.labels, max(min_size, 2)),
+            )
             for d in references
         )
     else:
         raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
     return own - weight * max(seen, 0.0)
+
+
+CHANCE_DRAWS = 200
+"""Random splits per split size behind :func:`chance_silhouette`."""
+
+
+def _beyond(value: float, chance: float) -> float:
+    """``value`` counted beyond ``chance`` on a scale that still ends at 1."""
+    return max(value - chance, 0.0) / (1.0 - chance) if chance < 1 else 0.0
+
+
+def chance_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
+    """The 95th percentile of the silhouette on ``distances`` (n, n) of ``CHANCE_DRAWS`` random
+    splits with as many envs on each side as ``labels`` (n,); deterministic (a fixed generator),
+    and computed once per reference and split size."""
+    n, ones = len(labels), int(np.sum(labels))
+    digest = hashlib.sha1(np.ascontiguousarray(distances, dtype=np.float64)).hexdigest()
+    key = (n, min(ones, n - ones), digest)
+    if key not in _CHANCE:
+        if len(_CHANCE) > 100_000:  # one entry per reference and split size; keep it bounded
+            _CHANCE.clear()
+        rng = np.random.default_rng(0)
+        split = np.zeros(n, dtype=int)
+        split[: key[1]] = 1
+        draws = [silhouette_score(distances, rng.permutation(split), 1) for _ in range(CHANCE_DRAWS)]
+        finite = [v for v in draws if math.isfinite(v)]
+        _CHANCE[key] = float(np.percentile(finite, 95)) if finite else 0.0
+    return _CHANCE[key]
+
+
+_CHANCE: dict[tuple[int, int, str], float] = {}
 
 
 def at_resolution(reference: np.ndarray, experiment: np.ndarray) -> np.ndarray:

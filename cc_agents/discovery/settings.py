@@ -16,7 +16,7 @@ NOVELTY_RESOLUTION = 1e-5
 experiment does is not something the reference shows. At rest a cube and a sphere of one size
 settle 0.15 mm apart (distance 2.4e-7) and blocks 1 cm apart in size 5 mm apart in height
 (8.5e-3); experiments that move blocks have mean distances of about 0.1-30."""
-NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette", "groups")
+NOVELTY_MEASURES = ("dependence", "neighbours", "silhouette", "groups", "groups_beyond_chance")
 NOVELTY_REFERENCES = ("rest", "rest_shown", "ancestors")
 SPLIT_CHOICES = ("best", "consensus", "support")
 REST_SHOWN = 0.5
@@ -85,7 +85,11 @@ class DiscoverySettings:
     ``"groups"``: the larger of that silhouette and the correlation ratio of the split over the
     groups of at least ``min_size`` envs that the reference shows identically (see
     ``group_dependence``): the dependence where the reference ties envs (a grid's sizes at rest),
-    without charging a split that among sampled factors happens to follow the reference."""
+    without charging a split that among sampled factors happens to follow the reference.
+    ``"groups_beyond_chance"``: ``"groups"`` with the reference's silhouette counted only beyond
+    what random splits of the same sizes reach by chance (its 95th percentile over 200 of them,
+    see ``chance_silhouette``): among a few sampled envs a factor can follow the size by chance
+    (the spheres of a node all among its bigger blocks)."""
     balance_minority: float = 0.5
     """The balance term charges only splits more uneven than this: a split whose smaller side holds
     a fraction p of the node's envs loses ``balance`` x (imbalance(p) - imbalance(balance_minority)),
