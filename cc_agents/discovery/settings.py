@@ -116,10 +116,11 @@ class DiscoverySettings:
     crossing: float = 0.0
     """Weight of the crossing charge: every plan of a node's CEM loses ``crossing`` x the mean over
     the CEM's first, uniformly drawn plans (independent experiments), weighted by their scores
-    clipped at 0, of how much its split crosses theirs while depending on them (4 |phi| r, see
+    clipped at 0, of how much its split crosses theirs while depending on them beyond chance (see
     :func:`~cc_agents.discovery.consensus.crossing`). Splits along one factor are nested in or
     independent of other experiments' splits; a split along a combination of factors (the light
-    *and* small blocks) crosses them. 0 switches it off."""
+    *and* small blocks) crosses them. 0 switches it off; not a default, since among a few sampled
+    envs the factors covary by chance (docs/method.md)."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
