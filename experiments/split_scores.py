@@ -137,7 +137,7 @@ CANDIDATES_FOR_SUPPORT = "sil. - rest groups - bal."
 """The score (today's default) under which the ``support`` line shows ``split_choice="support"``."""
 SUPPORT_MARGINS = (0.1, 0.2, 0.3)
 ORDERING_WEIGHTS = (0.5, 1.0, 2.0)
-CROSSING_WEIGHTS = (0.25, 0.5, 0.75)
+CROSSING_WEIGHTS = (0.5, 1.0, 1.5)
 
 
 def ordering(distances: np.ndarray) -> np.ndarray:

@@ -149,14 +149,14 @@ def _discover(
         _check_resumable(resume, population, levels, seed, config, curiosity)
         nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
         start = resume.levels
-    # (N, N) distances of the population left still, when the novelty term or rest_first uses them.
-    rest_distances = None
+    # The population left still -- (N, T, F) features, (N, N) distances -- when the novelty term or
+    # rest_first uses it.
+    rest_features = rest_distances = None
     rest_novelty = config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1
     if rest_novelty or config.rest_first:
         plan = _rest_plan(population, config)
-        rest_distances = curiosity.distances(
-            population.rollout_features(plan, features, config.cem.action_repeat)[0]
-        )
+        rest_features = population.rollout_features(plan, features, config.cem.action_repeat)[0]
+        rest_distances = curiosity.distances(rest_features)
     concurrent = population.engine.backend in ("executor", "processes")
     for _ in range(start, levels):
         pending = []
@@ -182,7 +182,9 @@ def _discover(
             if config.rest_first and not _below_rest_shown(
                 node, curiosity, nodes, rest_distances, experiment_distances
             ):
-                distances = _split_at_rest(population, node, config, curiosity, features, references)
+                distances = _split_at_rest(
+                    population, node, config, curiosity, features, references, rest_features
+                )
             if distances is None:
                 distances = _run_experiment(
                     population, node, config, curiosity, features, seed, progress, references, saved, stop
@@ -388,17 +390,19 @@ def _split_at_rest(
     curiosity: CausalCuriosity,
     features: tuple[str, ...],
     references: list[np.ndarray] | None,
+    rest_features: np.ndarray,
 ) -> np.ndarray | None:
-    """``rest_first``: fill in the node's plan, bits and model from the rest rollout's split and
-    return its distances; None (the node untouched) if that split is degenerate."""
-    plan = _rest_plan(population, config)[0]
-    x = population.rollout_features(plan, features, config.cem.action_repeat, indices=node.env_indices)
+    """``rest_first``: fill in the node's plan, bits and model from the split of the rest rollout
+    (``rest_features`` (N, T, F), the whole population's; every env starts alike, so its rows are
+    the node's envs' rollouts) and return its distances; None (the node untouched) if that split
+    is degenerate."""
     with _SCORING:
-        outcome = curiosity.evaluate(x[0])
+        outcome = curiosity.evaluate(rest_features[node.env_indices])
         value = _plan_score(outcome, references, config, curiosity.min_size(len(node.env_indices)))
     if not math.isfinite(value):
         return None
-    node.plan, node.action_repeat, node.features = plan, config.cem.action_repeat, features
+    node.plan, node.features = _rest_plan(population, config)[0], features
+    node.action_repeat = config.cem.action_repeat
     node.model, node.bits, node.score, node.score_history = outcome.model, outcome.labels, value, []
     return outcome.distances
 

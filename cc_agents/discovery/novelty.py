@@ -61,15 +61,15 @@ def novelty_score(
     elif measure == "silhouette":
         seen = max(silhouette_score(d, outcome.labels, 1) for d in references)
     elif measure in ("groups", "groups_beyond_chance"):
-        beyond = measure == "groups_beyond_chance"
+
+        def clustered(d: np.ndarray) -> float:
+            value = silhouette_score(d, outcome.labels, 1)
+            if measure == "groups_beyond_chance":
+                value = _beyond(value, chance_silhouette(d, outcome.labels))
+            return value
+
         seen = max(
-            max(
-                _beyond(silhouette_score(d, outcome.labels, 1), chance_silhouette(d, outcome.labels))
-                if beyond
-                else silhouette_score(d, outcome.labels, 1),
-                group_dependence(d, outcome.labels, max(min_size, 2)),
-            )
-            for d in references
+            max(clustered(d), group_dependence(d, outcome.labels, max(min_size, 2))) for d in references
         )
     else:
         raise ValueError(f"unknown novelty_measure {measure!r}; choose one of {NOVELTY_MEASURES}")
@@ -78,6 +78,8 @@ def novelty_score(
 
 CHANCE_DRAWS = 200
 """Random splits per split size behind :func:`chance_silhouette`."""
+_CHANCE: dict[tuple[int, int, str], float] = {}
+""":func:`chance_silhouette`'s cache, by node size, smaller side and the distances' digest."""
 
 
 def _beyond(value: float, chance: float) -> float:
@@ -88,7 +90,7 @@ def _beyond(value: float, chance: float) -> float:
 def chance_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
     """The 95th percentile of the silhouette on ``distances`` (n, n) of ``CHANCE_DRAWS`` random
     splits with as many envs on each side as ``labels`` (n,); deterministic (a fixed generator),
-    and computed once per reference and split size."""
+    and cached by the distances and the split size."""
     n, ones = len(labels), int(np.sum(labels))
     digest = hashlib.sha1(np.ascontiguousarray(distances, dtype=np.float64)).hexdigest()
     key = (n, min(ones, n - ones), digest)
@@ -102,9 +104,6 @@ def chance_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
         finite = [v for v in draws if math.isfinite(v)]
         _CHANCE[key] = float(np.percentile(finite, 95)) if finite else 0.0
     return _CHANCE[key]
-
-
-_CHANCE: dict[tuple[int, int, str], float] = {}
 
 
 def at_resolution(reference: np.ndarray, experiment: np.ndarray) -> np.ndarray:
