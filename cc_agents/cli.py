@@ -109,6 +109,7 @@ def _discover(args: argparse.Namespace) -> int:
         consensus_margin=args.consensus_margin,
         crossing=args.crossing,
         rest_first=args.rest_first,
+        shared_experiments=args.shared_experiments,
     )
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
@@ -290,6 +291,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the CEM's first, uniformly drawn plans show most, weighted by their scores)",
     )
     disc.add_argument("--consensus-margin", type=float, default=None, help="see --split-choice (0.1)")
+    disc.add_argument(
+        "--shared-experiments",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="below the root, search one experiment per level: the plan whose splits of all the level's "
+        "nodes score best together",
+    )
     disc.add_argument(
         "--rest-first",
         action=argparse.BooleanOptionalAction,

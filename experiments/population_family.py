@@ -11,8 +11,8 @@ level-consistent: one factor per level).
 
 The family is split once, here, into a part that settings may be tuned on and a part held out of all
 tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
-one. A second held-out part (:data:`HELD_OUT_2`) was fixed after the first had been seen, for
-settings chosen since. Screen settings at ``--budget reduced`` on the tuned part; run the held-out
+one. A second and a third held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`) were each fixed
+after the one before had been seen, for settings chosen since. Screen settings at ``--budget reduced`` on the tuned part; run the held-out
 parts at ``--budget full`` (the env's defaults, the paper's).
 
 Every finished tree is one record in ``--out`` (rewritten atomically after each), keyed by grid,
@@ -144,6 +144,22 @@ FAMILY: dict[str, Grid] = {
             masses=(0.12, 0.24, 0.36, 0.48),
             sizes=(0.05, 0.075, 0.10),
         ),
+        # -- the third held-out part -------------------------------------------------------------
+        Grid("sampled30", "30 envs sampled: mass, size, shape", sampled=30, sample_seed=606),
+        Grid("sampled22cube", "22 cubes sampled: mass, size", shapes=("cube",), sampled=22, sample_seed=707),
+        Grid(
+            "m3s5cube",
+            "3 masses x 5 sizes, cubes",
+            masses=(0.10, 0.25, 0.50),
+            sizes=(0.05, 0.0625, 0.075, 0.0875, 0.10),
+            shapes=("cube",),
+        ),
+        Grid(
+            "m5s2x2uneven",
+            "5 uneven masses x 2 sizes x 2 shapes",
+            masses=(0.10, 0.12, 0.30, 0.44, 0.50),
+            sizes=(0.055, 0.085),
+        ),
     )
 }
 """The family, by name."""
@@ -154,10 +170,15 @@ HELD_OUT_2 = ("sampled28", "sampled18cube", "gap5x4sphere", "m4s3x2")
 """A second held-out part (12 trees), fixed on 2026-12-18 after the first had been run with the
 defaults of that day and its failures seen: run it only with settings frozen before it is run.
 Never change this list."""
+HELD_OUT_3 = ("sampled30", "sampled22cube", "m3s5cube", "m5s2x2uneven")
+"""A third held-out part (12 trees), fixed on 2026-12-20 after the second had been run with
+``novelty_measure="groups_beyond_chance"`` and before ``shared_experiments`` was screened: run it
+only with settings frozen before it is run. Never change this list."""
 PARTS: dict[str, tuple[str, ...]] = {
-    "tuned": tuple(name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2),
+    "tuned": tuple(name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3),
     "held_out": HELD_OUT,
     "held_out_2": HELD_OUT_2,
+    "held_out_3": HELD_OUT_3,
 }
 """The grids of each part, by part name."""
 TUNED = PARTS["tuned"]
@@ -181,6 +202,7 @@ def part_of(grid: str) -> str:
 PART_TITLES = {
     "held_out": "Held out of all tuning",
     "held_out_2": "Second held-out part (fixed after the first had been seen)",
+    "held_out_3": "Third held-out part (fixed after the second had been seen)",
     "tuned": "Tuned part",
 }
 
@@ -271,6 +293,7 @@ def _settings_text(record: dict) -> str:
         )
         + (f", crossing={weight:.3g}" if (weight := resolved.get("crossing", 0)) else "")
         + (", rest first" if resolved.get("rest_first") else "")
+        + (", shared experiments" if resolved.get("shared_experiments") else "")
     )
 
 
@@ -346,6 +369,7 @@ def main() -> None:
     parser.add_argument("--consensus-margin", type=float, default=None)
     parser.add_argument("--crossing", type=float, default=None)
     parser.add_argument("--rest-first", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument("--shared-experiments", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument("--workers", type=int, default=None)
@@ -393,6 +417,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "consensus_margin": args.consensus_margin,
             "crossing": args.crossing,
             "rest_first": args.rest_first,
+            "shared_experiments": args.shared_experiments,
             "score": args.score,
             "resolution": args.resolution,
         }.items()

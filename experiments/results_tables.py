@@ -40,8 +40,9 @@ FLAG_SETTINGS = (
     "consensus_margin",
     "crossing",
     "rest_first",
+    "shared_experiments",
 )
-"""The discovery settings the command line can set; a table states the last five where they are not
+"""The discovery settings the command line can set; a table states the last six where they are not
 the defaults'."""
 
 
@@ -129,8 +130,8 @@ def run(
 
 
 def _choice_settings(settings: dict) -> dict:
-    """The balance minority, the split choice and the crossing charge of a tree's ``settings``, where
-    not the defaults."""
+    """The balance minority, the split choice, the crossing charge, rest first and shared experiments
+    of a tree's ``settings``, where not the defaults."""
     stated = {}
     if settings.get("balance_minority", 0.5) != 0.5:
         stated["balance_minority"] = settings["balance_minority"]
@@ -141,6 +142,8 @@ def _choice_settings(settings: dict) -> dict:
         stated["crossing"] = settings["crossing"]
     if settings.get("rest_first"):
         stated["rest_first"] = True
+    if settings.get("shared_experiments"):
+        stated["shared_experiments"] = True
     return stated
 
 
@@ -248,6 +251,12 @@ def main() -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="DiscoverySettings.rest_first",
+    )
+    parser.add_argument(
+        "--shared-experiments",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="DiscoverySettings.shared_experiments",
     )
     parser.add_argument("--score", default=None, help="the curiosity's score (CausalCuriosity.score)")
     parser.add_argument("--resolution", type=float, default=None, help="CausalCuriosity.resolution")

@@ -561,6 +561,7 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             "consensus_margin",
             "rest_first",
             "crossing",
+            "shared_experiments",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
         assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
@@ -659,6 +660,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "--crossing",
         "0.5",
         "--rest-first",
+        "--shared-experiments",
     ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
@@ -672,6 +674,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "consensus_margin": 0.05,
         "crossing": 0.5,
         "rest_first": True,
+        "shared_experiments": True,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -1161,3 +1164,64 @@ def test_groups_beyond_chance_charges_what_the_rest_shows_only_beyond_random_spl
     )
     with pytest.raises(ValueError, match="groups_beyond_chance"):
         novelty_score(outcome(by_size), [rest], 1.0, 4, "by_chance")
+
+
+def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tree(tmp_path) -> None:
+    from cc_agents.discovery import DiscoverySettings
+    from cc_agents.downstream.planners import discovery_timesteps
+    from cc_envs.curiosity import CausalCuriosity
+
+    settings = {**SMALL, "iterations": 2, "shared_experiments": True}
+    with pytest.raises(ValueError, match="shared_experiments"):
+        DiscoverySettings(shared_experiments=True, split_choice="consensus")
+    with pytest.raises(ValueError, match="shared_experiments"):
+        DiscoverySettings(shared_experiments=1)
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        before = pop.simulated_steps
+        tree = discover(pop, levels=2, seed=1, progress=False, **settings)
+        assert discovery_timesteps(tree) == pop.simulated_steps - before
+        root, children = tree.nodes[""], [tree.nodes[p] for p in ("0", "1")]
+        assert len(root.score_history) == settings["iterations"]
+        assert all(c.is_split for c in children)
+        # One experiment for the level: both nodes hold the same plan and the same search, and each
+        # node's bits are its own split under that plan.
+        assert np.array_equal(children[0].plan, children[1].plan)
+        assert children[0].score_history == children[1].score_history
+        assert len(children[0].score_history) == settings["iterations"]
+        for child in children:
+            x = pop.rollout_features(
+                child.plan, child.features, child.action_repeat, indices=child.env_indices
+            )
+            assert np.array_equal(CausalCuriosity().evaluate(x[0]).labels, child.bits)
+        # The level's search maximised the envs-weighted mean of the nodes' scores.
+        sizes = np.array([len(c.env_indices) for c in children])
+        mean = float(np.array([c.score for c in children]) @ sizes / sizes.sum())
+        assert mean == pytest.approx(children[0].score_history[-1]["best_so_far"])
+        # Interrupted inside the level's search, a run resumes to the same tree.
+        checkpoint = tmp_path / "shared.json"
+        with pytest.raises(_Interrupt):
+            discover(pop, levels=2, seed=1, progress=_stop_after(3), checkpoint=checkpoint, **settings)
+        saved = json.loads(checkpoint.read_text())
+        assert [state["path"] for state in saved["running"]] == ["level 1"]
+        resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+        assert resumed.to_dict() == tree.to_dict()
+        assert json.loads(checkpoint.read_text())["running"] == []
+    finally:
+        pop.close()
+    # A node that the level's plan cannot split (its envs are alike) searches on its own after it.
+    factors = [{"mass": 0.1, "size": 0.05}] * 4 + [{"mass": m, "size": 0.08} for m in (0.3, 0.3, 0.5, 0.5)]
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        before = pop.simulated_steps
+        tree = discover(pop, levels=2, seed=1, progress=False, **settings)
+        assert discovery_timesteps(tree) == pop.simulated_steps - before
+        alike = next(n for n in tree.nodes.values() if n.level == 1 and set(n.env_indices) == {0, 1, 2, 3})
+        other = next(n for n in tree.nodes.values() if n.level == 1 and n is not alike)
+        assert other.is_split and len(other.score_history) == settings["iterations"]
+        assert not alike.is_split and alike.score == -np.inf
+        assert len(alike.score_history) == 2 * settings["iterations"]  # the level's search, then its own
+        assert alike.score_history[: settings["iterations"]] == other.score_history
+    finally:
+        pop.close()

@@ -50,7 +50,8 @@ class DiscoveryCheckpoint:
     header: dict[str, Any]
     finished: dict[str, ExperimentNode] = field(default_factory=dict)
     running: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """Node path -> its JSON-ready ``{"path", "cem", "history"}`` after its last finished iteration."""
+    """Node path (or ``"level k"``: a level's shared search, see ``shared_experiments``) -> its
+    JSON-ready ``{"path", "cem", "history"}`` after its last finished iteration."""
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     @classmethod
@@ -109,6 +110,13 @@ class DiscoveryCheckpoint:
             self.finished[node.path] = node
             self.running.pop(node.path, None)
             self._write()
+
+    def forget(self, key: str) -> None:
+        """Drop the running state saved under ``key`` (a level's shared search once all its nodes
+        are finished) and write."""
+        with self._lock:
+            if self.running.pop(key, None) is not None:
+                self._write()
 
     def _write(self) -> None:
         ordered = dict(sorted(self.finished.items(), key=lambda item: (len(item[0]), item[0])))

@@ -5,8 +5,10 @@ an open-loop plan whose outcome splits the population in two, assigns each env a
 ``levels > 1``) recurses into each half with a new experiment. A node whose best plan still gives
 a degenerate split (no plan told its envs apart) is left unsplit, like a node below
 ``min_split_size``: its envs carry -1 from its level on. With ``rest_first``, a node below no
-split the rest shows takes the rest rollout's split instead of a search. A shallower saved tree can
-be deepened (``resume``) with the same result as a run from scratch.
+split the rest shows takes the rest rollout's split instead of a search. With
+``shared_experiments``, the nodes of a level below the root that search share one CEM: one
+experiment per level. A shallower saved tree can be deepened (``resume``) with the same result as
+a run from scratch.
 
 Where the population's rollouts go to workers (a process pool, Ray, Dask), the nodes of one level
 are searched at once, a thread each, so that their rollouts share the workers; every node's
@@ -16,6 +18,7 @@ a node-by-node run gives.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -158,7 +161,7 @@ def _discover(
         rest_features = population.rollout_features(plan, features, config.cem.action_repeat)[0]
         rest_distances = curiosity.distances(rest_features)
     concurrent = population.engine.backend in ("executor", "processes")
-    for _ in range(start, levels):
+    for level in range(start, levels):
         pending = []
         for k, node in enumerate(frontier):
             if saved is not None and node.path in saved.finished:  # done before the interruption
@@ -174,27 +177,63 @@ def _discover(
                 continue
             pending.append(node)
 
-        def search(node: ExperimentNode, stop: threading.Event) -> None:
-            references = _references(
+        def references_of(node: ExperimentNode) -> list[np.ndarray] | None:
+            return _references(
                 node, config, curiosity, nodes, rest_distances if rest_novelty else None, experiment_distances
             )
-            distances = None
+
+        def at_rest(node: ExperimentNode, references: list[np.ndarray] | None) -> np.ndarray | None:
+            """rest_first: the node split by the rest rollout (its distances), else None."""
             if config.rest_first and not _below_rest_shown(
                 node, curiosity, nodes, rest_distances, experiment_distances
             ):
-                distances = _split_at_rest(
+                return _split_at_rest(
                     population, node, config, curiosity, features, references, rest_features
                 )
-            if distances is None:
-                distances = _run_experiment(
-                    population, node, config, curiosity, features, seed, progress, references, saved, stop
-                )
+            return None
+
+        def finished(node: ExperimentNode, distances: np.ndarray | None) -> None:
             if saved is not None:
                 saved.finish(node)
             if distances is not None:  # else no plan split the node: its envs carry -1 from here on
                 experiment_distances[node.path] = (node.env_indices, distances)
 
-        _search_level(search, pending, concurrent)
+        def search(node: ExperimentNode, stop: threading.Event, prior: list[dict[str, float]] = ()) -> None:
+            references = references_of(node)
+            distances = at_rest(node, references)
+            if distances is None:
+                distances = _run_experiment(
+                    population, node, config, curiosity, features, seed, progress, references, saved, stop
+                )
+                node.score_history = [*prior, *node.score_history]
+            finished(node, distances)
+
+        key = _level_key(level)
+        shared = config.shared_experiments and level > 0 and bool(pending)
+        if shared:
+            searching = []
+            for node in pending:
+                references = references_of(node)
+                distances = at_rest(node, references)
+                if distances is not None:
+                    finished(node, distances)
+                else:
+                    searching.append((node, references))
+            # One node searches on its own, unless the level's search was under way (a resumed run).
+            shared = len(searching) > 1 or (saved is not None and saved.running_state(key) is not None)
+        if shared:
+            outcome, history = _run_shared_experiment(
+                population, searching, config, curiosity, features, seed, level, progress, saved
+            )
+            for node, _ in searching:
+                if outcome[node.path] is not None:
+                    finished(node, outcome[node.path])
+            own = [node for node, _ in searching if outcome[node.path] is None]
+            _search_level(functools.partial(search, prior=history), own, concurrent)
+            if saved is not None:
+                saved.forget(key)
+        else:
+            _search_level(search, pending, concurrent)
         frontier = [child for node in frontier if node.is_split for child in _children(node)]
     return ExperimentTree(
         env_id=population.env_id,
@@ -443,6 +482,86 @@ def _agreed_split(scored: dict[str, list[Any]], config: DiscoverySettings) -> in
         return consensus_choice(scores, labels, config.consensus_margin)
     first = np.array(scored["iterations"]) == 0
     return support_choice(scores, labels, scores[first], labels[first], config.consensus_margin)
+
+
+def _level_key(level: int) -> str:
+    """The checkpoint's name for a level's shared search (no node path contains a space)."""
+    return f"level {level}"
+
+
+def _run_shared_experiment(
+    population: Population,
+    searching: list[tuple[ExperimentNode, list[np.ndarray] | None]],
+    config: DiscoverySettings,
+    curiosity: CausalCuriosity,
+    features: tuple[str, ...],
+    seed: int,
+    level: int,
+    progress: bool | ProgressFactory,
+    saved: DiscoveryCheckpoint | None,
+) -> tuple[dict[str, np.ndarray | None], list[dict[str, float]]]:
+    """``shared_experiments``: one CEM for the ``searching`` nodes of a level (each with its novelty
+    references). Every node the best plan splits non-degenerately gets its plan, bits, model and
+    score; returns each node's distances under that plan (None where its split is degenerate and
+    it must search on its own) and the CEM's history."""
+    members = [env for node, _ in searching for env in node.env_indices]
+    bounds = np.cumsum([0] + [len(node.env_indices) for node, _ in searching])
+    spans = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+    min_sizes = [curiosity.min_size(len(node.env_indices)) for node, _ in searching]
+    weights = np.diff(bounds) / bounds[-1]
+    floor = -1.0 - config.novelty - config.balance  # below any non-degenerate split's score
+    repeat = config.cem.action_repeat
+    key = _level_key(level)
+    cem = CEM.from_settings(
+        config.cem, population.single_action_space, seed=np.random.default_rng([seed, level, 2**level])
+    )
+
+    def scored(x: np.ndarray) -> list[tuple[Any, float]]:
+        """Each node's outcome and score for one plan's features ``x`` (members, T, F)."""
+        out = []
+        for (_, references), span, min_size in zip(searching, spans, min_sizes):
+            outcome = curiosity.evaluate(x[span])
+            out.append((outcome, _plan_score(outcome, references, config, min_size)))
+        return out
+
+    def objective(plans: np.ndarray) -> np.ndarray:
+        x = population.rollout_features(plans, features, repeat, indices=members)
+        with _SCORING:
+            values = [[v if math.isfinite(v) else floor for _, v in scored(x[p])] for p in range(len(plans))]
+        return np.array(values) @ weights
+
+    history: list[dict[str, float]] = []
+    state = saved.running_state(key) if saved is not None else None
+    if state is not None:
+        cem.load_state_dict(state["cem"])
+        history = state["history"]
+    description = f"experiment level {level} ({len(searching)} nodes, {len(members)} envs)"
+    bar = progress_bar(progress, description, cem.iterations)
+    if history:
+        bar.update(len(history))
+
+    def callback(iteration: int, entry: dict[str, float]) -> None:
+        if saved is not None:
+            saved.iterated(key, cem, history)
+        bar.update(1)
+        bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
+
+    try:
+        result = cem.optimize(objective, callback=callback, history=history)
+    finally:
+        bar.close()
+    best = population.rollout_features(result.best_plan, features, repeat, indices=members)[0]
+    with _SCORING:
+        outcomes = scored(best)
+    distances: dict[str, np.ndarray | None] = {}
+    for (node, _), (outcome, value) in zip(searching, outcomes):
+        distances[node.path] = None
+        if math.isfinite(value):
+            node.plan, node.features, node.action_repeat = result.best_plan, features, repeat
+            node.model, node.bits, node.score = outcome.model, outcome.labels, float(value)
+            node.score_history = result.history
+            distances[node.path] = outcome.distances
+    return distances, result.history
 
 
 def _run_experiment(

@@ -121,6 +121,17 @@ class DiscoverySettings:
     independent of other experiments' splits; a split along a combination of factors (the light
     *and* small blocks) crosses them. 0 switches it off; not a default, since among a few sampled
     envs the factors covary by chance (docs/method.md)."""
+    shared_experiments: bool = False
+    """One experiment per level below the root: the nodes of a level that search (at least
+    ``min_split_size`` envs, not split at rest) share one CEM, whose objective for a plan is the
+    mean of every node's score of its own split under that plan, weighted by the node's envs (a
+    node the plan splits degenerately counts as the lowest score a split can have). Every such node
+    then takes its split under the best plan; a node that plan splits degenerately searches its own
+    experiment. Among a node's few sampled envs a combination of factors can split as cleanly as
+    one factor by chance; an experiment that must split every node of the level at once is one
+    along a factor (the paper's codes mean one factor per level). The level's CEM simulates as many
+    steps as the nodes' own CEMs would. Needs ``split_choice="best"`` and no ``crossing``. False:
+    every node searches its own experiment (the paper's)."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
@@ -137,8 +148,14 @@ class DiscoverySettings:
                 or value < 0
             ):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not isinstance(self.rest_first, bool):
-            raise ValueError(f"rest_first must be True or False, got {self.rest_first!r}")
+        for name in ("rest_first", "shared_experiments"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.shared_experiments and (self.split_choice != "best" or self.crossing):
+            raise ValueError(
+                "shared_experiments searches one plan per level by its score: it needs split_choice='best' "
+                f"and crossing=0, got split_choice={self.split_choice!r}, crossing={self.crossing!r}"
+            )
         minority = self.balance_minority
         if isinstance(minority, bool) or not isinstance(minority, (int, float)) or not 0 < minority <= 0.5:
             raise ValueError(f"balance_minority must be a number in (0, 0.5], got {minority!r}")

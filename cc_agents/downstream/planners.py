@@ -91,14 +91,16 @@ def goal_progress(trajectories: Trajectories) -> np.ndarray:
 
 def discovery_timesteps(tree: ExperimentTree) -> int:
     """Env steps a tree's discovery simulated: every searched node's CEM plans and the rerun of its
-    best plan, plus the rest rollout of the whole population for a deeper tree's novelty term or
-    for ``rest_first`` (whose nodes split at rest reuse it)."""
+    best plan (per search: a node that searched on its own after its level's shared experiment
+    lists both searches' iterations), plus the rest rollout of the whole population for a deeper
+    tree's novelty term or for ``rest_first`` (whose nodes split at rest reuse it)."""
     s = tree.settings
     per_plan = int(s["horizon"]) * int(s["action_repeat"])
     total = 0
     for node in tree.nodes.values():
-        if node.score_history:
-            total += (len(node.score_history) * int(s["num_plans"]) + 1) * len(node.env_indices) * per_plan
+        searches = sum(entry["iteration"] == 0 for entry in node.score_history)
+        plans = len(node.score_history) * int(s["num_plans"]) + searches
+        total += plans * len(node.env_indices) * per_plan
     rest_reference = s.get("novelty_reference") in ("rest", "rest_shown")
     if (tree.levels > 1 and float(s.get("novelty", 0)) > 0 and rest_reference) or s.get("rest_first"):
         total += len(tree.factors) * per_plan
