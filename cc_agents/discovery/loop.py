@@ -23,7 +23,7 @@ import json
 import math
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import fields
 from typing import Any
@@ -198,7 +198,10 @@ def _discover(
             if distances is not None:  # else no plan split the node: its envs carry -1 from here on
                 experiment_distances[node.path] = (node.env_indices, distances)
 
-        def search(node: ExperimentNode, stop: threading.Event, prior: list[dict[str, float]] = ()) -> None:
+        def search(
+            node: ExperimentNode, stop: threading.Event, prior: Sequence[dict[str, float]] = ()
+        ) -> None:
+            """Search the node (``prior``: the history of a shared search it took part in first)."""
             references = references_of(node)
             distances = at_rest(node, references)
             if distances is None:
