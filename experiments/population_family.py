@@ -12,8 +12,9 @@ level-consistent: one factor per level).
 The family is split once, here, into a part that settings may be tuned on and a part held out of all
 tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
 one. A second and a third held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`) were each fixed
-after the one before had been seen, for settings chosen since. Screen settings at ``--budget reduced`` on the tuned part; run the held-out
-parts at ``--budget full`` (the env's defaults, the paper's).
+after the one before had been seen, for settings chosen since. Screen settings at ``--budget
+reduced`` on the tuned part; run the held-out parts at ``--budget full`` (the env's defaults, the
+paper's).
 
 Every finished tree is one record in ``--out`` (rewritten atomically after each), keyed by grid,
 seed, budget and settings; a rerun with the same ``--out`` skips what is there, so a campaign can be
