@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from cc_agents.cem import CEM
+from cc_agents.cem import CEM, CEMResult
 from cc_agents.discovery.checkpoint import DiscoveryCheckpoint
 from cc_agents.discovery.consensus import consensus_choice, crossing_charge, support_choice
 from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_score
@@ -487,6 +487,38 @@ def _agreed_split(scored: dict[str, list[Any]], config: DiscoverySettings) -> in
     return support_choice(scores, labels, scores[first], labels[first], config.consensus_margin)
 
 
+def _search(
+    cem: CEM,
+    objective: Callable[[np.ndarray], np.ndarray],
+    history: list[dict[str, float]],
+    key: str,
+    saved: DiscoveryCheckpoint | None,
+    progress: bool | ProgressFactory,
+    description: str,
+    extra: Callable[[], dict[str, Any] | None] | None = None,
+    stop: threading.Event | None = None,
+) -> CEMResult:
+    """Run ``cem`` on ``objective`` from ``history`` (the iterations a resumed search already ran)
+    with a progress bar, saving its state under ``key`` (with ``extra()``) after every iteration;
+    raises ``_Stopped`` once ``stop`` is set."""
+    bar = progress_bar(progress, description, cem.iterations)
+    if history:
+        bar.update(len(history))
+
+    def callback(iteration: int, entry: dict[str, float]) -> None:
+        if saved is not None:
+            saved.iterated(key, cem, history, extra() if extra is not None else None)
+        if stop is not None and stop.is_set():
+            raise _Stopped
+        bar.update(1)
+        bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
+
+    try:
+        return cem.optimize(objective, callback=callback, history=history)
+    finally:
+        bar.close()
+
+
 def _level_key(level: int) -> str:
     """The checkpoint's name for a level's shared search (no node path contains a space)."""
     return f"level {level}"
@@ -539,20 +571,7 @@ def _run_shared_experiment(
         cem.load_state_dict(state["cem"])
         history = state["history"]
     description = f"experiment level {level} ({len(searching)} nodes, {len(members)} envs)"
-    bar = progress_bar(progress, description, cem.iterations)
-    if history:
-        bar.update(len(history))
-
-    def callback(iteration: int, entry: dict[str, float]) -> None:
-        if saved is not None:
-            saved.iterated(key, cem, history)
-        bar.update(1)
-        bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
-
-    try:
-        result = cem.optimize(objective, callback=callback, history=history)
-    finally:
-        bar.close()
+    result = _search(cem, objective, history, key, saved, progress, description)
     best = population.rollout_features(result.best_plan, features, repeat, indices=members)[0]
     with _SCORING:
         outcomes = scored(best)
@@ -636,26 +655,14 @@ def _run_experiment(
         voters = state["extra"].get("voters", voters)
         # Consensus checkpoints written before the iterations were kept: iteration unknown (-1).
         scored.setdefault("iterations", [-1] * len(scored["scores"]))
+    def extra() -> dict[str, Any] | None:
+        saving = {"scored": scored} if keep_scored else {}
+        if config.crossing:
+            saving["voters"] = voters
+        return saving or None
+
     description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
-    bar = progress_bar(progress, description, cem.iterations)
-    if history:  # a resumed node's iterations already run
-        bar.update(len(history))
-
-    def callback(iteration: int, entry: dict[str, float]) -> None:
-        if saved is not None:
-            extra = {"scored": scored} if keep_scored else {}
-            if config.crossing:
-                extra["voters"] = voters
-            saved.iterated(node.path, cem, history, extra or None)
-        if stop is not None and stop.is_set():
-            raise _Stopped
-        bar.update(1)
-        bar.set_postfix_str(f"best {entry['best_so_far']:.4g}")
-
-    try:
-        result = cem.optimize(objective, callback=callback, history=history)
-    finally:
-        bar.close()
+    result = _search(cem, objective, history, node.path, saved, progress, description, extra, stop)
     # Re-run the best plan once (deterministic) for its labels and clustering model.
     chosen = result.best_plan
     if keep_scored and scored["scores"]:
