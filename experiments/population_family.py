@@ -11,10 +11,10 @@ level-consistent: one factor per level).
 
 The family is split once, here, into a part that settings may be tuned on and a part held out of all
 tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
-one. A second and a third held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`) were each fixed
-after the one before had been seen, for settings chosen since. Screen settings at ``--budget
-reduced`` on the tuned part; run the held-out parts at ``--budget full`` (the env's defaults, the
-paper's).
+one. A second, a third and a fourth held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`,
+:data:`HELD_OUT_4`) were each fixed after the one before had been seen, for settings chosen since.
+Screen settings at ``--budget reduced`` on the tuned part; run the held-out parts at ``--budget
+full`` (the env's defaults, the paper's).
 
 Every finished tree is one record in ``--out`` (rewritten atomically after each), keyed by grid,
 seed, budget and settings; a rerun with the same ``--out`` skips what is there, so a campaign can be
@@ -161,6 +161,22 @@ FAMILY: dict[str, Grid] = {
             masses=(0.10, 0.12, 0.30, 0.44, 0.50),
             sizes=(0.055, 0.085),
         ),
+        # -- the fourth held-out part ------------------------------------------------------------
+        Grid("sampled26", "26 envs sampled: mass, size, shape", sampled=26, sample_seed=808),
+        Grid("sampled25cube", "25 cubes sampled: mass, size", shapes=("cube",), sampled=25, sample_seed=909),
+        Grid(
+            "m4s4cube",
+            "4 uneven masses x 4 sizes, cubes",
+            masses=(0.10, 0.16, 0.34, 0.50),
+            sizes=(0.05, 0.065, 0.08, 0.10),
+            shapes=("cube",),
+        ),
+        Grid(
+            "m6s2x2",
+            "6 masses x 2 sizes x 2 shapes",
+            masses=(0.10, 0.18, 0.26, 0.34, 0.42, 0.50),
+            sizes=(0.06, 0.095),
+        ),
     )
 }
 """The family, by name."""
@@ -175,11 +191,18 @@ HELD_OUT_3 = ("sampled30", "sampled22cube", "m3s5cube", "m5s2x2uneven")
 """A third held-out part (12 trees), fixed on 2026-12-20 after the second had been run with
 ``novelty_measure="groups_beyond_chance"`` and before ``shared_experiments`` was screened: run it
 only with settings frozen before it is run. Never change this list."""
+HELD_OUT_4 = ("sampled26", "sampled25cube", "m4s4cube", "m6s2x2")
+"""A fourth held-out part (12 trees), fixed on 2026-12-21 after the third had been seen and before
+the ``block_turn`` feature and the crossing charge at the root under ``shared_experiments`` were
+screened: run it only with settings frozen before it is run. Never change this list."""
 PARTS: dict[str, tuple[str, ...]] = {
-    "tuned": tuple(name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3),
+    "tuned": tuple(
+        name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3 + HELD_OUT_4
+    ),
     "held_out": HELD_OUT,
     "held_out_2": HELD_OUT_2,
     "held_out_3": HELD_OUT_3,
+    "held_out_4": HELD_OUT_4,
 }
 """The grids of each part, by part name."""
 TUNED = PARTS["tuned"]
@@ -204,6 +227,7 @@ PART_TITLES = {
     "held_out": "Held out of all tuning",
     "held_out_2": "Second held-out part (fixed after the first had been seen)",
     "held_out_3": "Third held-out part (fixed after the second had been seen)",
+    "held_out_4": "Fourth held-out part (fixed after the third had been seen)",
     "tuned": "Tuned part",
 }
 
@@ -295,6 +319,7 @@ def _settings_text(record: dict) -> str:
         + (f", crossing={weight:.3g}" if (weight := resolved.get("crossing", 0)) else "")
         + (", rest first" if resolved.get("rest_first") else "")
         + (", shared experiments" if resolved.get("shared_experiments") else "")
+        + (f", features={'+'.join(names)}" if (names := curiosity.get("features")) else "")
     )
 
 
@@ -373,6 +398,9 @@ def main() -> None:
     parser.add_argument("--shared-experiments", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
+    parser.add_argument(
+        "--features", nargs="+", default=None, help="the curiosity's features (default: the env's)"
+    )
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", type=Path, help="the records (JSON) of --part, resumed if present")
     parser.add_argument(
@@ -421,6 +449,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "shared_experiments": args.shared_experiments,
             "score": args.score,
             "resolution": args.resolution,
+            "features": args.features,
         }.items()
         if v is not None
     }

@@ -1199,6 +1199,15 @@ def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tre
         sizes = np.array([len(c.env_indices) for c in children])
         mean = float(np.array([c.score for c in children]) @ sizes / sizes.sum())
         assert mean == pytest.approx(children[0].score_history[-1]["best_so_far"])
+        # With the crossing charge, the root (searching alone) is charged; the level is not.
+        crossed = discover(pop, levels=2, seed=1, progress=False, **settings, crossing=0.5)
+        first, first_plain = crossed.nodes[""].score_history[0], root.score_history[0]
+        assert first_plain["best"] - 0.5 <= first["best"] <= first_plain["best"]
+        level = [crossed.nodes[p] for p in ("0", "1")]
+        assert all(c.is_split for c in level) and np.array_equal(level[0].plan, level[1].plan)
+        sizes = np.array([len(c.env_indices) for c in level])
+        mean = float(np.array([c.score for c in level]) @ sizes / sizes.sum())
+        assert mean == pytest.approx(level[0].score_history[-1]["best_so_far"])
         # Interrupted inside the level's search, a run resumes to the same tree.
         checkpoint = tmp_path / "shared.json"
         with pytest.raises(_Interrupt):

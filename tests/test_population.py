@@ -38,6 +38,29 @@ def pop_grid() -> list[dict]:
     return grid
 
 
+def test_block_turn_accumulates_rotation_times_half_size() -> None:
+    from cc_envs.manipulation.observation import block_turn, observation_parts, observation_slices
+
+    slices = observation_slices(observation_parts(1, goals=False))
+    t = np.arange(50)
+    # One block of size 0.06 turning 0.1 rad a step about z, then back: the accumulated turn
+    # keeps growing while the angle from the start returns to 0.
+    angle = np.where(t < 25, 0.1 * t, 0.1 * (50 - t))
+    obs = np.zeros((2, 50, slices["block_angular_velocity"].stop))
+    obs[:, :, slices["block_size"]] = 0.06
+    q = np.stack([0 * angle, 0 * angle, np.sin(angle / 2), np.cos(angle / 2)], axis=-1)
+    obs[0, :, slices["block_orientation"]] = q
+    obs[1, :, slices["block_orientation"]] = [0.0, 0.0, 0.0, 1.0]
+    turn = block_turn(obs, slices)
+    assert turn.shape == (2, 50, 1)
+    expected = 0.03 * np.concatenate([[0.0], np.cumsum(np.abs(np.diff(angle)))])
+    np.testing.assert_allclose(turn[0, :, 0], expected, atol=1e-6)
+    assert (turn[1] == 0).all()
+    # q and -q are the same rotation: a sign flip mid-trajectory adds no turn.
+    obs[0, 30:, slices["block_orientation"]] *= -1
+    np.testing.assert_allclose(block_turn(obs, slices)[0, :, 0], expected, atol=1e-6)
+
+
 def test_sampled_population_is_seeded_and_in_training_range() -> None:
     a = make_population("CausalSizeMass-v0", num_envs=7, seed=3, workers=1)
     b = make_population("CausalSizeMass-v0", num_envs=7, seed=3, workers=1)
@@ -65,6 +88,8 @@ def test_rollout_shapes_features_and_ground_truth() -> None:
     )
     pose = traj.features("block_pose")
     assert pose.shape == (2, 3, 12, 7) and (pose[..., 6] >= 0).all()
+    turn = traj.features("block_turn")
+    assert turn.shape == (2, 3, 12, 1) and (turn[:, :, 0] == 0).all() and (np.diff(turn, axis=2) >= 0).all()
     assert [f["mass"] for f in traj.factors] == [0.1, 0.3, 0.5]
     # Each action is held action_repeat steps: the time-left channel counts down by 4 ms a step.
     time_left = traj.features("time_left")[0, 0, :, 0]

@@ -130,8 +130,10 @@ class DiscoverySettings:
     experiment. Among a node's few sampled envs a combination of factors can split as cleanly as
     one factor by chance; an experiment that must split every node of the level at once is one
     along a factor (the paper's codes mean one factor per level). The level's CEM simulates as many
-    steps as the nodes' own CEMs would. Needs ``split_choice="best"`` and no ``crossing``. False:
-    every node searches its own experiment (the paper's)."""
+    steps as the nodes' own CEMs would. Needs ``split_choice="best"``; the ``crossing`` charge then
+    acts only where a node searches alone (the root, and a node the level's plan cannot split),
+    where no sibling checks its split. False: every node searches its own experiment (the
+    paper's)."""
 
     def __post_init__(self) -> None:
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
@@ -151,10 +153,10 @@ class DiscoverySettings:
         for name in ("rest_first", "shared_experiments"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if self.shared_experiments and (self.split_choice != "best" or self.crossing):
+        if self.shared_experiments and self.split_choice != "best":
             raise ValueError(
-                "shared_experiments searches one plan per level by its score: it needs split_choice='best' "
-                f"and crossing=0, got split_choice={self.split_choice!r}, crossing={self.crossing!r}"
+                "shared_experiments searches one plan per level by its score: it needs split_choice='best', "
+                f"got split_choice={self.split_choice!r}"
             )
         minority = self.balance_minority
         if isinstance(minority, bool) or not isinstance(minority, (int, float)) or not 0 < minority <= 0.5:

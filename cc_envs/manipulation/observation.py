@@ -108,11 +108,31 @@ def block_displacement(
     return position - position[..., :1, :]
 
 
+def block_turn(observations: np.ndarray, slices: Mapping[str, slice], prefix: str = "block_") -> np.ndarray:
+    """How far the block's surface has turned since its first recorded step, (..., T, 1), in metres.
+
+    The rotation accumulated step by step (rad) times the block's half-size: a sphere that rolls
+    turns by the distance it rolls, a cube that slides by its yaw times its half-edge, a block at
+    rest by nothing. Positions alone cannot tell a rolling sphere from a sliding cube that ends as
+    far away; this tells them apart in the positions' units, with no scale to choose. Time is axis
+    -2.
+    """
+    quaternion = observations[..., slices[prefix + "orientation"]]
+    quaternion = quaternion / np.maximum(np.linalg.norm(quaternion, axis=-1, keepdims=True), 1e-12)
+    cosine = np.abs(np.sum(quaternion[..., 1:, :] * quaternion[..., :-1, :], axis=-1, keepdims=True))
+    steps = 2.0 * np.arccos(np.clip(cosine, 0.0, 1.0))
+    angle = np.concatenate([np.zeros_like(steps[..., :1, :]), np.cumsum(steps, axis=-2)], axis=-2)
+    half_size = 0.5 * observations[..., slices[prefix + "size"]].max(axis=-1, keepdims=True)
+    return angle * half_size
+
+
 def derived_features(num_blocks: int) -> dict[str, DerivedFeature]:
-    """``block_pose`` and ``block_displacement`` of every block (``block1_pose``, ... for several)."""
+    """``block_pose``, ``block_displacement`` and ``block_turn`` of every block (``block1_pose``, ...
+    for several)."""
     out: dict[str, DerivedFeature] = {}
     for i in range(num_blocks):
         prefix = part_prefix("block", i, num_blocks)
         out[prefix + "pose"] = partial(block_pose, prefix=prefix)
         out[prefix + "displacement"] = partial(block_displacement, prefix=prefix)
+        out[prefix + "turn"] = partial(block_turn, prefix=prefix)
     return out
