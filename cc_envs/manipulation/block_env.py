@@ -218,7 +218,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self.observation_slices: dict[str, slice] = observation_slices(parts)
         """Name -> slice of every part of the observation vector."""
         self.derived_features = derived_features(self.num_blocks)
-        """Name -> function: ``block_pose`` and ``block_displacement`` of each block."""
+        """Name -> function: ``block_pose``, ``block_displacement`` and ``block_turn`` of each block."""
         if self.num_blocks > 1:
             self.default_curiosity_features = tuple(
                 part_prefix("block", i, self.num_blocks) + "position" for i in range(self.num_blocks)
