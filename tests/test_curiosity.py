@@ -30,6 +30,19 @@ def test_two_medoids_finds_the_obvious_split_and_respects_min_size() -> None:
     assert min(np.bincount(two_medoids(d, min_size=2)[0])) >= 2
 
 
+def test_two_medoids_never_cuts_trajectories_it_sees_identically() -> None:
+    # Three equally spaced groups of identical trajectories (three sizes at rest): the middle group
+    # is equidistant from medoids in the outer ones, and rounding noise used to cut it.
+    x = np.repeat([0.0, 1.0, 2.0], 4)
+    for seed in range(20):
+        noise = np.random.default_rng(seed).uniform(0, 1e-9, (12, 12))
+        d = np.abs(x[:, None] - x[None])
+        d = np.where(d > 0, d + (noise + noise.T) / 2, 0.0)
+        labels, medoids = two_medoids(d, min_size=3)
+        assert [len(set(labels[k : k + 4])) for k in (0, 4, 8)] == [1, 1, 1]
+        assert labels[:4].tolist() != labels[8:].tolist() and labels[medoids].tolist() == [0, 1]
+
+
 def test_scores_by_hand() -> None:
     x = np.array([0.0, 1.0, 10.0, 12.0])
     d = np.abs(x[:, None] - x[None])

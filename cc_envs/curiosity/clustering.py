@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cc_envs.curiosity.scores import identical_groups
+
 CLUSTERINGS = ("kmedoids", "average", "kmeans")
 """Split methods; ``kmeans`` is tslearn's soft-DTW k-means on the raw trajectories (the paper's code)."""
 
@@ -23,6 +25,12 @@ def canonical_labels(labels: np.ndarray) -> np.ndarray:
 
 def two_medoids(distances: np.ndarray, min_size: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Exhaustive 2-medoids on a distance matrix (N, N).
+
+    Trajectories that the distances show identically (:func:`~cc_envs.curiosity.scores.
+    identical_groups`: at distance 0 from each other and from the same others, e.g. blocks of one
+    size left at rest, after the curiosity's resolution) always join the same cluster: each such
+    group joins the medoid nearer to the group as a whole. Otherwise a group equidistant from both
+    medoids (the middle of three equally spaced sizes) would be cut by rounding noise.
 
     Parameters
     ----------
@@ -43,7 +51,14 @@ def two_medoids(distances: np.ndarray, min_size: int = 1) -> tuple[np.ndarray, n
     n = d.shape[0]
     a, b = np.triu_indices(n, k=1)
     # (pairs, N): whether each trajectory is nearer to medoid b than to medoid a.
-    to_b = d[b] < d[a]
+    nearer = d[b] - d[a]
+    groups = identical_groups(d)
+    if len(groups) < n:
+        member = np.zeros((n, len(groups)))
+        for g, rows in enumerate(groups):
+            member[rows, g] = 1.0
+        nearer = (nearer @ member) @ member.T  # each trajectory carries its group's sum
+    to_b = nearer < 0
     cost = np.where(to_b, d[b], d[a]).sum(axis=1)
     sizes_b = to_b.sum(axis=1)
     ok = (sizes_b >= min_size) & (n - sizes_b >= min_size)
