@@ -11,8 +11,9 @@ level-consistent: one factor per level).
 
 The family is split once, here, into a part that settings may be tuned on and a part held out of all
 tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
-one. A second, a third and a fourth held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`,
-:data:`HELD_OUT_4`) were each fixed after the one before had been seen, for settings chosen since.
+one. A second to a fifth held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`,
+:data:`HELD_OUT_4`, :data:`HELD_OUT_5`) were each fixed after the one before had been seen, for
+settings chosen since.
 Screen settings at ``--budget reduced`` on the tuned part; run the held-out parts at ``--budget
 full`` (the env's defaults, the paper's).
 
@@ -177,6 +178,22 @@ FAMILY: dict[str, Grid] = {
             masses=(0.10, 0.18, 0.26, 0.34, 0.42, 0.50),
             sizes=(0.06, 0.095),
         ),
+        # -- the fifth held-out part -------------------------------------------------------------
+        Grid("sampled34", "34 envs sampled: mass, size, shape", sampled=34, sample_seed=1010),
+        Grid("sampled23cube", "23 cubes sampled: mass, size", shapes=("cube",), sampled=23, sample_seed=1111),
+        Grid(
+            "m5s3x2gap",
+            "5 masses with a gap x 3 uneven sizes x 2 shapes",
+            masses=(0.10, 0.14, 0.18, 0.40, 0.50),
+            sizes=(0.05, 0.07, 0.10),
+        ),
+        Grid(
+            "m8s2cube",
+            "8 masses x 2 sizes, cubes",
+            masses=(0.10, 0.16, 0.21, 0.27, 0.33, 0.39, 0.44, 0.50),
+            sizes=(0.06, 0.09),
+            shapes=("cube",),
+        ),
     )
 }
 """The family, by name."""
@@ -195,14 +212,20 @@ HELD_OUT_4 = ("sampled26", "sampled25cube", "m4s4cube", "m6s2x2")
 """A fourth held-out part (12 trees), fixed on 2026-12-21 after the third had been seen and before
 the ``block_turn`` feature and the crossing charge at the root under ``shared_experiments`` were
 screened: run it only with settings frozen before it is run. Never change this list."""
+HELD_OUT_5 = ("sampled34", "sampled23cube", "m5s3x2gap", "m8s2cube")
+"""A fifth held-out part (12 trees), fixed on 2026-12-21 after the fourth had been seen and before
+CEM restarts were screened: run it only with settings frozen before it is run. Never change this
+list."""
 PARTS: dict[str, tuple[str, ...]] = {
     "tuned": tuple(
-        name for name in FAMILY if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3 + HELD_OUT_4
+        name for name in FAMILY
+        if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3 + HELD_OUT_4 + HELD_OUT_5
     ),
     "held_out": HELD_OUT,
     "held_out_2": HELD_OUT_2,
     "held_out_3": HELD_OUT_3,
     "held_out_4": HELD_OUT_4,
+    "held_out_5": HELD_OUT_5,
 }
 """The grids of each part, by part name."""
 TUNED = PARTS["tuned"]
@@ -228,6 +251,7 @@ PART_TITLES = {
     "held_out_2": "Second held-out part (fixed after the first had been seen)",
     "held_out_3": "Third held-out part (fixed after the second had been seen)",
     "held_out_4": "Fourth held-out part (fixed after the third had been seen)",
+    "held_out_5": "Fifth held-out part (fixed after the fourth had been seen)",
     "tuned": "Tuned part",
 }
 
