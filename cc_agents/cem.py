@@ -17,7 +17,10 @@ Refits:
   ``min_std``), samples clipped to the action bounds.
 
 The search starts from the paper's initialisation, uniform over the action bounds, unless
-:meth:`CEM.start_from` centres it on a given plan (fine-tuning a discovered experiment).
+:meth:`CEM.start_from` centres it on a given plan (fine-tuning a discovered experiment). With
+``restarts`` > 1 it runs ``iterations`` rounds that many times, each restart from the uniform
+initialisation again, and keeps the best plan of all: a search that converged on one local optimum
+gets independent chances at another, for ``restarts`` times the simulation.
 """
 
 from __future__ import annotations
@@ -79,6 +82,9 @@ class CEM:
         w = (n + 2) / n. Default 1.35.
     min_std
         Gaussian refit only: added to the elites' standard deviation.
+    restarts
+        Independent searches of ``iterations`` rounds each, every one from the uniform
+        initialisation; :meth:`optimize` returns the best plan of all. Default 1.
     low, high
         Action bounds (scalars or (action_dim,) arrays).
     seed
@@ -98,12 +104,14 @@ class CEM:
         low: float | np.ndarray = -1.0,
         high: float | np.ndarray = 1.0,
         seed: int | np.random.Generator | None = None,
+        restarts: int = 1,
     ) -> None:
         for name, value, least in (
             ("action_dim", action_dim, 1),
             ("horizon", horizon, 1),
             ("num_plans", num_plans, 2),
             ("iterations", iterations, 1),
+            ("restarts", restarts, 1),
         ):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
                 raise ValueError(f"{name} must be an int >= {least}, got {value!r}")
@@ -112,7 +120,7 @@ class CEM:
         if refit not in REFITS:
             raise ValueError(f"unknown refit {refit!r}; choose one of {REFITS}")
         self.action_dim, self.horizon = int(action_dim), int(horizon)
-        self.num_plans, self.iterations = int(num_plans), int(iterations)
+        self.num_plans, self.iterations, self.restarts = int(num_plans), int(iterations), int(restarts)
         self.num_elites = min(self.num_plans, max(2, round(elite_fraction * self.num_plans)))
         if widening == "paper":
             widening = (self.num_elites + 2) / self.num_elites
@@ -164,10 +172,11 @@ class CEM:
         action_space: Any,
         seed: int | np.random.Generator | None = None,
         min_std: float = 0.0,
+        restarts: int = 1,
     ) -> CEM:
         """A CEM over plans of ``settings.horizon`` actions of ``action_space`` (a ``Box``: its shape
         and bounds), with ``settings``' budget and refit (``action_repeat`` is the rollout's, not
-        the planner's)."""
+        the planner's), run ``restarts`` times."""
         if len(action_space.shape) != 1:
             raise ValueError(f"the action space must be 1-D (a Box of shape (act_dim,)), got {action_space}")
         return cls(
@@ -182,7 +191,13 @@ class CEM:
             low=action_space.low,
             high=action_space.high,
             seed=seed,
+            restarts=restarts,
         )
+
+    @property
+    def total_iterations(self) -> int:
+        """The rounds :meth:`optimize` runs: ``iterations`` x ``restarts``."""
+        return self.iterations * self.restarts
 
     def ask(self) -> np.ndarray:
         """Sample ``num_plans`` plans, (num_plans, horizon, action_dim), inside the bounds."""
@@ -258,13 +273,18 @@ class CEM:
         callback: Callable[[int, dict[str, float]], None] | None = None,
         history: list[dict[str, float]] | None = None,
     ) -> CEMResult:
-        """Run ``iterations`` rounds of ask -> ``objective(plans) -> scores (P,)`` -> tell.
+        """Run ``iterations`` rounds of ask -> ``objective(plans) -> scores (P,)`` -> tell, ``restarts``
+        times (each restart samples uniformly over the action bounds again; the best plan is the
+        best of all rounds).
 
         ``history``: the entries of the iterations already run (a search restored with
         :meth:`load_state_dict`); the search continues after them and appends to the list.
         """
         history = [] if history is None else history
-        for iteration in range(len(history), self.iterations):
+        for iteration in range(len(history), self.total_iterations):
+            if iteration and iteration % self.iterations == 0:
+                self.lower, self.upper = self.low.copy(), self.high.copy()
+                self.mean = self.std = None
             plans = self.ask()
             scores = np.asarray(objective(plans), dtype=np.float64)
             elites = self.tell(plans, scores)

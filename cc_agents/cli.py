@@ -110,6 +110,7 @@ def _discover(args: argparse.Namespace) -> int:
         crossing=args.crossing,
         rest_first=args.rest_first,
         shared_experiments=args.shared_experiments,
+        restarts=args.restarts,
     )
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
@@ -311,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="weight of the charge on a split that crosses the CEM's first, uniformly drawn plans' splits "
         "while depending on them (a split along a combination of factors; 0: off)",
+    )
+    disc.add_argument(
+        "--restarts",
+        type=int,
+        default=None,
+        help="independent CEM searches per experiment, each from the uniform start; the best plan of all (1)",
     )
     cur = disc.add_argument_group("curiosity")
     cur.add_argument(

@@ -420,6 +420,7 @@ def main() -> None:
     parser.add_argument("--crossing", type=float, default=None)
     parser.add_argument("--rest-first", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--shared-experiments", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument("--restarts", type=int, default=None)
     parser.add_argument("--score", default=None, help="the curiosity's score (its default if not given)")
     parser.add_argument("--resolution", type=float, default=None, help="the curiosity's resolution")
     parser.add_argument(
@@ -471,6 +472,7 @@ def run_part(args: argparse.Namespace) -> list[dict]:
             "crossing": args.crossing,
             "rest_first": args.rest_first,
             "shared_experiments": args.shared_experiments,
+            "restarts": args.restarts,
             "score": args.score,
             "resolution": args.resolution,
             "features": args.features,

@@ -184,3 +184,57 @@ def test_a_search_saved_midway_continues_to_the_same_result(refit: str) -> None:
     np.testing.assert_array_equal(result.best_plan, whole.best_plan)
     assert result.history == whole.history
     assert len(result.history) == 8 and [h["iteration"] for h in result.history] == list(range(8))
+
+
+def test_restarts_search_again_from_the_uniform_start_and_keep_the_best_of_all() -> None:
+    asked: list[np.ndarray] = []
+    target = np.full((2, 2), 0.9)
+
+    def objective(plans: np.ndarray) -> np.ndarray:
+        asked.append(plans.copy())
+        return _quadratic(target)(plans)
+
+    cem = CEM(action_dim=2, horizon=2, num_plans=20, iterations=4, seed=0, restarts=3)
+    assert cem.total_iterations == 12
+    result = cem.optimize(objective)
+    assert len(result.history) == 12 == len(asked)
+    assert [h["iteration"] for h in result.history] == list(range(12))
+    # Each restart's first round spreads over the whole action box again; later rounds narrow.
+    for first in (0, 4, 8):
+        assert asked[first].min() < -0.6 and asked[first].max() > 0.6
+        assert np.ptp(asked[first + 3]) < np.ptp(asked[first])
+    # The best plan is the best of every round, and best_so_far never drops at a restart.
+    every = np.concatenate(asked)
+    scores = _quadratic(target)(every)
+    np.testing.assert_array_equal(result.best_plan, every[np.argmax(scores)])
+    assert result.best_score == scores.max()
+    so_far = [h["best_so_far"] for h in result.history]
+    assert so_far == sorted(so_far)
+    # One restart is the plain search.
+    one = CEM(action_dim=2, horizon=2, num_plans=20, iterations=4, seed=0, restarts=1)
+    one = one.optimize(_quadratic(target))
+    np.testing.assert_array_equal(one.best_plan, every[:80][np.argmax(scores[:80])])
+    with pytest.raises(ValueError, match="restarts"):
+        CEM(action_dim=2, restarts=0)
+
+
+def test_a_search_with_restarts_saved_at_a_restart_continues_to_the_same_result() -> None:
+    import json
+
+    target = np.random.default_rng(5).uniform(-0.8, 0.8, size=(3, 2))
+    kwargs = {"action_dim": 2, "horizon": 3, "iterations": 3, "restarts": 2}
+    whole = CEM(**kwargs, seed=6).optimize(_quadratic(target))
+    first = CEM(**kwargs, seed=6)
+    history: list = []
+
+    def stop_before_the_restart(iteration: int, entry: dict) -> None:
+        if iteration == 2:  # the last round of the first search
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        first.optimize(_quadratic(target), callback=stop_before_the_restart, history=history)
+    again = CEM(**kwargs, seed=99)
+    again.load_state_dict(json.loads(json.dumps(first.state_dict())))
+    result = again.optimize(_quadratic(target), history=json.loads(json.dumps(history)))
+    np.testing.assert_array_equal(result.best_plan, whole.best_plan)
+    assert result.history == whole.history and len(result.history) == 6

@@ -562,6 +562,7 @@ def test_settings_take_the_populations_experiment_defaults_and_flat_overrides() 
             "rest_first",
             "crossing",
             "shared_experiments",
+            "restarts",
         ]
         assert type(flat["horizon"]) is int and flat["elite_fraction"] == 1.0
         assert isinstance(flat["elite_fraction"], float) and json.loads(json.dumps(flat)) == flat
@@ -661,6 +662,8 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "0.5",
         "--rest-first",
         "--shared-experiments",
+        "--restarts",
+        "2",
     ]
     args = build_parser().parse_args(["discover", *flags])
     given = {name: getattr(args, name) for name in names}
@@ -675,6 +678,7 @@ def test_every_discovery_setting_has_a_cli_flag() -> None:
         "crossing": 0.5,
         "rest_first": True,
         "shared_experiments": True,
+        "restarts": 2,
     }
     assert (args.resolution, args.score) == (0.002, "silhouette")
 
@@ -1232,5 +1236,40 @@ def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tre
         assert not alike.is_split and alike.score == -np.inf
         assert len(alike.score_history) == 2 * settings["iterations"]  # the level's search, then its own
         assert alike.score_history[: settings["iterations"]] == other.score_history
+    finally:
+        pop.close()
+
+
+def test_restarts_search_each_experiment_again_and_keep_the_best_plan(tmp_path) -> None:
+    from cc_agents.discovery import DiscoverySettings
+    from cc_agents.downstream.planners import discovery_timesteps
+
+    with pytest.raises(ValueError, match="restarts"):
+        DiscoverySettings(restarts=0)
+    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    try:
+        for shared in (False, True):
+            settings = {**SMALL, "shared_experiments": shared}
+            once = discover(pop, levels=2, seed=3, progress=False, **settings)
+            before = pop.simulated_steps
+            twice = discover(pop, levels=2, seed=3, progress=False, **settings, restarts=2)
+            assert discovery_timesteps(twice) == pop.simulated_steps - before
+            # The first search is the one restarts=1 runs; the node keeps the best plan of both.
+            root, root_once = twice.nodes[""], once.nodes[""]
+            n = settings["iterations"]
+            searched = [node for node in twice.nodes.values() if node.score_history]
+            assert len(searched) > 1 and all(len(node.score_history) in (2 * n, 4 * n) for node in searched)
+            assert len(root.score_history) == 2 * n
+            assert root.score_history[:n] == root_once.score_history
+            assert root.score == pytest.approx(max(h["best"] for h in root.score_history))
+            assert root.score >= root_once.score
+            # Interrupted in the second search, a run resumes to the same tree.
+            checkpoint = tmp_path / f"restarts_{shared}.json"
+            again = {**settings, "restarts": 2, "checkpoint": checkpoint}
+            with pytest.raises(_Interrupt):
+                discover(pop, levels=2, seed=3, progress=_stop_after(n + 1), **again)
+            resumed = discover(pop, levels=2, seed=3, progress=False, **again)
+            assert resumed.to_dict() == twice.to_dict()
     finally:
         pop.close()

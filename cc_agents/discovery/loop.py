@@ -483,7 +483,9 @@ def _agreed_split(scored: dict[str, list[Any]], config: DiscoverySettings) -> in
     scores, labels = np.array(scored["scores"]), np.array(scored["labels"])
     if config.split_choice == "consensus":
         return consensus_choice(scores, labels, config.consensus_margin)
-    first = np.array(scored["iterations"]) == 0
+    # The first round of every restart samples uniformly: independent experiments.
+    rounds = np.array(scored["iterations"])
+    first = (rounds >= 0) & (rounds % config.cem.iterations == 0)
     return support_choice(scores, labels, scores[first], labels[first], config.consensus_margin)
 
 
@@ -501,7 +503,7 @@ def _search(
     """Run ``cem`` on ``objective`` from ``history`` (the iterations a resumed search already ran)
     with a progress bar, saving its state under ``key`` (with ``extra()``) after every iteration;
     raises ``_Stopped`` once ``stop`` is set."""
-    bar = progress_bar(progress, description, cem.iterations)
+    bar = progress_bar(progress, description, cem.total_iterations)
     if history:
         bar.update(len(history))
 
@@ -548,7 +550,10 @@ def _run_shared_experiment(
     repeat = config.cem.action_repeat
     key = _level_key(level)
     cem = CEM.from_settings(
-        config.cem, population.single_action_space, seed=np.random.default_rng([seed, level, 2**level])
+        config.cem,
+        population.single_action_space,
+        seed=np.random.default_rng([seed, level, 2**level]),
+        restarts=config.restarts,
     )
 
     def scored(x: np.ndarray) -> list[tuple[Any, float]]:
@@ -606,7 +611,9 @@ def _run_experiment(
     returned: a forced split would send every env down one branch and code nothing."""
     min_size = curiosity.min_size(len(node.env_indices))
     repeat = config.cem.action_repeat
-    cem = CEM.from_settings(config.cem, population.single_action_space, seed=_node_rng(seed, node.path))
+    cem = CEM.from_settings(
+        config.cem, population.single_action_space, seed=_node_rng(seed, node.path), restarts=config.restarts
+    )
 
     def score(outcome: Any) -> float:
         return _plan_score(outcome, references, config, min_size)

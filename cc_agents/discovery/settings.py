@@ -135,7 +135,16 @@ class DiscoverySettings:
     where no sibling checks its split. False: every node searches its own experiment (the
     paper's)."""
 
+    restarts: int = 1
+    """Independent CEM searches per experiment (each node's, or each level's under
+    ``shared_experiments``), each from the uniform initialisation; the experiment is the best plan
+    of all. A search that converged on a split one env short of a factor gets another start, for
+    ``restarts`` times the simulation of every searched node. 1: one search (the paper's)."""
+
     def __post_init__(self) -> None:
+        restarts = self.restarts
+        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
+            raise ValueError(f"restarts must be an int >= 1, got {restarts!r}")
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
             raise ValueError(f"cem must be a CEMSettings or None, got {self.cem!r}")
         size = self.min_split_size
