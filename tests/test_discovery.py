@@ -1064,27 +1064,52 @@ def test_crossing_charges_a_split_along_a_combination_of_factors_not_one_along_a
 
 
 def test_the_crossing_charge_is_checkpointed_and_resumes_to_the_same_tree(tmp_path) -> None:
-    factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
+    from cc_agents.discovery.consensus import crossing_charge
+
+    # Shape x size x mass, 8 envs: at seed 2 some of the root's first plans split a combination of
+    # factors (light spheres) that the other first plans' splits cross, so the charge is not 0.
+    factors = [
+        {"mass": m, "size": s, "shape": shape}
+        for m in (0.1, 0.5)
+        for s in (0.05, 0.08)
+        for shape in ("cube", "sphere")
+    ]
     settings = {**SMALL, "iterations": 2, "crossing": 0.5}
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalShapeSizeMass-v0", factors=factors, workers=1)
     try:
         with pytest.raises(ValueError, match="crossing"):
             discover(pop, crossing=-0.5)
-        whole = discover(pop, levels=2, seed=1, progress=False, **settings)
-        plain = discover(pop, levels=1, seed=1, progress=False, **{**settings, "crossing": 0.0})
+        whole = discover(pop, levels=2, seed=2, progress=False, **settings)
+        plain = discover(pop, levels=1, seed=2, progress=False, **{**settings, "crossing": 0.0})
         assert whole.settings["crossing"] == 0.5
-        # The CEM's first plans are the same with or without the charge (the same seed); each is
-        # charged at most its weight, so no plan's value rises and none falls by more than 0.5.
-        first, first_plain = whole.nodes[""].score_history[0], plain.nodes[""].score_history[0]
-        assert first_plain["best"] - 0.5 <= first["best"] <= first_plain["best"]
         checkpoint = tmp_path / "crossing.json"
         with pytest.raises(_Interrupt):
-            discover(pop, levels=2, seed=1, progress=_stop_after(1), checkpoint=checkpoint, **settings)
+            discover(pop, levels=2, seed=2, progress=_stop_after(1), checkpoint=checkpoint, **settings)
         running = json.loads(checkpoint.read_text())["running"]
-        voters = [state["extra"]["voters"] for state in running]
-        assert all(1 <= len(v["scores"]) == len(v["labels"]) <= SMALL["num_plans"] for v in voters)
-        resumed = discover(pop, levels=2, seed=1, progress=False, checkpoint=checkpoint, **settings)
+        assert [state["path"] for state in running] == [""]
+        # The voters are the root's first plans with their uncharged scores (the same seed: the
+        # plans the run without the charge scored first), and each first plan loses 0.5 x its charge.
+        voters = running[0]["extra"]["voters"]
+        labels, scores = np.array(voters["labels"]), np.array(voters["scores"])
+        assert len(scores) == SMALL["num_plans"] and scores.max() == pytest.approx(
+            plain.nodes[""].score_history[0]["best"]
+        )
+        charge = crossing_charge(labels, labels, scores)
+        assert charge.max() > 0.1
+        first = whole.nodes[""].score_history[0]["best"]
+        assert first == pytest.approx((scores - 0.5 * charge).max())
+        assert first < scores.max() - 0.01
+        resumed = discover(pop, levels=2, seed=2, progress=False, checkpoint=checkpoint, **settings)
         assert resumed.to_dict() == whole.to_dict()
+        # Under shared_experiments the root, searching alone, is charged as before; the level's
+        # plan is not: its best is the envs-weighted mean of the nodes' uncharged scores.
+        shared = discover(pop, levels=2, seed=2, progress=False, **settings, shared_experiments=True)
+        assert shared.nodes[""].score_history == whole.nodes[""].score_history
+        level = [shared.nodes[p] for p in ("0", "1")]
+        assert all(c.is_split for c in level) and np.array_equal(level[0].plan, level[1].plan)
+        sizes = np.array([len(c.env_indices) for c in level])
+        mean = float(np.array([c.score for c in level]) @ sizes / sizes.sum())
+        assert mean == pytest.approx(level[0].score_history[-1]["best_so_far"])
     finally:
         pop.close()
 
@@ -1203,15 +1228,6 @@ def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tre
         sizes = np.array([len(c.env_indices) for c in children])
         mean = float(np.array([c.score for c in children]) @ sizes / sizes.sum())
         assert mean == pytest.approx(children[0].score_history[-1]["best_so_far"])
-        # With the crossing charge, the root (searching alone) is charged; the level is not.
-        crossed = discover(pop, levels=2, seed=1, progress=False, **settings, crossing=0.5)
-        first, first_plain = crossed.nodes[""].score_history[0], root.score_history[0]
-        assert first_plain["best"] - 0.5 <= first["best"] <= first_plain["best"]
-        level = [crossed.nodes[p] for p in ("0", "1")]
-        assert all(c.is_split for c in level) and np.array_equal(level[0].plan, level[1].plan)
-        sizes = np.array([len(c.env_indices) for c in level])
-        mean = float(np.array([c.score for c in level]) @ sizes / sizes.sum())
-        assert mean == pytest.approx(level[0].score_history[-1]["best_so_far"])
         # Interrupted inside the level's search, a run resumes to the same tree.
         checkpoint = tmp_path / "shared.json"
         with pytest.raises(_Interrupt):
