@@ -343,6 +343,7 @@ def _settings_text(record: dict) -> str:
         + (f", crossing={weight:.3g}" if (weight := resolved.get("crossing", 0)) else "")
         + (", rest first" if resolved.get("rest_first") else "")
         + (", shared experiments" if resolved.get("shared_experiments") else "")
+        + (f", restarts={restarts}" if (restarts := resolved.get("restarts", 1)) != 1 else "")
         + (f", features={'+'.join(names)}" if (names := curiosity.get("features")) else "")
     )
 
