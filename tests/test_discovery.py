@@ -1264,28 +1264,31 @@ def test_restarts_search_each_experiment_again_and_keep_the_best_plan(tmp_path) 
         DiscoverySettings(restarts=0)
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
     pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    n = SMALL["iterations"]
     try:
-        for shared in (False, True):
+        # A node's own search (the root), then a level's shared search.
+        for shared, levels in ((False, 1), (True, 2)):
             settings = {**SMALL, "shared_experiments": shared}
-            once = discover(pop, levels=2, seed=3, progress=False, **settings)
+            once = discover(pop, levels=levels, seed=3, progress=False, **settings)
             before = pop.simulated_steps
-            twice = discover(pop, levels=2, seed=3, progress=False, **settings, restarts=2)
+            twice = discover(pop, levels=levels, seed=3, progress=False, **settings, restarts=2)
             assert discovery_timesteps(twice) == pop.simulated_steps - before
+            searched = [node for node in twice.nodes.values() if node.score_history]
+            assert len(searched) == (1 if levels == 1 else 3)
+            assert all(len(node.score_history) in (2 * n, 4 * n) for node in searched)
             # The first search is the one restarts=1 runs; the node keeps the best plan of both.
             root, root_once = twice.nodes[""], once.nodes[""]
-            n = settings["iterations"]
-            searched = [node for node in twice.nodes.values() if node.score_history]
-            assert len(searched) > 1 and all(len(node.score_history) in (2 * n, 4 * n) for node in searched)
-            assert len(root.score_history) == 2 * n
             assert root.score_history[:n] == root_once.score_history
             assert root.score == pytest.approx(max(h["best"] for h in root.score_history))
             assert root.score >= root_once.score
-            # Interrupted in the second search, a run resumes to the same tree.
-            checkpoint = tmp_path / f"restarts_{shared}.json"
-            again = {**settings, "restarts": 2, "checkpoint": checkpoint}
-            with pytest.raises(_Interrupt):
-                discover(pop, levels=2, seed=3, progress=_stop_after(n + 1), **again)
-            resumed = discover(pop, levels=2, seed=3, progress=False, **again)
-            assert resumed.to_dict() == twice.to_dict()
+        # Interrupted in the level's second search, a run resumes to the same tree.
+        again = {**settings, "restarts": 2, "checkpoint": tmp_path / "restarts.json"}
+        with pytest.raises(_Interrupt):
+            discover(pop, levels=2, seed=3, progress=_stop_after(2 * n + n + 1), **again)
+        assert [s["path"] for s in json.loads((tmp_path / "restarts.json").read_text())["running"]] == [
+            "level 1"
+        ]
+        resumed = discover(pop, levels=2, seed=3, progress=False, **again)
+        assert resumed.to_dict() == twice.to_dict()
     finally:
         pop.close()
