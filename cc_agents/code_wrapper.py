@@ -9,6 +9,7 @@ same factors. Each distinct factor set is coded once and cached.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -17,10 +18,12 @@ from gymnasium import spaces
 
 from cc_agents.context import causal_base
 from cc_agents.discovery import ExperimentTree
-from cc_agents.inference import infer
+from cc_agents.inference import infer_both
 
 NOT_SPLIT = -1.0
-"""The code's value at a level below a node that was not split."""
+"""The binary code's value at a level below a node that was not split."""
+CODES = ("binary", "graded", "both")
+"""What :class:`CausalCode` appends: the bits, the graded values, or the bits then the graded values."""
 
 
 def _scene(env: gym.Env) -> tuple[type, Any, int]:
@@ -32,12 +35,16 @@ def _scene(env: gym.Env) -> tuple[type, Any, int]:
 class CausalCode(gym.ObservationWrapper):
     """Append the causal code of the env's factors to every observation.
 
-    The observation becomes ``obs ⊕ z``: one float per tree level, 0 or 1 (the branch taken at that
-    level), :data:`NOT_SPLIT` below a node that was not split. ``z`` is the code ``infer`` gives a
-    twin of the env -- ``gym.make(tree.env_id, **tree.env_kwargs)`` with the env's factors -- so the
-    policy sees what the experiments tell, never the factors themselves. The code is recomputed
-    whenever the env's factors change (at a reset with ``options={"factors": ...}`` or by a
-    schedule) and cached per factor set (:attr:`codes`).
+    The observation becomes ``obs ⊕ z``. With ``code="binary"`` (the paper's) z is one float per
+    tree level, 0 or 1 (the branch taken at that level), :data:`NOT_SPLIT` below a node that was not
+    split. With ``code="graded"`` it is each level's graded value (``infer(..., graded=True)``:
+    signed by the bit, -1 and +1 at the node's cluster centres, unbounded beyond them) and
+    :data:`~cc_agents.discovery.GRADED_NOT_SPLIT` (0.0, never a real graded value) below an
+    unsplit node; ``code="both"`` appends the bits, then the graded values. ``z`` is what ``infer``
+    gives a twin of the env -- ``gym.make(tree.env_id, **tree.env_kwargs)`` with the env's factors --
+    so the policy sees what the experiments tell, never the factors themselves. The code is
+    recomputed whenever the env's factors change (at a reset with ``options={"factors": ...}`` or by
+    a schedule) and cached per factor set (:attr:`codes`).
 
     Parameters
     ----------
@@ -48,20 +55,36 @@ class CausalCode(gym.ObservationWrapper):
         An :class:`~cc_agents.discovery.ExperimentTree` discovered on an env of the same scene
         (the same env class, robot and number of blocks), e.g. on ``CausalMass-v0`` for
         ``CausalTransferMass-v0``, whose factors include every factor of ``env``.
+    code
+        One of :data:`CODES`.
+    substitutes
+        A control, not for use: factor set (JSON, sorted keys, as :attr:`codes`' keys) -> the
+        factor set whose code it gets instead (e.g. codes shuffled across the training sets).
 
     Raises
     ------
     ValueError
         If the tree comes from another scene, if ``env`` has a factor the tree's env does not
-        vary, or (when coding) if a factor value lies outside the tree env's validity bounds.
+        vary, for an unknown ``code``, or (when coding) if a factor value lies outside the tree
+        env's validity bounds.
     """
 
-    def __init__(self, env: gym.Env, tree: ExperimentTree) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        tree: ExperimentTree,
+        code: str = "binary",
+        substitutes: Mapping[str, Mapping[str, Any]] | None = None,
+    ) -> None:
         super().__init__(env)
         base = causal_base(env, "CausalCode")
         if not isinstance(tree, ExperimentTree):
             raise ValueError(f"tree must be an ExperimentTree, got {type(tree).__name__}")
+        if code not in CODES:
+            raise ValueError(f"unknown code {code!r}; choose one of {CODES}")
         self.tree = tree
+        self.code = code
+        self.substitutes = {k: dict(v) for k, v in (substitutes or {}).items()}
         self._twin = gym.make(tree.env_id, **tree.env_kwargs)
         if _scene(self._twin) != _scene(env):
             raise ValueError(
@@ -78,26 +101,48 @@ class CausalCode(gym.ObservationWrapper):
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise ValueError(f"CausalCode needs a flat Box observation space, got {space}")
         levels = tree.levels
+        low, high = [space.low], [space.high]
+        if code in ("binary", "both"):
+            low.append(np.full(levels, NOT_SPLIT))
+            high.append(np.ones(levels))
+        if code in ("graded", "both"):
+            low.append(np.full(levels, -np.inf))
+            high.append(np.full(levels, np.inf))
         self.observation_space = spaces.Box(
-            np.concatenate([space.low, np.full(levels, NOT_SPLIT)]).astype(space.dtype),
-            np.concatenate([space.high, np.ones(levels)]).astype(space.dtype),
+            np.concatenate(low).astype(space.dtype),
+            np.concatenate(high).astype(space.dtype),
             dtype=space.dtype,
         )
-        self.codes: dict[str, np.ndarray] = {}
-        """Factor set (JSON, sorted keys) -> its code (levels,) int64, for every set coded so far."""
+        self.codes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        """Factor set (JSON, sorted keys) -> its bits (levels,) int64 and graded values (levels,)
+        float64, for every set coded so far."""
         self._key: str | None = None
-        self._code = np.full(levels, NOT_SPLIT)
+        self._z = np.zeros(self.observation_space.shape[0] - space.shape[0])
 
     def code_of(self, factors: dict[str, Any]) -> np.ndarray:
-        """The code (levels,) int64 of ``factors`` (cached): ``infer`` on the twin with them."""
+        """The bits (levels,) int64 of ``factors`` (cached): ``infer`` on the twin with them."""
+        return self._coded(factors)[0]
+
+    def graded_of(self, factors: dict[str, Any]) -> np.ndarray:
+        """The graded values (levels,) float64 of ``factors`` (cached): ``infer(..., graded=True)``."""
+        return self._coded(factors)[1]
+
+    def z_of(self, factors: dict[str, Any]) -> np.ndarray:
+        """What the wrapper appends for ``factors`` under its ``code`` (float64)."""
+        bits, graded = self._coded(factors)
+        parts = {"binary": [bits], "graded": [graded], "both": [bits, graded]}[self.code]
+        return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
+
+    def _coded(self, factors: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         key = json.dumps(factors, sort_keys=True)
-        code = self.codes.get(key)
-        if code is None:
+        key = json.dumps(self.substitutes[key], sort_keys=True) if key in self.substitutes else key
+        coded = self.codes.get(key)
+        if coded is None:
             twin = self._twin.unwrapped
-            twin.set_factors(**self._coding_factors(factors))
-            code = infer(self._twin, self.tree)
-            self.codes[key] = code
-        return code
+            twin.set_factors(**self._coding_factors(json.loads(key)))
+            coded = infer_both(self._twin, self.tree)
+            self.codes[key] = coded
+        return coded
 
     def _coding_factors(self, factors: dict[str, Any]) -> dict[str, Any]:
         """The twin's factors for the env's: the env's factors, and for the twin's other factors the
@@ -108,16 +153,16 @@ class CausalCode(gym.ObservationWrapper):
         names = self._twin.unwrapped.factor_space.names
         return {name: properties[name] for name in names if name in properties}
 
-    def _current_code(self) -> np.ndarray:
+    def _current_z(self) -> np.ndarray:
         factors = self.env.unwrapped.factors
         key = json.dumps(factors, sort_keys=True)
         if key != self._key:
-            self._code = self.code_of(factors).astype(np.float64)
+            self._z = self.z_of(factors)
             self._key = key
-        return self._code
+        return self._z
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        return np.concatenate([observation, self._current_code()]).astype(self.observation_space.dtype)
+        return np.concatenate([observation, self._current_z()]).astype(self.observation_space.dtype)
 
     def close(self) -> None:
         self._twin.close()

@@ -1,8 +1,11 @@
 """Inference in unseen environments (the paper's Algorithm 2): the binary code of one env.
 
 Run the root experiment, assign the bit with the node's clustering model, follow the branch and
-repeat down the tree. Every experiment starts from the env's common start state, so no seed is
-needed; the env must be the one the tree was discovered on (same ID, kwargs and frame skip).
+repeat down the tree. ``graded=True`` returns, for the same path, each node's graded value
+(:meth:`~cc_envs.curiosity.ClusterModel.grade`: signed by the bit, -1 and +1 at the node's two
+cluster centres, growing beyond them) instead of the bits. Every experiment starts from the env's
+common start state, so no seed is needed; the env must be the one the tree was discovered on
+(same ID, kwargs and frame skip).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cc_agents.discovery import ExperimentTree
+from cc_agents.discovery import GRADED_NOT_SPLIT, ExperimentTree
 from cc_envs.features import select_features
 from cc_envs.population import Population
 from cc_envs.rollout import run_plans
@@ -51,8 +54,10 @@ def check_env_matches(env: gym.Env, tree: ExperimentTree) -> None:
         raise ValueError(f"the tree used frame_skip {tree.frame_skip}, the env has {frame_skip}")
 
 
-def infer(env: gym.Env, tree: ExperimentTree) -> np.ndarray:
-    """The binary code of ``env``, (levels,) int64 (-1 below a node that was not split).
+def infer(env: gym.Env, tree: ExperimentTree, graded: bool = False) -> np.ndarray:
+    """The code of ``env``: its bits, (levels,) int64 (-1 below a node that was not split), or with
+    ``graded`` its graded values, (levels,) float64 (:data:`~cc_agents.discovery.GRADED_NOT_SPLIT`,
+    0.0, below a node that was not split; ``value > 0`` exactly where the bit is 1).
 
     Parameters
     ----------
@@ -61,16 +66,25 @@ def infer(env: gym.Env, tree: ExperimentTree) -> np.ndarray:
         run on ``env.unwrapped``, from its start state). Its factors are whatever it was made with.
     tree
         A discovered :class:`~cc_agents.discovery.ExperimentTree`.
+    graded
+        Return the graded values instead of the bits.
 
     Raises
     ------
     ValueError
         If the env does not match the tree (ID, dynamics kwargs, frame skip).
     """
+    bits, values = infer_both(env, tree)
+    return values if graded else bits
+
+
+def infer_both(env: gym.Env, tree: ExperimentTree) -> tuple[np.ndarray, np.ndarray]:
+    """The bits and the graded values of ``env`` (see :func:`infer`), from one run of each experiment."""
     check_env_matches(env, tree)
     base = env.unwrapped
     derived = getattr(base, "derived_features", {})
     code = np.full(tree.levels, -1, dtype=np.int64)
+    values = np.full(tree.levels, GRADED_NOT_SPLIT, dtype=np.float64)
     path = ""
     for level in range(tree.levels):
         node = tree.nodes.get(path)
@@ -78,15 +92,16 @@ def infer(env: gym.Env, tree: ExperimentTree) -> np.ndarray:
             break
         observations = run_plans(base, node.plan[None], node.action_repeat)[0]
         features = select_features(observations, node.features, base.observation_slices, derived)
-        bit = int(node.model.assign(features)[0])
-        code[level] = bit
-        path += str(bit)
-    return code
+        bits, graded = node.model.grade(features)
+        code[level], values[level] = int(bits[0]), float(graded[0])
+        path += str(code[level])
+    return code, values
 
 
-def infer_population(population: Population, tree: ExperimentTree) -> np.ndarray:
-    """Codes (N, levels) of every sub-env of ``population``: each split node's experiment is run
-    once on all sub-envs, then :meth:`ExperimentTree.assign` follows each env's branch."""
+def infer_population(population: Population, tree: ExperimentTree, graded: bool = False) -> np.ndarray:
+    """Codes (N, levels) of every sub-env of ``population`` (the bits, or with ``graded`` the graded
+    values, as :func:`infer` gives them): each split node's experiment is run once on all sub-envs,
+    then :meth:`ExperimentTree.assign` follows each env's branch."""
     if population.env_id != tree.env_id:
         raise ValueError(f"the tree was discovered on {tree.env_id}, not on {population.env_id}")
     features = {}
@@ -94,4 +109,4 @@ def infer_population(population: Population, tree: ExperimentTree) -> np.ndarray
         if node.is_split:
             trajectories = population.rollout(node.plan, node.action_repeat)
             features[path] = trajectories.features(node.features)[0]
-    return tree.assign(features)
+    return tree.assign(features, graded=graded)

@@ -71,7 +71,7 @@ def test_save_load_round_trip(small_tree: ExperimentTree, tmp_path) -> None:
     ("edit", "message"),
     [
         (lambda text: text[: len(text) // 2], "cannot read"),
-        (lambda text: text.replace('"version": 1', '"version": 99'), "version"),
+        (lambda text: text.replace('"version": 2', '"version": 99'), "version"),
         (lambda text: text.replace("causal-curiosity/experiment-tree", "other"), "not an experiment tree"),
         (lambda text: json.dumps({**json.loads(text), "nodes": []}), "root"),
         (lambda text: text.replace('"bits": [', '"bits": [7, '), "bits"),

@@ -19,6 +19,8 @@ from cc_agents.discovery.settings import (
     DiscoverySettings,
 )
 from cc_agents.discovery.tree import (
+    GRADED_CODE,
+    GRADED_NOT_SPLIT,
     TREE_FORMAT,
     TREE_VERSION,
     ExperimentNode,
@@ -29,6 +31,8 @@ from cc_agents.discovery.tree import (
 )
 
 __all__ = [
+    "GRADED_CODE",
+    "GRADED_NOT_SPLIT",
     "NOVELTY_MEASURES",
     "NOVELTY_REFERENCES",
     "NOVELTY_RESOLUTION",

@@ -17,7 +17,15 @@ from cc_envs.curiosity import ClusterModel
 from cc_envs.factors import FactorValue
 
 TREE_FORMAT = "causal-curiosity/experiment-tree"
-TREE_VERSION = 1
+TREE_VERSION = 2
+"""Version 2 names the graded code's definition (:data:`GRADED_CODE`); version 1 files load as
+they are (their nodes hold everything the graded code needs: the centres and the metric)."""
+READABLE_VERSIONS = (1, 2)
+GRADED_CODE = "rms-centre-distance/1"
+"""The graded code of this version (:meth:`~cc_envs.curiosity.ClusterModel.grade`)."""
+GRADED_NOT_SPLIT = 0.0
+"""The graded value below a node that was not split: never a real graded value, which is 0 only
+where an outcome equals both centres (:meth:`~cc_envs.curiosity.ClusterModel.grade`)."""
 
 
 @dataclass
@@ -139,7 +147,7 @@ class ExperimentTree:
                 codes[node.env_indices, node.level] = node.bits
         return codes
 
-    def assign(self, trajectories_by_node: Mapping[str, np.ndarray]) -> np.ndarray:
+    def assign(self, trajectories_by_node: Mapping[str, np.ndarray], graded: bool = False) -> np.ndarray:
         """Codes (M, levels) of M envs from their trajectories under each node's experiment.
 
         Parameters
@@ -147,16 +155,25 @@ class ExperimentTree:
         trajectories_by_node
             Node path -> (M, T, F) features of all M envs under that node's plan (the node's
             ``features``). Only the nodes some env reaches are needed.
+        graded
+            Return the graded values (float64, :data:`GRADED_NOT_SPLIT` below an unsplit node;
+            their signs are the bits) instead of the bits (int64, -1 below an unsplit node).
 
         Raises
         ------
         ValueError
             If a reached node's trajectories are missing or of the wrong shape.
         """
+        bits, values = self.assign_both(trajectories_by_node)
+        return values if graded else bits
+
+    def assign_both(self, trajectories_by_node: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The bits and the graded values (both (M, levels)) of :meth:`assign`, in one pass."""
         if "" not in trajectories_by_node:
             raise ValueError("trajectories_by_node needs the root experiment's trajectories (path '')")
         m = len(trajectories_by_node[""])
         codes = np.full((m, self.levels), -1, dtype=np.int64)
+        values = np.full((m, self.levels), GRADED_NOT_SPLIT, dtype=np.float64)
         paths = [""] * m
         for level in range(self.levels):
             for path in sorted(set(paths)):
@@ -169,11 +186,12 @@ class ExperimentTree:
                 if x.shape[0] != m:
                     raise ValueError(f"node {path!r}: trajectories for {x.shape[0]} envs, expected {m}")
                 members = [i for i in range(m) if paths[i] == path]
-                bits = node.model.assign(x[members])
+                bits, graded = node.model.grade(x[members])
                 codes[members, level] = bits
+                values[members, level] = graded
                 for i, bit in zip(members, bits):
                     paths[i] = path + str(int(bit))
-        return codes
+        return codes, values
 
     def __repr__(self) -> str:
         split = sum(node.is_split for node in self.nodes.values())
@@ -201,6 +219,7 @@ class ExperimentTree:
         return {
             "format": TREE_FORMAT,
             "version": TREE_VERSION,
+            "graded_code": GRADED_CODE,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
             "frame_skip": self.frame_skip,
@@ -241,10 +260,13 @@ class ExperimentTree:
         """Inverse of :meth:`to_dict`; raises ``ValueError``/``KeyError`` for malformed data."""
         if not isinstance(data, Mapping) or data.get("format") != TREE_FORMAT:
             raise ValueError(f"not an experiment tree (format must be {TREE_FORMAT!r})")
-        if data.get("version") != TREE_VERSION:
+        if data.get("version") not in READABLE_VERSIONS:
             raise ValueError(
-                f"unsupported tree version {data.get('version')!r}; this is version {TREE_VERSION}"
+                f"unsupported tree version {data.get('version')!r}; this is version {TREE_VERSION} "
+                f"(it reads versions {READABLE_VERSIONS})"
             )
+        if data.get("graded_code", GRADED_CODE) != GRADED_CODE:
+            raise ValueError(f"unknown graded code {data['graded_code']!r}; this version has {GRADED_CODE!r}")
         factors = list(data["factors"])
         levels = int(data["levels"])
         nodes = {}

@@ -44,6 +44,53 @@ class ClusterModel:
 
     def assign(self, trajectories: np.ndarray) -> np.ndarray:
         """Bits (M,) int64 of trajectories (M, T, F) or (T, F)."""
+        x = self._checked(trajectories)
+        d = cross_distances(x, self.centers, metric=self.metric, gamma=self.gamma)
+        return (d[:, 1] < d[:, 0]).astype(np.int64)
+
+    def grade(self, trajectories: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bits (M,) int64, the same as :meth:`assign`, and graded values (M,) float64.
+
+        The graded value of a trajectory x is its root-mean-square distance to the two centres, in
+        units of the centres' separation, signed by the bit::
+
+            g(x) = (2 bit - 1) * sqrt((d(x, c0)^2 + d(x, c1)^2) / d(c0, c1)^2)
+
+        with ``d`` the model's distance (the square root of the soft-DTW divergence for the
+        soft-DTW metrics, whose values are in squared units; DTW and Euclidean as they are). So
+        g = -1 at centre 0 and +1 at centre 1, ``g > 0`` exactly where the bit is 1, and ``|g|``
+        grows without bound as an outcome lies farther from both centres -- beyond the heavy
+        cluster, say. In a Euclidean space ``d(x, c0)^2 + d(x, c1)^2 = 2 |x - m|^2 + d(c0, c1)^2 / 2``
+        (m the centres' midpoint): ``|g|`` is a distance from the midpoint, and at least ``1/sqrt 2``
+        where the distance obeys the triangle inequality; it is 0 only if x equals both centres.
+        Why this form and not a projection on the centres' axis: docs/method.md#graded-codes.
+        If the two centres coincide (a degenerate split) every ``|g|`` is 1.
+        """
+        x = self._checked(trajectories)
+        d = cross_distances(x, self.centers, metric=self.metric, gamma=self.gamma)
+        bits = (d[:, 1] < d[:, 0]).astype(np.int64)
+        squared = self._squared_distances(x, d)
+        separation = float(self._squared_distances(self.centers[:1], None, self.centers[1:])[0, 0])
+        sign = 2.0 * bits - 1.0
+        if separation <= 0.0:
+            return bits, sign
+        return bits, sign * np.sqrt(squared.sum(axis=1) / separation)
+
+    def _squared_distances(
+        self, x: np.ndarray, d: np.ndarray | None, to: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Squared distances (M, K) of ``x`` to ``to`` (default: the centres), from ``d`` where the
+        model's metric already gives them."""
+        to = self.centers if to is None else to
+        if self.metric in ("dtw", "euclidean"):
+            d = cross_distances(x, to, metric=self.metric, gamma=self.gamma) if d is None else d
+            return d**2
+        if self.metric == "softdtw_divergence" and d is not None:
+            return np.maximum(d, 0.0)
+        # Raw soft-DTW (the paper's k-means) is not a distance: its divergence is.
+        return np.maximum(cross_distances(x, to, metric="softdtw_divergence", gamma=self.gamma), 0.0)
+
+    def _checked(self, trajectories: np.ndarray) -> np.ndarray:
         x = np.asarray(trajectories, dtype=np.float64)
         if x.ndim == 2:
             x = x[None]
@@ -51,8 +98,7 @@ class ClusterModel:
             raise ValueError(
                 f"trajectories must be (M, T, {self.centers.shape[2]}) features, got {np.shape(trajectories)}"
             )
-        d = cross_distances(x, self.centers, metric=self.metric, gamma=self.gamma)
-        return (d[:, 1] < d[:, 0]).astype(np.int64)
+        return x
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (floats written exactly)."""
