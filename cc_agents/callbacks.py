@@ -221,10 +221,13 @@ class ZeroShotEvalCallback(BaseCallback):
                     ) from error
         return out
 
-    def evaluate(self, final: bool = False) -> dict[str, Any]:
-        """Evaluate now; logs, appends to :attr:`evaluations` and writes the JSON."""
-        self._last = self.num_timesteps
-        record: dict[str, Any] = {"timesteps": int(self.num_timesteps), "final": final, "sets": {}}
+    def record(self, timesteps: int, final: bool = False) -> dict[str, Any]:
+        """One evaluation of the policy of :attr:`model` (set by training, or by ``init_callback``
+        with a loaded model), neither logged nor kept: ``timesteps``, ``final`` and, per test set,
+        one row per factor set (``factors``, ``returns``, ``successes``, ``goal_distances`` and,
+        with ``info_keys``, ``outcomes``). :meth:`evaluate` and
+        :func:`~cc_agents.transfer.evaluate_run` both build their records here."""
+        record: dict[str, Any] = {"timesteps": int(timesteps), "final": final, "sets": {}}
         for (name, sets), per_set in zip(self.test_sets.items(), self._records()):
             rows = []
             for factors, episodes in zip(sets, per_set):
@@ -237,6 +240,14 @@ class ZeroShotEvalCallback(BaseCallback):
                 if self.info_keys:
                     row["outcomes"] = [o for _, _, _, o in episodes]
                 rows.append(row)
+            record["sets"][name] = rows
+        return record
+
+    def evaluate(self, final: bool = False) -> dict[str, Any]:
+        """Evaluate now (:meth:`record`); logs, appends to :attr:`evaluations` and writes the JSON."""
+        self._last = self.num_timesteps
+        record = self.record(self.num_timesteps, final)
+        for name, rows in record["sets"].items():
             returns = [r for row in rows for r in row["returns"]]
             successes = [s for row in rows for s in row["successes"] if s is not None]
             distances = [d for row in rows for d in row["goal_distances"] if d is not None]
@@ -245,7 +256,6 @@ class ZeroShotEvalCallback(BaseCallback):
                 self.logger.record(f"zero_shot/{name}/success_rate", float(np.mean(successes)))
             if distances:
                 self.logger.record(f"zero_shot/{name}/goal_distance", float(np.mean(distances)))
-            record["sets"][name] = rows
         self.evaluations.append(record)
         if self.log_path is not None:
             write_json_atomic(self.log_path / "zero_shot.json", {"evaluations": self.evaluations})

@@ -9,6 +9,7 @@ Sub-commands:
 - ``infer``: the binary code of unseen envs (given factor dicts) under a saved tree.
 - ``transfer``: train a PPO transfer agent on a setup and test it zero-shot
   (:mod:`cc_agents.transfer.cli`; needs the ``rl`` extra).
+- ``evaluate``: a saved transfer run zero-shot on given factor sets (:mod:`cc_agents.transfer.evaluate`).
 - ``downstream``: a planner (Curious, Vanilla CEM, Additive) on Lifting or Travel
   (:mod:`cc_agents.downstream.cli`).
 """
@@ -360,9 +361,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     inf.set_defaults(func=_infer)
     from cc_agents.downstream.cli import add_parser as add_downstream
+    from cc_agents.transfer.cli import add_evaluate_parser
     from cc_agents.transfer.cli import add_parser as add_transfer
 
     add_transfer(sub)
+    add_evaluate_parser(sub)
     add_downstream(sub)
     return parser
 

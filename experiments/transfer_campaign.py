@@ -34,10 +34,21 @@ from campaign_stats import fmt_interval
 
 from cc_agents.cli import EXECUTOR_HELP
 from cc_agents.io import write_atomic, write_json_atomic
-from cc_agents.transfer import AGENTS, TransferConfig, get_setup, setup_tree, train_agent
+from cc_agents.transfer import (
+    AGENTS,
+    TRANSFER_CODES,
+    TransferConfig,
+    agent_label,
+    get_setup,
+    parse_label,
+    setup_tree,
+    train_agent,
+)
 from cc_agents.transfer.cli import ppo_from_flags, ppo_override
 from cc_envs.executors import executor_from_address
 
+LABELS = (*AGENTS, *(agent_label("causal", code) for code in TRANSFER_CODES[1:]))
+"""Every agent a campaign can run: the four agents, and the causal agent with each other code."""
 RUNS = Path("runs/campaign")
 DOC = Path("docs/transfer.md")
 FIGURES = Path("docs/figures")
@@ -91,7 +102,7 @@ def _run_jobs(
     for agent, seed, adapt in jobs:
         if (agent, seed, adapt) in done:
             continue
-        out = root / f"{agent}_{seed}{'_adapt' if adapt else ''}"
+        out = root / f"{agent}_{seed}{'_adapt' if adapt else ''}"  # agent: a label (causal_graded)
         if adapt and not (root / f"{agent}_{seed}" / "model.zip").exists():
             print(
                 f"skipping the adaptation of {agent} seed {seed}: its trained model is not here", flush=True
@@ -115,17 +126,20 @@ def _run_jobs(
 
 
 def job_config(
-    setup: str, agent: str, seed: int, adapt: bool, root: Path, args: argparse.Namespace, ppo: Any
+    setup: str, label: str, seed: int, adapt: bool, root: Path, args: argparse.Namespace, ppo: Any
 ) -> TransferConfig:
-    """One run's config: the causal agent of seed S with tree S (discovered once), or an adaptation."""
+    """One run's config: the causal agent of seed S with tree S (discovered once, whatever its code),
+    or an adaptation."""
+    agent, code = parse_label(label)
     if adapt:
         # Evaluated as often as the runs from scratch, so the Specialist's curve has the same steps.
-        source = root / f"{agent}_{seed}"
+        source = root / f"{label}_{seed}"
         eval_freq = json.loads((source / "config.json").read_text())["eval_freq"]
         return TransferConfig(
             setup,
             agent,
             seed,
+            code=code,
             timesteps=args.adapt,
             ppo=ppo,
             eval_freq=eval_freq,
@@ -143,6 +157,7 @@ def job_config(
         setup,
         agent,
         seed,
+        code=code,
         timesteps=args.timesteps,
         ppo=ppo,
         eval_freq=args.eval_freq,
@@ -153,9 +168,14 @@ def job_config(
     )
 
 
+def label_of(record: dict[str, Any]) -> str:
+    """The agent label of a record (records before the graded codes have no ``code``: binary)."""
+    return agent_label(record["config"]["agent"], record["config"].get("code", "binary"))
+
+
 def _key(record: dict[str, Any]) -> tuple[str, int, bool]:
     config = record["config"]
-    return config["agent"], config["seed"], config.get("adapt_from") is not None
+    return label_of(record), config["seed"], config.get("adapt_from") is not None
 
 
 def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray) -> np.ndarray:
@@ -167,8 +187,7 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
     setup = get_setup(setup_name)
     trained = [r for r in records if r["config"].get("adapt_from") is None]
     by_agent = {
-        a: sorted([r for r in trained if r["config"]["agent"] == a], key=lambda r: r["config"]["seed"])
-        for a in AGENTS
+        a: sorted([r for r in trained if label_of(r) == a], key=lambda r: r["config"]["seed"]) for a in LABELS
     }
     by_agent = {a: rs for a, rs in by_agent.items() if rs}
     any_run = next(iter(by_agent.values()))[0]
@@ -223,18 +242,17 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
         "| difference | " + " | ".join(f"`{t}`" for t in setup.test) + " |",
         "|---|" + "---|" * len(setup.test),
     ]
-    for other in ("generalist", "specialist", "oracle"):
-        if "causal" not in by_agent or other not in by_agent:
-            continue
-        seeds = sorted(
-            {r["config"]["seed"] for r in by_agent["causal"]} & {r["config"]["seed"] for r in by_agent[other]}
-        )
-        cells = []
-        for test in setup.test:
-            c = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent["causal"]}
-            o = {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in by_agent[other]}
-            cells.append(fmt_interval([c[s] - o[s] for s in seeds]) + f" (n={len(seeds)})")
-        lines.append(f"| causal − {other} | " + " | ".join(cells) + " |")
+    for label in (a for a in by_agent if a.startswith("causal")):
+        for other in ("generalist", "specialist", "oracle"):
+            if other not in by_agent:
+                continue
+            cells = []
+            for test in setup.test:
+                pairs = paired(by_agent, test, label, other)
+                cells.append(fmt_interval([c - o for c, o in pairs.values()]) + f" (n={len(pairs)})")
+            lines.append(f"| {label} − {other} | " + " | ".join(cells) + " |")
+    if "oracle" in by_agent and "generalist" in by_agent:
+        lines += ["", *verdict(by_agent, setup)]
     if setup.outcome_keys:
         lines += ["", *first_block_table(by_agent, setup)]
     if figure is not None:
@@ -250,6 +268,71 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
     if adapted and "specialist" in by_agent:
         lines += ["", *adaptation(adapted, by_agent["specialist"], setup_name, figure)]
     return "\n".join(lines) + "\n"
+
+
+def zero_shot_by_seed(runs: list[dict[str, Any]], test: str) -> dict[int, float]:
+    return {r["config"]["seed"]: r["zero_shot"][test]["mean_return"] for r in runs}
+
+
+def paired(by_agent: dict[str, list[dict[str, Any]]], test: str, a: str, b: str) -> dict[int, tuple]:
+    """Seed -> (a's, b's) zero-shot return on ``test``, over the seeds both agents ran."""
+    x, y = zero_shot_by_seed(by_agent[a], test), zero_shot_by_seed(by_agent[b], test)
+    return {s: (x[s], y[s]) for s in sorted(set(x) & set(y))}
+
+
+BOOTSTRAP = 10_000
+"""Resamples of the seeds behind every recovered share's interval (generator seeded 0)."""
+
+
+def recovered_share(
+    causal: dict[int, float], generalist: dict[int, float], oracle: dict[int, float]
+) -> tuple[float, float, float, int]:
+    """(causal - generalist) / (oracle - generalist) of the means over the seeds all three ran, and
+    the 2.5 and 97.5 percentiles of the same ratio over :data:`BOOTSTRAP` resamples of those seeds
+    (a resample whose Oracle edge is not above 0 counts as no share: nan, dropped); and n."""
+    seeds = sorted(set(causal) & set(generalist) & set(oracle))
+    c, g, o = (np.array([d[s] for s in seeds]) for d in (causal, generalist, oracle))
+    share = float((c - g).mean() / (o - g).mean())
+    rng = np.random.default_rng(0)
+    picks = rng.integers(0, len(seeds), (BOOTSTRAP, len(seeds)))
+    edge = (o - g)[picks].mean(axis=1)
+    gain = (c - g)[picks].mean(axis=1)
+    ratios = np.where(edge > 0, gain / np.where(edge > 0, edge, 1.0), np.nan)
+    low, high = np.nanpercentile(ratios, [2.5, 97.5])
+    return share, float(low), float(high), len(seeds)
+
+
+def verdict(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> list[str]:
+    """The pre-registered judgement (docs/transfer.md): per test split, the Oracle's paired edge over
+    the Generalist with its 95 % t-interval; where that interval lies above 0, the share of the edge
+    each causal agent recovers, with its bootstrap interval over seeds."""
+    from campaign_stats import interval
+
+    lines = [
+        "Verdict (the rule pre-registered in docs/transfer.md): the Oracle's edge over the Generalist "
+        "(paired by seed, mean ± 95 % t-interval) and, where it is above 0, the share of it each causal "
+        "agent recovers, (causal − generalist) / (oracle − generalist), with a 95 % bootstrap interval "
+        "over seeds.",
+        "",
+        "| test split | Oracle − Generalist | "
+        + " | ".join(f"share recovered by {a}" for a in by_agent if a.startswith("causal"))
+        + " |",
+        "|---|---|" + "---|" * sum(a.startswith("causal") for a in by_agent),
+    ]
+    for test in setup.test:
+        edge = [o - g for o, g in paired(by_agent, test, "oracle", "generalist").values()]
+        mean, half = interval(edge)
+        cells = [f"`{test}`", f"{mean:.0f} ± {half:.0f} (n={len(edge)})"]
+        for label in (a for a in by_agent if a.startswith("causal")):
+            if mean - half <= 0:
+                cells.append("— (no edge to recover)")
+                continue
+            share, low, high, n = recovered_share(
+                *(zero_shot_by_seed(by_agent[a], test) for a in (label, "generalist", "oracle"))
+            )
+            cells.append(f"{100 * share:.0f} % [{100 * low:.0f}, {100 * high:.0f}] (n={n})")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def first_block_share(run: dict[str, Any], test: str, key: str) -> dict[str, float]:
@@ -345,8 +428,8 @@ def adaptation(
     """The adaptation table: test return at every evaluation of each fine-tuned agent and of the
     Specialist from scratch (mean ± 95 % interval over seeds), and its figure."""
     curves = {"specialist (from scratch)": [pooled_curve(r) for r in specialist]}
-    for agent in AGENTS:
-        runs = [pooled_curve(r) for r in adapted if r["config"]["agent"] == agent]
+    for agent in LABELS:
+        runs = [pooled_curve(r) for r in adapted if label_of(r) == agent]
         if runs:
             curves[f"{agent} (fine-tuned)"] = runs
     steps = sorted(set.intersection(*(set(c) for runs in curves.values() for c in runs)))
@@ -399,7 +482,7 @@ def write_block(doc: Path, name: str, text: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--setup", default="hopper")
-    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS)
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=LABELS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--timesteps", type=int, default=None, help="steps per run (default: the setup's)")
     parser.add_argument("--preset", default=None, help="PPO preset (default: the setup's)")

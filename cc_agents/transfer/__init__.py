@@ -8,11 +8,21 @@
   to SB3 2.x).
 - :mod:`~cc_agents.transfer.run`: :func:`train_agent`, one run with checkpoints, curves, zero-shot
   results and a video (``causal-curiosity transfer``).
+- :mod:`~cc_agents.transfer.evaluate`: :func:`evaluate_run`, a saved run zero-shot on given factor
+  sets (``causal-curiosity evaluate``).
 
 Needs the ``rl`` extra (stable-baselines3, torch).
 """
 
-from cc_agents.transfer.agents import AGENTS, make_agent_env, make_training_vec_env
+from cc_agents.transfer.agents import (
+    AGENTS,
+    TRANSFER_CODES,
+    agent_label,
+    make_agent_env,
+    make_training_vec_env,
+    parse_label,
+)
+from cc_agents.transfer.evaluate import evaluate_run
 from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
 from cc_agents.transfer.run import TransferConfig, load_model, setup_tree, train_agent
 from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
@@ -20,14 +30,18 @@ from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
 __all__ = [
     "AGENTS",
     "PPO_PRESETS",
+    "TRANSFER_CODES",
     "PPOSettings",
     "SETUPS",
     "TransferConfig",
     "TransferSetup",
+    "agent_label",
+    "evaluate_run",
     "get_setup",
     "load_model",
     "make_agent_env",
     "make_training_vec_env",
+    "parse_label",
     "ppo_preset",
     "setup_tree",
     "train_agent",

@@ -1,13 +1,15 @@
-"""``causal-curiosity transfer``: train one agent on one transfer setup (:mod:`cc_agents.transfer.run`)."""
+"""``causal-curiosity transfer``: train one agent on one transfer setup (:mod:`cc_agents.transfer.run`);
+``causal-curiosity evaluate``: a saved run zero-shot on given factors (:mod:`cc_agents.transfer.evaluate`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
-from cc_agents.transfer.agents import AGENTS
+from cc_agents.transfer.agents import AGENTS, TRANSFER_CODES, agent_label
 from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
 from cc_agents.transfer.setups import SETUPS, get_setup
 
@@ -84,6 +86,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
     p.add_argument("--checkpoint-freq", type=int, default=20_000)
     p.add_argument("--tree", default=None, help="tree.json for the causal agent (default: discover one)")
+    p.add_argument(
+        "--code",
+        default="binary",
+        choices=TRANSFER_CODES,
+        help="the causal agent's z: binary (the paper's bits), graded (each level's graded value), "
+        "both (bits, then graded values), shuffled (a control: graded codes permuted across the "
+        "training factor sets)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -115,8 +125,10 @@ def run(args: argparse.Namespace) -> int:
         tree=args.tree,
         video=not args.no_video,
         env_kwargs=args.env_kwargs,
+        code=args.code,
     )
-    out = args.out or f"runs/transfer/{name}_{args.agent}_{args.seed}"
+    label = agent_label(args.agent, args.code)
+    out = args.out or f"runs/transfer/{name}_{label}_{args.seed}"
     executor, close = executor_from_address(args.executor) if args.executor else (None, None)
     try:
         result = train_agent(config, out, resume=args.resume, progress=not args.quiet, executor=executor)
@@ -127,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         if close is not None:
             close()
     steps, wall = result["timesteps"], result["wall_s"]
-    print(f"{args.agent} on {result['env_id']}, seed {args.seed}: {steps} steps in {wall:.0f} s")
+    print(f"{label} on {result['env_id']}, seed {args.seed}: {steps} steps in {wall:.0f} s")
     trained, random = result["final_training_return"], result["random_return"]
     print(f"training return (last 20 episodes) {trained:.1f}; random policy {random:.1f}")
     for test, row in result["zero_shot"].items():
@@ -137,4 +149,73 @@ def run(args: argparse.Namespace) -> int:
         random = result["random_zero_shot"][test]
         print(f"zero-shot {test}: return {row['mean_return']:.1f}{success} (random policy {random:.1f})")
     print(f"wrote {out}/model.zip, curve.png, zero_shot.json, result.json")
+    return 0
+
+
+def factor_sets_arg(text: str) -> dict[str, list[dict[str, Any]]]:
+    """``--factors``: JSON (or a JSON file's path) holding a list of factor dicts, or set name ->
+    list of factor dicts (argparse type; the shape checked, the values by the run's env)."""
+    from cc_agents.transfer.evaluate import named_factor_sets
+
+    if not text.lstrip().startswith(("[", "{")):
+        try:
+            text = Path(text).read_text()
+        except OSError as error:
+            raise argparse.ArgumentTypeError(
+                f"must be JSON or a JSON file's path: cannot read {text!r} ({error.strerror})"
+            ) from None
+    example = 'e.g. \'[{"mass_scale": 1.3}]\' or \'{"heavy": [{"mass_scale": 1.4}]}\''
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({error}); {example}") from None
+    try:
+        return named_factor_sets(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"{error}; {example}") from None
+
+
+def add_evaluate_parser(sub: Any) -> None:
+    """Add the ``evaluate`` sub-command to an argparse sub-parser group."""
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a saved transfer run zero-shot on given factor sets",
+        description="Load a finished transfer run (its model, tree and code) and run its policy on the "
+        "given factor sets with the zero-shot evaluation's episodes and seeds; writes the same record "
+        "as zero_shot.json's, with a summary.",
+    )
+    p.add_argument("--run", required=True, help="the run's folder (written by `causal-curiosity transfer`)")
+    p.add_argument(
+        "--factors",
+        type=factor_sets_arg,
+        required=True,
+        help="JSON list of factor dicts, e.g. '[{\"mass_scale\": 1.3}]', or set name -> list, or a "
+        "JSON file's path",
+    )
+    p.add_argument("--episodes", type=int, default=None, help="episodes per factor set (default: the run's)")
+    p.add_argument("--seed", type=int, default=None, help="first episode's reset seed (default: 10000)")
+    p.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
+    p.add_argument("--out", default=None, help="output JSON (default: <run>/evaluation.json)")
+    p.set_defaults(func=evaluate)
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    from cc_agents.transfer.evaluate import evaluate_run
+    from cc_agents.transfer.run import EVAL_SEED
+
+    out = args.out or str(Path(args.run) / "evaluation.json")
+    seed = EVAL_SEED if args.seed is None else args.seed
+    result = evaluate_run(
+        args.run, args.factors, args.episodes, seed, deterministic=not args.stochastic, out=out
+    )
+    episodes = result["n_episodes"]
+    print(f"{result['agent']} on {result['setup']} ({args.run}), {episodes} episodes per factor set")
+    for name, row in result["summary"].items():
+        line = f"{name}: return {row['mean_return']:.1f}"
+        if row["success_rate"] is not None:
+            line += f", success {row['success_rate']:.2f}"
+        if row["goal_distance"] is not None:
+            line += f", final goal distance {100 * row['goal_distance']:.1f} cm"
+        print(line)
+    print(f"wrote {out}")
     return 0

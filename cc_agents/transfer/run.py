@@ -43,7 +43,14 @@ import numpy as np
 from cc_agents.context import SCHEDULES, factor_key
 from cc_agents.discovery import ExperimentTree, discover
 from cc_agents.io import write_atomic, write_json_atomic
-from cc_agents.transfer.agents import check_agent, make_agent_env, make_training_vec_env, training_sets
+from cc_agents.transfer.agents import (
+    TRANSFER_CODES,
+    check_agent,
+    code_substitutes,
+    make_agent_env,
+    make_training_vec_env,
+    training_sets,
+)
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
 from cc_agents.transfer.setups import FactorSet, TransferSetup, get_setup
 
@@ -80,6 +87,9 @@ class TransferConfig:
     video: bool = True
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """``gym.make`` kwargs over the setup's, e.g. ``{"reward": "shaped"}`` on the TriFinger tasks."""
+    code: str = "binary"
+    """The causal agent's z: ``binary`` (the paper's bits), ``graded``, ``both`` or the ``shuffled``
+    control (:data:`~cc_agents.transfer.agents.TRANSFER_CODES`)."""
     adapt_from: str | None = None
     """A finished run folder of the same setup and agent: fine-tune its model on every test factor
     set (the Specialist's training sets) instead of training from scratch -- the paper's adaptation
@@ -97,6 +107,10 @@ class TransferConfig:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         if self.tree is not None and self.agent != "causal":
             raise ValueError(f"--tree is for the causal agent, not {self.agent!r}")
+        if self.code not in TRANSFER_CODES:
+            raise ValueError(f"unknown code {self.code!r}; choose one of {TRANSFER_CODES}")
+        if self.code != "binary" and self.agent != "causal":
+            raise ValueError(f"--code is for the causal agent, not {self.agent!r}")
         if self.adapt_from is not None and self.tree is not None:
             raise ValueError("an adaptation run takes the tree of the run it adapts (adapt_from), not --tree")
         return TransferConfig(
@@ -112,6 +126,7 @@ class TransferConfig:
             tree=self.tree,
             video=self.video,
             env_kwargs=dict(self.env_kwargs),
+            code=self.code,
             adapt_from=self.adapt_from,
         )
 
@@ -379,7 +394,10 @@ def train_agent(
     ppo = config.ppo
     assert ppo is not None and config.timesteps is not None
     sets = setup.specialist_train if source is not None else None
-    venv = make_training_vec_env(setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule, sets)
+    coding = {"code": config.code, "substitutes": code_substitutes(setup, config.code, config.seed)}
+    venv = make_training_vec_env(
+        setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule, sets, **coding
+    )
     if ppo.normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -389,7 +407,7 @@ def train_agent(
             venv = normalised
         else:
             venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
-    eval_env = make_agent_env(setup, config.agent, tree)
+    eval_env = make_agent_env(setup, config.agent, tree, **coding)
     try:
         state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
         if resume:
@@ -441,7 +459,7 @@ def train_agent(
             raise
         wall = state["wall_s"] + time.perf_counter() - start
         _save_model(model, out / "model.zip")
-        result = _finish(config, setup, out, model, stats, zero_shot, eval_env, tree, wall)
+        result = _finish(config, setup, out, model, stats, zero_shot, eval_env, tree, wall, coding)
     finally:
         venv.close()
         eval_env.close()
@@ -460,6 +478,7 @@ def _finish(
     eval_env: Any,
     tree: ExperimentTree | None,
     wall: float,
+    coding: dict[str, Any],
 ) -> dict[str, Any]:
     """Curve, final evaluation, summary and video of a trained run; writes ``result.json``."""
     rows = _write_curve(out, stats.episodes, f"{config.agent} on {setup.env_id}, seed {config.seed}")
@@ -485,12 +504,17 @@ def _finish(
         result["codes"] = {
             name: {factor_key(f): code_of(dict(f)).tolist() for f in s} for name, s in sets.items()
         }
+        if config.code != "binary":  # what the policy saw: the graded part of z (shuffled or not)
+            z_of = eval_env.z_of
+            result["z"] = {
+                name: {factor_key(f): z_of(dict(f)).tolist() for f in s} for name, s in sets.items()
+            }
     if config.video:
         from cc_agents.plots import record_policy
 
         first = next(iter(setup.test.values()))[0]
         video_env = make_agent_env(
-            setup, config.agent, tree, render_mode="rgb_array", render_width=240, render_height=180
+            setup, config.agent, tree, render_mode="rgb_array", render_width=240, render_height=180, **coding
         )
         try:
             every = 3 if setup.env_id.startswith("CausalTransfer") else 4

@@ -14,6 +14,8 @@ agent sees. :data:`SETUPS` holds the paper's two TriFinger setups and one walker
   (nine, 0.05 apart, without 0.65 and 0.85), tests on 0.65 and 0.85 (interpolation) and 1.2-1.5
   (extrapolation); z from a two-level tree (up to four mass bins) on ``CausalHopper-v0`` over the
   training masses.
+- ``"walker2d"``: ``CausalWalker2d-v0`` with Gymnasium's Walker2d-v5 RL settings and the hopper's
+  design (training masses, test sets, a two-level tree).
 - ``"stacking_tower"``: ``CausalStackingTower-v0``; trains on the 18 light-heavy pairs of the
   experiment grid (both orders), tests on the 8 unseen pairs; z from a one-level tree on the tower
   itself (its root tells which block is heavy). The zero-shot records keep which block was lifted
@@ -102,6 +104,18 @@ SETUPS: dict[str, TransferSetup] = {
         train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
         test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
         experiment_env_id="CausalHopper-v0",
+        levels=2,
+        ppo_preset="mujoco",
+        timesteps=500_000,
+        eval_episodes=3,
+    ),
+    "walker2d": TransferSetup(
+        name="walker2d",
+        env_id="CausalWalker2d-v0",
+        env_kwargs={"reset_noise_scale": 5e-3, "terminate_when_unhealthy": True},
+        train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
+        test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
+        experiment_env_id="CausalWalker2d-v0",
         levels=2,
         ppo_preset="mujoco",
         timesteps=500_000,

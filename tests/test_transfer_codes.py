@@ -1,0 +1,95 @@
+"""The causal agent's code in transfer runs: labels, the shuffled control, the config, the verdict."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cc_agents.transfer import TRANSFER_CODES, TransferConfig, agent_label, get_setup, parse_label
+from cc_agents.transfer.agents import code_substitutes
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import transfer_campaign  # noqa: E402
+
+
+def test_labels_name_the_causal_agent_with_its_code_and_parse_back() -> None:
+    assert agent_label("causal") == "causal" and agent_label("oracle") == "oracle"
+    for code in TRANSFER_CODES:
+        label = agent_label("causal", code)
+        assert parse_label(label) == ("causal", code)
+    assert agent_label("causal", "graded") == "causal_graded"
+    assert parse_label("generalist") == ("generalist", "binary")
+    with pytest.raises(ValueError, match="unknown agent 'causal_fuzzy'"):
+        parse_label("causal_fuzzy")
+
+
+def test_shuffled_codes_permute_the_training_sets_with_no_set_keeping_its_own() -> None:
+    setup = get_setup("hopper")
+    keys = [json.dumps(dict(f), sort_keys=True) for f in setup.train]
+    for seed in range(20):
+        subs = code_substitutes(setup, "shuffled", seed)
+        assert sorted(subs) == sorted(keys)
+        targets = [json.dumps(v, sort_keys=True) for v in subs.values()]
+        assert sorted(targets) == sorted(keys)  # a permutation
+        assert all(json.dumps(subs[k], sort_keys=True) != k for k in keys)  # no fixed point
+    assert code_substitutes(setup, "shuffled", 3) == code_substitutes(setup, "shuffled", 3)
+    assert code_substitutes(setup, "shuffled", 3) != code_substitutes(setup, "shuffled", 4)
+    assert code_substitutes(setup, "graded", 3) == {} == code_substitutes(setup, "binary", 3)
+
+
+def test_the_config_records_the_code_and_refuses_bad_ones() -> None:
+    config = TransferConfig("hopper", "causal", code="graded").resolve()
+    assert config.code == "graded" and config.to_dict()["code"] == "graded"
+    assert TransferConfig.from_dict(config.to_dict()) == config
+    old = config.to_dict()
+    del old["code"]  # records written before the graded codes
+    assert TransferConfig.from_dict(old).code == "binary"
+    with pytest.raises(ValueError, match="unknown code 'gradual'"):
+        TransferConfig("hopper", "causal", code="gradual").resolve()
+    with pytest.raises(ValueError, match="--code is for the causal agent, not 'oracle'"):
+        TransferConfig("hopper", "oracle", code="graded").resolve()
+
+
+def _record(label: str, seed: int, extrapolation: float) -> dict:
+    agent, code = parse_label(label)
+    return {
+        "config": {"agent": agent, "code": code, "seed": seed},
+        "zero_shot": {"x": {"mean_return": extrapolation}},
+    }
+
+
+def test_recovered_share_is_the_ratio_of_mean_paired_gains_with_a_bootstrap_interval() -> None:
+    generalist = {s: 500.0 + 10 * s for s in range(6)}
+    oracle = {s: 2500.0 + 30 * s for s in range(6)}
+    causal = {s: generalist[s] + 0.5 * (oracle[s] - generalist[s]) for s in range(6)}
+    share, low, high, n = transfer_campaign.recovered_share(causal, generalist, oracle)
+    assert n == 6 and share == pytest.approx(0.5) and low == pytest.approx(0.5) and high == pytest.approx(0.5)
+    rng = np.random.default_rng(0)
+    noisy = {s: causal[s] + rng.normal(0, 300) for s in range(6)}
+    share, low, high, _ = transfer_campaign.recovered_share(noisy, generalist, oracle)
+    gains = np.mean([noisy[s] - generalist[s] for s in range(6)])
+    edge = np.mean([oracle[s] - generalist[s] for s in range(6)])
+    assert share == pytest.approx(gains / edge) and low < share < high
+    # Only the seeds all three ran count.
+    share, *_, n = transfer_campaign.recovered_share({0: 1500.0, 9: 0.0}, generalist, oracle)
+    assert n == 1 and share == pytest.approx((1500 - 500) / 2000)
+
+
+def test_the_verdict_reports_no_share_where_the_oracle_has_no_edge() -> None:
+    setup = type("Setup", (), {"test": {"x": ()}})()
+    by_agent = {
+        "generalist": [_record("generalist", s, 1000.0 + s) for s in range(4)],
+        "oracle": [_record("oracle", s, 1000.0 - s) for s in range(4)],
+        "causal_graded": [_record("causal_graded", s, 1200.0) for s in range(4)],
+    }
+    rows = [line for line in transfer_campaign.verdict(by_agent, setup) if line.startswith("| `x`")]
+    assert len(rows) == 1 and "no edge to recover" in rows[0]
+    by_agent["oracle"] = [_record("oracle", s, 2000.0 + 5 * s) for s in range(4)]
+    rows = [line for line in transfer_campaign.verdict(by_agent, setup) if line.startswith("| `x`")]
+    edge = np.mean([1000.0 - s + 5 * s for s in range(4)])
+    share = np.mean([200.0 - s for s in range(4)]) / edge
+    assert f"{100 * share:.0f} %" in rows[0]
