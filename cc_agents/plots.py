@@ -225,8 +225,12 @@ def plot_learning_curves(
     title: str = "",
     ylabel: str = "episode return",
     window: int = 20,
+    bands: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Path:
-    """Learning curves: label -> (timesteps, returns) of every episode, smoothed over ``window`` episodes."""
+    """Learning curves: label -> (timesteps, returns) of every episode, smoothed over ``window`` episodes.
+
+    ``bands``: label -> (low, high) at the same timesteps (e.g. a 95 % interval over seeds), drawn
+    shaded behind the label's curve (used with ``window=1``: bands are not smoothed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -239,7 +243,10 @@ def plot_learning_curves(
             continue
         k = max(1, min(window, len(returns)))
         smooth = np.convolve(returns, np.ones(k) / k, mode="valid")
-        ax.plot(steps[k - 1 :], smooth, label=label)
+        (line,) = ax.plot(steps[k - 1 :], smooth, label=label)
+        if bands is not None and label in bands:
+            low, high = (np.asarray(b, float) for b in bands[label])
+            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("training steps")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -33,6 +33,7 @@ import numpy as np
 from campaign_stats import fmt_interval
 
 from cc_agents.cli import EXECUTOR_HELP
+from cc_agents.discovery import ExperimentTree
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.transfer import (
     AGENTS,
@@ -115,6 +116,9 @@ def _run_jobs(
             resume = (out / "checkpoint.zip").exists()
             result = train_agent(config, out, resume=resume, progress=not args.quiet, executor=executor)
         result["run_dir"] = str(out)
+        if (out / "tree.json").exists():
+            tree = ExperimentTree.load(out / "tree.json")
+            result["experiment_steps"] = experiment_steps(tree, result.get("codes", {}))
         result["evaluations"] = json.loads((out / "zero_shot.json").read_text())["evaluations"]
         with locked(records):  # campaigns on other seeds may share the records file
             runs = load_records(records)
@@ -168,6 +172,30 @@ def job_config(
     )
 
 
+def experiment_steps(tree: ExperimentTree, codes: dict[str, dict[str, list[int]]]) -> dict[str, int]:
+    """Env steps the causal agent's experiments cost: ``discovery`` (every CEM iteration's plans in
+    every env of the node: iterations x plans x envs x plan steps, summed over the nodes) and
+    ``infer`` (each factor set of ``codes`` -- a result's codes, split -> set -> bits -- coded once:
+    the plan steps of the nodes on its path)."""
+    plans = int(tree.settings["num_plans"])
+    discovery = sum(
+        len(n.score_history or ()) * plans * len(n.env_indices) * len(n.plan) * n.action_repeat
+        for n in tree.nodes.values()
+        if n.plan is not None
+    )
+    unique = {key: bits for sets in codes.values() for key, bits in sets.items()}
+    infer = 0
+    for bits in unique.values():
+        path = ""
+        for bit in bits:
+            node = tree.nodes.get(path)
+            if node is None or node.plan is None or bit < 0:
+                break
+            infer += len(node.plan) * node.action_repeat
+            path += str(bit)
+    return {"discovery": int(discovery), "infer": int(infer), "factor_sets": len(unique)}
+
+
 def label_of(record: dict[str, Any]) -> str:
     """The agent label of a record (records before the graded codes have no ``code``: binary)."""
     return agent_label(record["config"]["agent"], record["config"].get("code", "binary"))
@@ -178,9 +206,54 @@ def _key(record: dict[str, Any]) -> tuple[str, int, bool]:
     return label_of(record), config["seed"], config.get("adapt_from") is not None
 
 
-def mean_curve(runs: list[dict[str, Any]], grid: np.ndarray) -> np.ndarray:
-    """Every run's binned learning curve (``result["curve"]``) interpolated on ``grid``, averaged."""
-    return np.mean([np.interp(grid, r["curve"]["steps"], r["curve"]["returns"]) for r in runs], axis=0)
+def band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and 95 % t-interval over seeds (axis 0) of per-seed curves (seeds, points)."""
+    from scipy import stats
+
+    values = np.asarray(values, float)
+    mean = values.mean(axis=0)
+    if len(values) < 2:
+        return mean, mean, mean
+    half = stats.t.ppf(0.975, len(values) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(values))
+    return mean, mean - half, mean + half
+
+
+def curve_figures(
+    by_agent: dict[str, list[dict[str, Any]]], setup: Any, steps: int, figure: Path
+) -> list[str]:
+    """The training curves and, per test split, the zero-shot return at every evaluation during
+    training: mean over seeds with its 95 % band; returns the Markdown that shows them."""
+    from cc_agents.plots import plot_learning_curves
+
+    grid = np.linspace(0, steps, 100)
+    curves, bands = {}, {}
+    for agent, runs in by_agent.items():
+        mean, low, high = band([np.interp(grid, r["curve"]["steps"], r["curve"]["returns"]) for r in runs])
+        curves[agent], bands[agent] = (grid, mean), (low, high)
+    title = f"{setup.env_id}: training return, mean, 95 % band over seeds"
+    plot_learning_curves(curves, figure, title=title, window=1, bands=bands)
+    lines = [f"![learning curves]({figure.relative_to(DOC.parent).as_posix()})"]
+    for test in setup.test:
+        curves, bands = {}, {}
+        for agent, runs in by_agent.items():
+            per_run = [zero_shot_curve(r, test) for r in runs]
+            points = sorted(set.intersection(*(set(c) for c in per_run)))
+            if points:
+                mean, low, high = band([[c[p] for p in points] for c in per_run])
+                curves[agent], bands[agent] = (np.array(points), mean), (low, high)
+        path = figure.with_name(f"{figure.stem}_zero_shot_{test}.png")
+        title = f"{setup.env_id}: zero-shot {test}, mean, 95 % band over seeds"
+        plot_learning_curves(curves, path, title=title, ylabel="zero-shot return", window=1, bands=bands)
+        lines += ["", f"![zero-shot {test}]({path.relative_to(DOC.parent).as_posix()})"]
+    return lines
+
+
+def zero_shot_curve(run: dict[str, Any], test: str) -> dict[int, float]:
+    """Steps -> mean zero-shot return on ``test`` at every evaluation of a run (the final one too)."""
+    return {
+        int(e["timesteps"]): float(np.mean([x for row in e["sets"][test] for x in row["returns"]]))
+        for e in run["evaluations"]
+    }
 
 
 def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None) -> str:
@@ -253,17 +326,20 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
             lines.append(f"| {label} − {other} | " + " | ".join(cells) + " |")
     if "oracle" in by_agent and "generalist" in by_agent:
         lines += ["", *verdict(by_agent, setup)]
+    costs = [r["experiment_steps"] for rs in by_agent.values() for r in rs if "experiment_steps" in r]
+    if costs:
+        discovery = np.mean([c["discovery"] for c in costs])
+        infer = np.mean([c["infer"] for c in costs])
+        lines += [
+            "",
+            f"The causal agents' experiments: {discovery:,.0f} env steps of discovery per tree and "
+            f"{infer:,.0f} of `infer` for its {costs[0]['factor_sets']} factor sets (mean over "
+            f"{len(costs)} runs), beside {steps:,} training steps per run.",
+        ]
     if setup.outcome_keys:
         lines += ["", *first_block_table(by_agent, setup)]
     if figure is not None:
-        from cc_agents.plots import plot_learning_curves
-
-        grid = np.linspace(0, steps, 100)
-        curves = {a: (grid, mean_curve(rs, grid)) for a, rs in by_agent.items()}
-        plot_learning_curves(
-            curves, figure, title=f"{setup.env_id}: training return, mean over seeds", window=1
-        )
-        lines += ["", f"![learning curves]({figure.relative_to(DOC.parent).as_posix()})"]
+        lines += ["", *curve_figures(by_agent, setup, steps, figure)]
     adapted = [r for r in records if r["config"].get("adapt_from") is not None]
     if adapted and "specialist" in by_agent:
         lines += ["", *adaptation(adapted, by_agent["specialist"], setup_name, figure)]
