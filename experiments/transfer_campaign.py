@@ -196,6 +196,16 @@ def experiment_steps(tree: ExperimentTree, codes: dict[str, dict[str, list[int]]
     return {"discovery": int(discovery), "infer": int(infer), "factor_sets": len(unique)}
 
 
+def run_experiment_steps(record: dict[str, Any]) -> dict[str, int] | None:
+    """A record's ``experiment_steps``, or computed from its run folder's tree where that is here."""
+    if "experiment_steps" in record:
+        return record["experiment_steps"]
+    tree = Path(record.get("run_dir", "")) / "tree.json"
+    if "codes" not in record or not tree.is_file():
+        return None
+    return experiment_steps(ExperimentTree.load(tree), record["codes"])
+
+
 def label_of(record: dict[str, Any]) -> str:
     """The agent label of a record (records before the graded codes have no ``code``: binary)."""
     return agent_label(record["config"]["agent"], record["config"].get("code", "binary"))
@@ -326,7 +336,7 @@ def tabulate(records: list[dict[str, Any]], setup_name: str, figure: Path | None
             lines.append(f"| {label} − {other} | " + " | ".join(cells) + " |")
     if "oracle" in by_agent and "generalist" in by_agent:
         lines += ["", *verdict(by_agent, setup)]
-    costs = [r["experiment_steps"] for rs in by_agent.values() for r in rs if "experiment_steps" in r]
+    costs = [c for rs in by_agent.values() for r in rs if (c := run_experiment_steps(r)) is not None]
     if costs:
         discovery = np.mean([c["discovery"] for c in costs])
         infer = np.mean([c["infer"] for c in costs])
