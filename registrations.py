@@ -91,6 +91,12 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
             ("Walker", "walker", "walk"),
         )
     },
+    "CausalPendulum-v0": {
+        "entry_point": "cc_envs.classic.pendulum:CausalPendulumEnv",
+        "kwargs": {},
+        "max_episode_steps": 200,
+        "description": "Gymnasium Pendulum-v1 swing-up; factors: pole length x mass (grid: 4 x 4 = 16)",
+    },
 }
 """Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
 

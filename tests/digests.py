@@ -47,6 +47,10 @@ BLOCK_VARIANTS: dict[str, list[dict]] = {
     ],
 }
 SEEDS = (0, 1)
+ROLLOUT_CASES: dict[str, tuple[list[dict], int, int]] = {
+    "CausalPendulum-v0": ([{"length": 0.6, "mass": 1.8}, {"length": 1.7, "mass": 0.6}, {}], 10, 5),
+}
+"""Rollout case (factors, horizon, action repeat) of a non-block ID whose factor is not ``mass_scale``."""
 
 
 def _digest(*arrays: np.ndarray) -> str:
@@ -110,6 +114,9 @@ def compute() -> dict[str, str]:
                     {"block0_mass": 0.55, "block1_mass": 0.08},
                 ]
             out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 6, 33)
+        elif env_id in ROLLOUT_CASES:
+            factors, horizon, repeat = ROLLOUT_CASES[env_id]
+            out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, horizon, repeat)
         else:
             factors = [{"mass_scale": 0.6}, {"mass_scale": 1.3}, {"mass_scale": 1.0}]
             out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 10, 5)

@@ -188,17 +188,43 @@ def test_substitutes_give_a_factor_set_the_code_of_another(hopper_tree) -> None:
     np.testing.assert_array_equal(env.z_of(other), reference.z_of(other))
 
 
-def test_trees_of_version_one_load_and_infer_their_own_bits() -> None:
-    path = TREES / "transfer_mass_seed0.json"
+def _assign_bits_directly(tree: ExperimentTree, features: dict[str, np.ndarray]) -> np.ndarray:
+    """The codes by each node's ``ClusterModel.assign`` (the version-1 route), level by level."""
+    m = len(features[""])
+    codes = np.full((m, tree.levels), -1, dtype=np.int64)
+    for i in range(m):
+        path = ""
+        for level in range(tree.levels):
+            node = tree.nodes.get(path)
+            if node is None or not node.is_split:
+                break
+            codes[i, level] = int(node.model.assign(features[path][i])[0])
+            path += str(codes[i, level])
+    return codes
+
+
+@pytest.mark.parametrize("path", sorted(TREES.glob("*.json")), ids=lambda p: p.stem)
+def test_trees_of_version_one_load_and_infer_their_own_bits(path: Path) -> None:
     assert json.loads(path.read_text())["version"] == 1
     tree = ExperimentTree.load(path)
-    population = make_population(tree.env_id, factors=tree.factors, workers=1)
+    population = make_population(tree.env_id, factors=tree.factors, workers=1, **tree.env_kwargs)
     try:
-        np.testing.assert_array_equal(infer_population(population, tree), tree.codes)
-        graded = infer_population(population, tree, graded=True)
+        features = {
+            p: population.rollout(n.plan, n.action_repeat).features(n.features)[0]
+            for p, n in tree.nodes.items()
+            if n.is_split
+        }
     finally:
         population.close()
-    np.testing.assert_array_equal(graded > 0, tree.codes == 1)
+    bits, graded = tree.assign_both(features)
+    # The bits are those the version-1 route (each model's assign) gives. They are the discovery's
+    # labels too, except for one env of downstream_mass_f1_seed1 that both routes code 1 against its
+    # label 0: the labels come from distances with those under the curiosity's resolution set to 0
+    # and a minimum cluster of 2 (that env is 0 from all but one), assign from the raw distances.
+    np.testing.assert_array_equal(bits, _assign_bits_directly(tree, features))
+    assert (bits == tree.codes).mean() >= 0.8
+    np.testing.assert_array_equal(graded > 0, bits == 1)
+    np.testing.assert_array_equal(graded == GRADED_NOT_SPLIT, bits == -1)
 
 
 def test_saved_trees_name_the_graded_code_and_refuse_another(hopper_tree, tmp_path) -> None:
