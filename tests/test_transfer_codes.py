@@ -93,3 +93,65 @@ def test_the_verdict_reports_no_share_where_the_oracle_has_no_edge() -> None:
     edge = np.mean([1000.0 - s + 5 * s for s in range(4)])
     share = np.mean([200.0 - s for s in range(4)]) / edge
     assert f"{100 * share:.0f} %" in rows[0]
+
+
+def test_the_pendulum_preset_explores_with_gsde_as_rl_zoo_tunes_it() -> None:
+    from stable_baselines3 import PPO
+
+    from cc_agents.transfer import make_agent_env, ppo_preset
+
+    preset = ppo_preset("pendulum")
+    assert (preset.n_envs, preset.n_steps, preset.batch_size, preset.gamma) == (4, 1024, 64, 0.9)
+    env = make_agent_env(get_setup("pendulum"), "oracle")
+    assert env.observation_space.shape == (5,)  # cos, sin, angular velocity, length, mass
+    model = PPO("MlpPolicy", env, device="cpu", **preset.sb3_kwargs())
+    assert model.use_sde and model.sde_sample_freq == 4
+    env.close()
+    assert not ppo_preset("mujoco").sb3_kwargs()["use_sde"]
+
+
+def test_a_campaign_of_graded_and_shuffled_codes_records_what_each_policy_saw(tmp_path: Path) -> None:
+    """Tiny hopper runs of causal_graded and causal_shuffled on the same tree: the shuffled z of the
+    training sets is the graded z permuted (no set keeps its own), the test sets keep theirs."""
+    import os
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]
+    tiny = ["--ppo", "n_steps=64", "--ppo", "n_minibatches=2", "--ppo", "n_epochs=1"]
+    command = [
+        sys.executable,
+        str(repo / "experiments" / "transfer_campaign.py"),
+        "--setup",
+        "hopper",
+        "--agents",
+        "causal_graded",
+        "causal_shuffled",
+        "--seeds",
+        "0",
+        "--timesteps",
+        "128",
+        "--eval-freq",
+        "64",
+        "--eval-episodes",
+        "1",
+        "--quiet",
+        *tiny,
+        "--runs",
+        str(tmp_path / "runs"),
+        "--records",
+        str(tmp_path / "records"),
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(command, cwd=repo, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    records = json.loads((tmp_path / "records" / "transfer_hopper.json").read_text())["runs"]
+    by_label = {transfer_campaign.label_of(r): r for r in records}
+    assert sorted(by_label) == ["causal_graded", "causal_shuffled"]
+    graded, shuffled = by_label["causal_graded"]["z"], by_label["causal_shuffled"]["z"]
+    train_graded, train_shuffled = graded["train"], shuffled["train"]
+    assert sorted(map(tuple, train_graded.values())) == sorted(map(tuple, train_shuffled.values()))
+    assert all(train_graded[k] != train_shuffled[k] for k in train_graded)
+    assert shuffled["extrapolation"] == graded["extrapolation"]
+    for record in records:
+        steps = record["experiment_steps"]
+        assert steps["discovery"] > 0 and steps["infer"] > 0 and steps["factor_sets"] == 15

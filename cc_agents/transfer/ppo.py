@@ -48,6 +48,10 @@ class PPOSettings:
     normalize_reward: bool = False
     """Train on rewards scaled by a running estimate of the return's spread (SB3's ``VecNormalize``,
     rewards only); logged returns, curves and evaluations stay in the env's own units."""
+    use_sde: bool = False
+    """State-dependent exploration (gSDE, SB3's ``use_sde``) instead of independent Gaussian noise."""
+    sde_sample_freq: int = -1
+    """With ``use_sde``: resample the exploration matrix every this many steps (-1: per rollout)."""
 
     def __post_init__(self) -> None:
         for name in ("n_envs", "n_steps", "n_minibatches", "n_epochs"):
@@ -82,6 +86,8 @@ class PPOSettings:
             "ent_coef": self.ent_coef,
             "vf_coef": self.vf_coef,
             "max_grad_norm": self.max_grad_norm,
+            "use_sde": self.use_sde,
+            "sde_sample_freq": self.sde_sample_freq,
             "policy_kwargs": {"net_arch": list(self.net_arch)},
         }
 
@@ -134,6 +140,21 @@ PPO_PRESETS: dict[str, PPOSettings] = {
     ),
     # SB3's defaults (RL Zoo's PPO on the MuJoCo walkers runs close to them) with the paper's net.
     "mujoco": PPOSettings(n_envs=1, n_steps=2048, n_minibatches=32, n_epochs=10),
+    # RL Zoo's tuned PPO for Pendulum-v1 (its hyperparams/ppo.yml: 4 envs, n_steps 1024, SB3's batch
+    # size 64, gamma 0.9, lr 1e-3, gSDE resampled every 4 steps, 1e5 steps) with the paper's net.
+    "pendulum": PPOSettings(
+        n_envs=4,
+        n_steps=1024,
+        n_minibatches=64,
+        n_epochs=10,
+        learning_rate=1e-3,
+        gamma=0.9,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.0,
+        use_sde=True,
+        sde_sample_freq=4,
+    ),
 }
 """Named PPO configurations: ``"paper"`` (the paper's, mapped to SB3 2.x) and the setups' defaults."""
 

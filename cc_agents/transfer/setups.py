@@ -16,6 +16,10 @@ agent sees. :data:`SETUPS` holds the paper's two TriFinger setups and one walker
   training masses.
 - ``"walker2d"``: ``CausalWalker2d-v0`` with Gymnasium's Walker2d-v5 RL settings and the hopper's
   design (training masses, test sets, a two-level tree).
+- ``"pendulum"``: ``CausalPendulum-v0`` (random start states, RL Zoo's PPO); trains on pole
+  lengths {0.75, 1.0, 1.25} m x masses {0.75, 1.0, 1.25} kg, tests on the inner combinations of
+  0.875 and 1.125 (interpolation) and of 1.5 and 1.75 (extrapolation); z from a two-level tree on
+  the pendulum from its fixed start. CARL's oracle experiments found the pendulum's length matters.
 - ``"stacking_tower"``: ``CausalStackingTower-v0``; trains on the 18 light-heavy pairs of the
   experiment grid (both orders), tests on the 8 unseen pairs; z from a one-level tree on the tower
   itself (its root tells which block is heavy). The zero-shot records keep which block was lifted
@@ -24,6 +28,7 @@ agent sees. :data:`SETUPS` holds the paper's two TriFinger setups and one walker
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -75,6 +80,12 @@ def _mass_scales(*values: float) -> tuple[FactorSet, ...]:
     return tuple({"mass_scale": float(v)} for v in values)
 
 
+def _grid(**values: tuple[float, ...]) -> tuple[FactorSet, ...]:
+    """Every combination of the values, the first factor varying slowest."""
+    names = list(values)
+    return tuple(dict(zip(names, map(float, combo))) for combo in itertools.product(*values.values()))
+
+
 SETUPS: dict[str, TransferSetup] = {
     "transfer_mass": TransferSetup(
         name="transfer_mass",
@@ -120,6 +131,21 @@ SETUPS: dict[str, TransferSetup] = {
         ppo_preset="mujoco",
         timesteps=500_000,
         eval_episodes=3,
+    ),
+    "pendulum": TransferSetup(
+        name="pendulum",
+        env_id="CausalPendulum-v0",
+        env_kwargs={"random_start": True},
+        train=_grid(length=(0.75, 1.0, 1.25), mass=(0.75, 1.0, 1.25)),
+        test={
+            "interpolation": _grid(length=(0.875, 1.125), mass=(0.875, 1.125)),
+            "extrapolation": _grid(length=(1.5, 1.75), mass=(1.5, 1.75)),
+        },
+        experiment_env_id="CausalPendulum-v0",
+        levels=2,
+        ppo_preset="pendulum",
+        timesteps=100_000,
+        eval_episodes=5,
     ),
     "stacking_tower": TransferSetup(
         name="stacking_tower",
