@@ -27,6 +27,7 @@ import gymnasium as gym
 
 import cc_envs
 import registrations
+from cc_agents.io import json_argument
 
 
 def _list_envs(args: argparse.Namespace) -> int:
@@ -48,17 +49,7 @@ def _list_envs(args: argparse.Namespace) -> int:
 
 def _factor_list(text: str) -> list[dict]:
     """``--factors``: JSON text, or the path of a JSON file, holding a factor dict or a list of them."""
-    if not text.lstrip().startswith(("[", "{")):
-        try:
-            text = Path(text).read_text()
-        except OSError as error:
-            raise argparse.ArgumentTypeError(
-                f"--factors must be JSON or a JSON file's path: cannot read {text!r} ({error.strerror})"
-            ) from None
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise argparse.ArgumentTypeError(f"--factors must be a JSON list of factor dicts: {error}") from None
+    value = json_argument(text, "--factors", "e.g. '[{\"mass\": 0.1}]'")
     if isinstance(value, dict):
         value = [value]
     if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):

@@ -5,6 +5,7 @@ Every file the project writes (trees, reports, plots, videos, benchmark results)
 and renamed over the target (``os.replace``, atomic on POSIX and Windows within one file
 system). A reader sees the old file or the new one; an error leaves the old one and no temporary
 file. The file gets the usual permissions (``0o666`` less the umask), not ``tempfile``'s ``0o600``.
+:func:`json_argument` reads the JSON that command-line flags take (inline, or a file's path).
 """
 
 from __future__ import annotations
@@ -55,3 +56,22 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     before anything is written.
     """
     return write_atomic(path, json.dumps(obj, indent=1, allow_nan=False))
+
+
+def json_argument(text: str, flag: str, example: str) -> Any:
+    """The JSON value of a command-line flag: ``text`` itself, or the file it names when it does not
+    start like JSON (``[`` or ``{``). Raises ``argparse.ArgumentTypeError`` naming ``flag`` and
+    showing ``example`` for an unreadable file or invalid JSON (argparse's type convention)."""
+    import argparse
+
+    if not text.lstrip().startswith(("[", "{")):
+        try:
+            text = Path(text).read_text()
+        except OSError as error:
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be JSON or a JSON file's path: cannot read {text!r} ({error.strerror})"
+            ) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"{flag} is not valid JSON ({error}); {example}") from None

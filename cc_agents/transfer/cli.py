@@ -155,20 +155,11 @@ def run(args: argparse.Namespace) -> int:
 def factor_sets_arg(text: str) -> dict[str, list[dict[str, Any]]]:
     """``--factors``: JSON (or a JSON file's path) holding a list of factor dicts, or set name ->
     list of factor dicts (argparse type; the shape checked, the values by the run's env)."""
+    from cc_agents.io import json_argument
     from cc_agents.transfer.evaluate import named_factor_sets
 
-    if not text.lstrip().startswith(("[", "{")):
-        try:
-            text = Path(text).read_text()
-        except OSError as error:
-            raise argparse.ArgumentTypeError(
-                f"must be JSON or a JSON file's path: cannot read {text!r} ({error.strerror})"
-            ) from None
     example = 'e.g. \'[{"mass_scale": 1.3}]\' or \'{"heavy": [{"mass_scale": 1.4}]}\''
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({error}); {example}") from None
+    value = json_argument(text, "--factors", example)
     try:
         return named_factor_sets(value)
     except ValueError as error:

@@ -80,6 +80,24 @@ def _mass_scales(*values: float) -> tuple[FactorSet, ...]:
     return tuple({"mass_scale": float(v)} for v in values)
 
 
+def _walker_setup(name: str, env_id: str) -> TransferSetup:
+    """A walker with Gymnasium's v5 RL settings (reset noise 5e-3, termination when unhealthy): the
+    Hopper's design, nine training mass scales 0.5-1.0 (without 0.65, 0.85), interpolation and
+    extrapolation tests, a two-level tree on the walker itself."""
+    return TransferSetup(
+        name=name,
+        env_id=env_id,
+        env_kwargs={"reset_noise_scale": 5e-3, "terminate_when_unhealthy": True},
+        train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
+        test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
+        experiment_env_id=env_id,
+        levels=2,
+        ppo_preset="mujoco",
+        timesteps=500_000,
+        eval_episodes=3,
+    )
+
+
 def _grid(**values: tuple[float, ...]) -> tuple[FactorSet, ...]:
     """Every combination of the values, the first factor varying slowest."""
     names = list(values)
@@ -108,30 +126,8 @@ SETUPS: dict[str, TransferSetup] = {
         timesteps=150_000,
         eval_episodes=3,
     ),
-    "hopper": TransferSetup(
-        name="hopper",
-        env_id="CausalHopper-v0",
-        env_kwargs={"reset_noise_scale": 5e-3, "terminate_when_unhealthy": True},
-        train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
-        test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
-        experiment_env_id="CausalHopper-v0",
-        levels=2,
-        ppo_preset="mujoco",
-        timesteps=500_000,
-        eval_episodes=3,
-    ),
-    "walker2d": TransferSetup(
-        name="walker2d",
-        env_id="CausalWalker2d-v0",
-        env_kwargs={"reset_noise_scale": 5e-3, "terminate_when_unhealthy": True},
-        train=_mass_scales(0.5, 0.55, 0.6, 0.7, 0.75, 0.8, 0.9, 0.95, 1.0),
-        test={"interpolation": _mass_scales(0.65, 0.85), "extrapolation": _mass_scales(1.2, 1.3, 1.4, 1.5)},
-        experiment_env_id="CausalWalker2d-v0",
-        levels=2,
-        ppo_preset="mujoco",
-        timesteps=500_000,
-        eval_episodes=3,
-    ),
+    "hopper": _walker_setup("hopper", "CausalHopper-v0"),
+    "walker2d": _walker_setup("walker2d", "CausalWalker2d-v0"),
     "pendulum": TransferSetup(
         name="pendulum",
         env_id="CausalPendulum-v0",
