@@ -240,7 +240,7 @@ def curve_figures(
     for agent, runs in by_agent.items():
         mean, low, high = band([np.interp(grid, r["curve"]["steps"], r["curve"]["returns"]) for r in runs])
         curves[agent], bands[agent] = (grid, mean), (low, high)
-    title = f"{setup.env_id}: training return, mean, 95 % band over seeds"
+    title = f"{setup.env_id}: training return (mean, 95 % band)"
     plot_learning_curves(curves, figure, title=title, window=1, bands=bands)
     lines = [f"![learning curves]({figure.relative_to(DOC.parent).as_posix()})"]
     for test in setup.test:
@@ -252,7 +252,7 @@ def curve_figures(
                 mean, low, high = band([[c[p] for p in points] for c in per_run])
                 curves[agent], bands[agent] = (np.array(points), mean), (low, high)
         path = figure.with_name(f"{figure.stem}_zero_shot_{test}.png")
-        title = f"{setup.env_id}: zero-shot {test}, mean, 95 % band over seeds"
+        title = f"{setup.env_id}: zero-shot {test} (mean, 95 % band)"
         plot_learning_curves(curves, path, title=title, ylabel="zero-shot return", window=1, bands=bands)
         lines += ["", f"![zero-shot {test}]({path.relative_to(DOC.parent).as_posix()})"]
     return lines
