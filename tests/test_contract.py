@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import logging
 import pickle
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -48,6 +50,23 @@ def test_digests_of_todays_ids_are_unchanged() -> None:
     got = compute()
     assert set(got) == set(known)
     assert {k for k in got if got[k] not in known[k]} == set()
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_make_and_reset_warn_nothing(
+    env_id: str, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """No Python warning, log record or line on stderr (MuJoCo prints its compiler's warnings
+    there unless dm_control routes them to its logger) at ``gym.make`` and the first reset."""
+    capfd.readouterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        env.close()
+    assert [str(w.message) for w in caught] == []
+    assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
+    assert capfd.readouterr().err == ""
 
 
 @pytest.mark.parametrize("how", sorted(COPIES))

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from cc_envs.factors import FactorValue
 from cc_envs.locomotion import HEADLESS
 from cc_envs.locomotion.mass import MassFactorMixin, MassScaler
+from cc_envs.locomotion.quiet import settotalmass_warning_dropped
 
 DMC_TASKS = {
     ("cheetah", "run"),
@@ -80,7 +81,10 @@ class DMCMassEnv(MassFactorMixin, gym.Env[np.ndarray, np.ndarray]):
             camera_id,
         )
         self.start_seed = 0
-        self._dm = suite.load(domain, task, task_kwargs={"random": np.random.RandomState(self.start_seed)})
+        with settotalmass_warning_dropped():  # dm_control's cheetah.xml uses it
+            self._dm = suite.load(
+                domain, task, task_kwargs={"random": np.random.RandomState(self.start_seed)}
+            )
         self.physics = self._dm.physics
         """dm_control's Physics; ``physics.model.ptr`` is the ``mujoco.MjModel``."""
         self.model, self.data = self.physics.model.ptr, self.physics.data.ptr

@@ -29,6 +29,7 @@ from gymnasium.envs.mujoco.walker2d_v5 import Walker2dEnv
 from cc_envs.factors import FactorValue
 from cc_envs.locomotion import HEADLESS
 from cc_envs.locomotion.mass import MassFactorMixin, MassScaler
+from cc_envs.locomotion.quiet import settotalmass_warning_dropped
 
 VELOCITY_CLIP = {"Hopper": 10.0, "Walker2d": 10.0, "HalfCheetah": None, "Ant": None}
 """Gymnasium clips the observed velocities of Hopper and Walker2d to [-10, 10]."""
@@ -203,7 +204,8 @@ class CausalHalfCheetahEnv(CausalMujocoMixin, HalfCheetahEnv):
     body = "HalfCheetah"
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
-        HalfCheetahEnv.__init__(self, **self._gymnasium_kwargs({"reset_noise_scale": 0.0}, kwargs))
+        with settotalmass_warning_dropped():  # Gymnasium's half_cheetah.xml uses it
+            HalfCheetahEnv.__init__(self, **self._gymnasium_kwargs({"reset_noise_scale": 0.0}, kwargs))
         self._init_causal(factors)
 
 
