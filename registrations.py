@@ -16,65 +16,37 @@ from typing import Any
 
 import gymnasium as gym
 
-_BLOCK_ENV = "cc_envs.manipulation.block_env:TriFingerBlockEnv"
-_EXPERIMENT_STEPS = 198
+TRIFINGER_ENV = "cc_envs.manipulation.block_env:TriFingerBlockEnv"
+EXPERIMENT_STEPS = 198
 """The paper's experiment: 6 actions, each held 33 physics steps of 4 ms (frame_skip 1)."""
 
+
+def trifinger(task: str, frame_skip: int = 1, max_episode_steps: int = EXPERIMENT_STEPS) -> dict[str, Any]:
+    """The row of a TriFinger ID: the block env with ``task`` (a registered task's name, or
+    ``"package.module:name"`` for a task module outside this package); its time-left observation
+    follows Gymnasium's ``max_episode_steps`` (:mod:`cc_envs.horizon`)."""
+    return {
+        "entry_point": TRIFINGER_ENV,
+        "kwargs": {"task": task, "frame_skip": frame_skip},
+        "max_episode_steps": max_episode_steps,
+    }
+
+
 ENV_TABLE: dict[str, dict[str, Any]] = {
-    "CausalMass-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
-        "max_episode_steps": _EXPERIMENT_STEPS,
-        "description": "TriFinger + cube; causal factor: block mass 0.1-0.5 kg (grid: 5 masses)",
-    },
-    "CausalSizeMass-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "size_mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
-        "max_episode_steps": _EXPERIMENT_STEPS,
-        "description": "TriFinger + cube; factors: mass 0.1-0.5 kg x size 0.05-0.10 m (grid: 30)",
-    },
-    "CausalShapeSizeMass-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "shape_size_mass", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
-        "max_episode_steps": _EXPERIMENT_STEPS,
-        "description": "TriFinger + block; factors: mass x size x shape cube/sphere (grid: 60)",
-    },
-    "CausalTransferMass-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "transfer_mass", "frame_skip": 10, "episode_steps": 150},
-        "max_episode_steps": 150,
-        "description": "TriFinger + cube: place and orient at a goal pose; mass 0.1-0.5 kg, tests 0.7/0.75",
-    },
-    "CausalTransferSizeMass-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "transfer_size_mass", "frame_skip": 10, "episode_steps": 150},
-        "max_episode_steps": 150,
-        "description": "TriFinger + cube: place and orient at a goal pose; mass x size {0.03, 0.05} m",
-    },
-    "CausalLifting-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "lifting", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
-        "max_episode_steps": _EXPERIMENT_STEPS,
-        "description": "TriFinger + cube: follow a goal that rises 4-8 cm; mass 0.1-0.5 kg (grid: 5)",
-    },
-    "CausalTravel-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "travel", "frame_skip": 1, "episode_steps": _EXPERIMENT_STEPS},
-        "max_episode_steps": _EXPERIMENT_STEPS,
-        "description": "TriFinger + cube: follow a goal moving at 0.1 m/s; mass 0.1-0.5 kg (grid: 5)",
-    },
-    "CausalStackingTower-v0": {
-        "entry_point": _BLOCK_ENV,
-        "kwargs": {"task": "stacking_tower", "frame_skip": 10, "episode_steps": 250},
-        "max_episode_steps": 250,
-        "description": "TriFinger + two alike cubes, one light, one heavy: stack a tower (grid: 18 pairs)",
-    },
+    "CausalMass-v0": trifinger("mass"),
+    "CausalSizeMass-v0": trifinger("size_mass"),
+    "CausalShapeSizeMass-v0": trifinger("shape_size_mass"),
+    "CausalTransferMass-v0": trifinger("transfer_mass", frame_skip=10, max_episode_steps=150),
+    "CausalTransferSizeMass-v0": trifinger("transfer_size_mass", frame_skip=10, max_episode_steps=150),
+    "CausalLifting-v0": trifinger("lifting"),
+    "CausalTravel-v0": trifinger("travel"),
+    "CausalStackingTower-v0": trifinger("stacking_tower", frame_skip=10, max_episode_steps=250),
     **{
         f"Causal{body}-v0": {
             "entry_point": f"cc_envs.locomotion.walkers:Causal{body}Env",
             "kwargs": {},
             "max_episode_steps": 1000,
-            "description": f"Gymnasium {body}-v5; factor: whole-body mass scale 0.5-1.5 (grid: 10)",
+            "summary": f"Gymnasium {body}-v5 (whole-body mass)",
         }
         for body in ("Hopper", "HalfCheetah", "Walker2d", "Ant")
     },
@@ -83,7 +55,7 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
             "entry_point": "cc_envs.locomotion.dmc:DMCMassEnv",
             "kwargs": {"domain": domain, "task": task},
             "max_episode_steps": 1000,
-            "description": f"dm_control {domain}-{task}; factor: whole-body mass scale 0.5-1.5 (grid: 10)",
+            "summary": f"dm_control {domain}-{task} (whole-body mass)",
         }
         for name, domain, task in (
             ("Cheetah", "cheetah", "run"),
@@ -95,10 +67,14 @@ ENV_TABLE: dict[str, dict[str, Any]] = {
         "entry_point": "cc_envs.classic.pendulum:CausalPendulumEnv",
         "kwargs": {},
         "max_episode_steps": 200,
-        "description": "Gymnasium Pendulum-v1 swing-up; factors: pole length x mass (grid: 4 x 4 = 16)",
+        "summary": "Gymnasium Pendulum-v1 swing-up",
     },
 }
-"""Env ID -> ``gymnasium.register`` arguments (plus a one-line ``description``)."""
+"""Env ID -> ``gymnasium.register`` arguments (``entry_point``, ``kwargs``, ``max_episode_steps``),
+and optionally a ``summary`` of what the env is, in a few words.
+The one-line description of an ID is generated from its class and arguments
+(:func:`cc_envs.core.describe_env`: a TriFinger task describes its blocks, goal, factors and grid), so
+a new TriFinger task is its module (which registers it, ``register_task``) plus one row here."""
 
 
 def make_population_vector(env_id: str, num_envs: int, **kwargs: Any) -> Any:

@@ -31,15 +31,13 @@ from cc_agents.io import json_argument
 
 
 def _list_envs(args: argparse.Namespace) -> int:
+    from cc_envs.core import describe_env, factors_of
+
     rows = []
-    for env_id, entry in registrations.ENV_TABLE.items():
-        env = gym.make(env_id)
-        try:
-            base = env.unwrapped
-            factors = ", ".join(f"{f.name} {f.describe_range()}" for f in base.factor_space)
-            rows.append((env_id, factors, str(len(base.experiment_grid())), entry["description"]))
-        finally:
-            env.close()
+    for env_id in registrations.ENV_TABLE:  # read from the classes: no simulator is built
+        declared = factors_of(env_id)
+        factors = ", ".join(f"{f.name} {f.describe_range()}" for f in declared.factor_space)
+        rows.append((env_id, factors, str(len(declared.experiment_grid)), describe_env(env_id)))
     header = ("id", "causal factors (validity bounds)", "grid", "description")
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(3)]
     for row in [header, *rows]:

@@ -124,6 +124,72 @@ class CEMSettings:
         return replace(self, **{k: v for k, v in values.items() if v is not None})
 
 
+@dataclass(frozen=True)
+class FactorDeclaration:
+    """What an env class says about its causal factors for given constructor arguments, read without
+    building a simulator (:meth:`CausalEnv.declare_factors`, :func:`factors_of`).
+
+    Attributes
+    ----------
+    factor_space
+        The causal factors and the values the simulator accepts (the env's ``factor_space``).
+    training_space
+        The factors restricted to the range the paper trained on (the env's ``training_space``).
+    experiment_grid
+        The default population, one factor dict per env (the env's ``experiment_grid()``).
+    """
+
+    factor_space: FactorSpace
+    training_space: FactorSpace
+    experiment_grid: tuple[Mapping[str, FactorValue], ...]
+
+    def describe(self) -> str:
+        """``"factors: mass 0.1-0.5 kg, size 0.05-0.1 m (grid: 30)"``: the training ranges (choices
+        of categorical factors) and the size of the grid."""
+        parts = []
+        for factor in self.training_space:
+            if factor.is_categorical:
+                parts.append(f"{factor.name} {'/'.join(str(c) for c in factor.choices)}")
+            else:
+                unit = f" {factor.unit}" if factor.unit else ""
+                parts.append(f"{factor.name} {factor.low:g}-{factor.high:g}{unit}")
+        return f"factors: {', '.join(parts)} (grid: {len(self.experiment_grid)})"
+
+
+def factors_of(env_id: str, **kwargs: Any) -> FactorDeclaration:
+    """The :class:`FactorDeclaration` of a registered ID made with ``kwargs``, from its entry point's
+    class (:meth:`CausalEnv.declare_factors`): no simulator is built for the suite's envs.
+
+    Raises
+    ------
+    ValueError
+        If the ID's entry point is not a causal env.
+    """
+    spec = gym.spec(env_id)
+    return _causal_class(env_id).declare_factors(**{**spec.kwargs, **kwargs})
+
+
+def _causal_class(env_id: str) -> type[CausalEnv]:
+    """The causal-env class a registered ID's entry point names (imported, not built)."""
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(env_id)
+    creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
+    if not (isinstance(creator, type) and issubclass(creator, CausalEnv)):
+        raise ValueError(f"{env_id}'s entry point {spec.entry_point!r} is not a causal env")
+    return creator
+
+
+def describe_env(env_id: str) -> str:
+    """One line on a registered ID, without building it: the row's ``summary`` in
+    :data:`registrations.ENV_TABLE` (if any), then the class's :meth:`CausalEnv.describe`."""
+    import registrations
+
+    text = _causal_class(env_id).describe(**gym.spec(env_id).kwargs)
+    summary = registrations.ENV_TABLE.get(env_id, {}).get("summary")
+    return f"{summary}; {text}" if summary else text
+
+
 class CausalEnv:
     """Mixin that makes a Gymnasium env a causal env (see the module docstring for the recipe).
 
@@ -261,6 +327,26 @@ class CausalEnv:
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The default population of experiments, one factor dict per env."""
         raise NotImplementedError
+
+    @classmethod
+    def declare_factors(cls, **kwargs: Any) -> FactorDeclaration:
+        """The factor space, training space and experiment grid of an env built with ``kwargs``.
+
+        Override it where these are data of the class or of its arguments (every env of this suite
+        does), so that they can be read without a simulator: ``causal-curiosity envs`` and
+        :func:`factors_of` use it. This default builds the env, reads them and closes it.
+        """
+        env = cls(**kwargs)
+        try:
+            return FactorDeclaration(env.factor_space, env.training_space, tuple(env.experiment_grid()))
+        finally:
+            env.close()  # type: ignore[attr-defined]
+
+    @classmethod
+    def describe(cls, **kwargs: Any) -> str:
+        """One line on an env built with ``kwargs`` (default: its factors and grid,
+        :meth:`FactorDeclaration.describe`); ``causal-curiosity envs`` prints it."""
+        return cls.declare_factors(**kwargs).describe()
 
     @property
     def default_curiosity_features(self) -> tuple[str, ...]:

@@ -97,7 +97,7 @@ def compute() -> dict[str, str]:
     """Case name -> digest, for every registered ID."""
     out: dict[str, str] = {}
     for env_id, entry in registrations.ENV_TABLE.items():
-        block = entry["entry_point"] == registrations._BLOCK_ENV
+        block = entry["entry_point"] == registrations.TRIFINGER_ENV
         variants = BLOCK_VARIANTS.get(env_id, [{}])
         for v, kwargs in enumerate(variants):
             for seed in SEEDS:

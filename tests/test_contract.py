@@ -69,6 +69,63 @@ def test_make_and_reset_warn_nothing(
     assert capfd.readouterr().err == ""
 
 
+BLOCK_IDS = [i for i in ALL_IDS if registrations.ENV_TABLE[i]["entry_point"] == registrations.TRIFINGER_ENV]
+
+
+def _episode_length(env: gym.Env, limit: int) -> int:
+    env.reset(seed=0)
+    for step in range(1, limit + 1):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            return step
+    return limit + 1
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_max_episode_steps_sets_the_episode_length(env_id: str) -> None:
+    """``gym.make(ID, max_episode_steps=N)`` gives N-step episodes; a TriFinger env's time-left
+    observation and its bounds follow N, and a copy keeps it."""
+    env = gym.make(env_id, max_episode_steps=300)
+    env.action_space.seed(0)
+    assert _episode_length(env, 400) == 300
+    base = env.unwrapped
+    if env_id in BLOCK_IDS:
+        assert base.episode_steps == 300
+        t = base.observation_slices["time_left"].start
+        if not base.normalize_observations:
+            assert env.observation_space.high[t] == pytest.approx(300 * base.dt)
+        obs, _ = env.reset(seed=1)
+        assert obs[t] == pytest.approx(300 * base.dt)
+        for _ in range(299):
+            obs, *_ = env.step(env.action_space.sample())
+        assert obs[t] == pytest.approx(base.dt)
+        obs, *_ = env.step(env.action_space.sample())
+        assert obs[t] == 0.0
+        assert pickle.loads(pickle.dumps(env)).unwrapped.episode_steps == 300
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", BLOCK_IDS)
+def test_the_registered_length_without_a_time_limit_and_the_deprecated_keyword(env_id: str) -> None:
+    registered = gym.spec(env_id).max_episode_steps
+    env = gym.make(env_id, max_episode_steps=-1)
+    assert env.unwrapped.episode_steps == registered
+    assert _episode_length(env, registered + 5) == registered
+    env.close()
+    with pytest.warns(DeprecationWarning, match="max_episode_steps=17"):
+        env = gym.make(env_id, episode_steps=17)
+    assert _episode_length(env, 30) == 17
+    env.close()
+
+
+def test_set_episode_steps_refuses_bad_lengths() -> None:
+    env = gym.make("CausalMass-v0")
+    for bad in (0, -3, 2.5, True, "9"):
+        with pytest.raises(ValueError, match="episode_steps must be an int >= 1"):
+            env.unwrapped.set_episode_steps(bad)
+    env.close()
+
+
 @pytest.mark.parametrize("how", sorted(COPIES))
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_round_trip_mid_episode_gives_an_independent_identical_env(env_id: str, how: str) -> None:

@@ -105,7 +105,6 @@ def _mass_population(masses: tuple[float, ...], steps: int):
         "CausalMass-v0",
         factors=[{"mass": m} for m in masses],
         workers=1,
-        episode_steps=steps,
         max_episode_steps=steps,
     )
 

@@ -121,7 +121,7 @@ def test_a_tower_run_codes_the_heavier_block_and_keeps_the_first_block_lifted(tm
         eval_freq=128,
         tree=str(tree),
         video=False,
-        env_kwargs={"episode_steps": 40},
+        env_kwargs={"max_episode_steps": 40},
     )
     result = train_agent(config, tmp_path, progress=False)
     setup = get_setup("stacking_tower")

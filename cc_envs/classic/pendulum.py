@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cc_envs.core import CausalEnv, CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
 PENDULUM_FACTORS = FactorSpace(
@@ -315,6 +315,12 @@ class CausalPendulumEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The default population: 16 envs, length 0.75-1.5 m x mass 0.75-1.5 kg (4 x 4)."""
         return [{"length": ln, "mass": m} for ln in PENDULUM_GRID_LENGTHS for m in PENDULUM_GRID_MASSES]
+
+    @classmethod
+    def declare_factors(cls, **kwargs: Any) -> FactorDeclaration:
+        """Length and mass, their training span and the 4 x 4 grid, whatever the arguments."""
+        grid = tuple({"length": ln, "mass": m} for ln in PENDULUM_GRID_LENGTHS for m in PENDULUM_GRID_MASSES)
+        return FactorDeclaration(PENDULUM_FACTORS, PENDULUM_TRAINING_FACTORS, grid)
 
     @property
     def default_curiosity_features(self) -> tuple[str, ...]:

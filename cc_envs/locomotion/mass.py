@@ -16,7 +16,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cc_envs.core import CausalEnv, CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
 MASS_FACTORS = FactorSpace(
@@ -101,6 +101,11 @@ class MassFactorMixin(CausalEnv):
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The default population: 10 mass scales spanning 0.5x-1.5x."""
         return [{"mass_scale": k} for k in MASS_GRID]
+
+    @classmethod
+    def declare_factors(cls, **kwargs: Any) -> FactorDeclaration:
+        """Mass scale 0.5-1.5 and the 10-scale grid, whatever the arguments."""
+        return FactorDeclaration(MASS_FACTORS, MASS_FACTORS, tuple({"mass_scale": k} for k in MASS_GRID))
 
     def _apply_factors(self, changed: Mapping[str, FactorValue]) -> None:
         """``do(mass_scale = k)`` scales every body's mass and inertia by k, at once in the running

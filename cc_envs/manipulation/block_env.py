@@ -9,6 +9,7 @@ success, termination).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -17,10 +18,10 @@ import numpy as np
 import pybullet as pb
 from gymnasium import spaces
 
-from cc_envs.core import CausalEnv, CEMSettings
+from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration
 from cc_envs.factors import FactorSpace, FactorValue
+from cc_envs.horizon import length_from_make
 from cc_envs.manipulation.arena import BLOCK_SHAPES
-from cc_envs.manipulation.downstream_tasks import DOWNSTREAM_TASKS
 from cc_envs.manipulation.observation import (
     BOUNDED_KINDS,
     derived_features,
@@ -30,19 +31,27 @@ from cc_envs.manipulation.observation import (
 )
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
 from cc_envs.manipulation.scene import TriFingerScene
-from cc_envs.manipulation.stacking_task import STACKING_TASK
-from cc_envs.manipulation.tasks import TASKS, BlockTask, SceneState, factor_prefix, part_prefix
-from cc_envs.manipulation.transfer_tasks import TRANSFER_TASKS
+from cc_envs.manipulation.tasks import (
+    BlockTask,
+    SceneState,
+    describe_task,
+    factor_prefix,
+    get_task,
+    part_prefix,
+)
 
 ACTION_MODES = ("joint_positions", "joint_torques")
-ALL_TASKS: dict[str, BlockTask] = {
-    **TASKS,
-    **TRANSFER_TASKS,
-    STACKING_TASK.name: STACKING_TASK,
-    **DOWNSTREAM_TASKS,
-}
-"""Every task the env takes by name: the experiment tasks, the transfer tasks, the tower and the
-downstream tasks."""
+DEFAULT_EPISODE_STEPS = 198
+"""The length of an env built directly: the paper's experiment, 6 actions held 33 steps each."""
+
+
+def _task_of(task: str | BlockTask) -> BlockTask:
+    """A ``task`` argument as a task: a registered name (``"module:name"`` imports the module)."""
+    if isinstance(task, str):
+        return get_task(task)
+    if not isinstance(task, BlockTask):
+        raise ValueError(f"task must be a task name or a BlockTask, got {task!r}")
+    return task
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 LIFT_MARK = 0.02
 """A block counts as lifted once its centre rose this far (m) above where the episode started it."""
@@ -63,9 +72,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     Parameters
     ----------
     task
-        A task name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``, ``"transfer_mass"``,
-        ``"transfer_size_mass"``, ``"stacking_tower"``, ``"lifting"``, ``"travel"``) or a
-        :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
+        A registered task's name (``"mass"``, ``"size_mass"``, ``"shape_size_mass"``,
+        ``"transfer_mass"``, ``"transfer_size_mass"``, ``"stacking_tower"``, ``"lifting"``,
+        ``"travel"``, or any a task module registered; ``"package.module:name"`` imports the module
+        first), or a :class:`~cc_envs.manipulation.tasks.BlockTask`: the blocks,
         which of their properties are causal factors (``factor_space``), the paper's grid, and any
         goal, reward and success test.
     robot
@@ -82,8 +92,12 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         False (default): SI units. True: every part mapped affinely from fixed bounds onto [-1, 1]
         and clipped.
     episode_steps
-        Episode length in env steps; the time-left observation counts down to 0 over it and the env
-        truncates at it. Default 198, the paper's experiment (6 actions held 33 steps each).
+        Episode length in env steps: the time-left observation counts down to 0 over it and the env
+        truncates at it. Through ``gym.make`` leave it out: the length is Gymnasium's
+        ``max_episode_steps`` (each ID registers its own; ``gym.make(ID, max_episode_steps=N)``
+        changes it) and the env takes it from the ``make`` call (:mod:`cc_envs.horizon`); passing
+        it to ``gym.make`` is deprecated. Built directly: default 198, the paper's experiment (6
+        actions held 33 steps each).
     factors
         Initial values of the causal factors (validated; defaults fill the rest).
     fixed_factors
@@ -145,7 +159,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         frame_skip: int = 1,
         action_mode: str = "joint_positions",
         normalize_observations: bool = False,
-        episode_steps: int = 198,
+        episode_steps: int | None = None,
         factors: Mapping[str, FactorValue] | None = None,
         fixed_factors: Mapping[str, FactorValue] | None = None,
         render_mode: str | None = None,
@@ -155,12 +169,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         reward: str | None = None,
         goal_seed: int | None = None,
     ) -> None:
-        if isinstance(task, str):
-            if task not in ALL_TASKS:
-                raise ValueError(f"unknown task {task!r}; choose one of {sorted(ALL_TASKS)}")
-            task = ALL_TASKS[task]
-        if not isinstance(task, BlockTask):
-            raise ValueError(f"task must be a task name or a BlockTask, got {task!r}")
+        task = _task_of(task)
         if reward is not None:
             if reward not in task.reward_options:
                 choices = sorted(task.reward_options)
@@ -170,7 +179,19 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"unknown action_mode {action_mode!r}; choose one of {ACTION_MODES}")
         if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
             raise ValueError(f"frame_skip must be an int >= 1, got {frame_skip!r}")
-        if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
+        from_make = length_from_make()
+        if episode_steps is None:
+            episode_steps = DEFAULT_EPISODE_STEPS if from_make is None else from_make
+        elif from_make is not None:
+            warnings.warn(
+                f"gym.make(..., episode_steps={episode_steps}) is deprecated: pass "
+                f"max_episode_steps={episode_steps}, Gymnasium's episode length, which the env follows",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+        if isinstance(episode_steps, bool) or not isinstance(episode_steps, (int, np.integer)):
+            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
+        if episode_steps < 1:
             raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}; use None or 'rgb_array'")
@@ -193,6 +214,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = action_mode
         self.normalize_observations = bool(normalize_observations)
         self.episode_steps = int(episode_steps)
+        self._init_arguments[1]["episode_steps"] = self.episode_steps  # a copy keeps the length
         self.render_mode = render_mode
         self.render_width, self.render_height = int(render_width), int(render_height)
         self._dt = self.frame_skip * PHYSICS_DT
@@ -229,6 +251,18 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self.scene = TriFingerScene(robot, self.fingertip_friction, task.start_xy, has_goals)
         """The pybullet world: ``scene.client``, ``scene.robot``, ``scene.blocks`` (body ids)."""
         self._build_world()
+        self._observation_parts = parts
+        self._observation_space_for_horizon()
+        self._elapsed_steps = 0
+        self._goals: np.ndarray | None = None
+        self._last_state: SceneState | None = None
+        self._start_positions: np.ndarray | None = None
+        self._goal_path: tuple[np.ndarray, np.ndarray] | None = None
+        self._first = {"first_lifted": -1, "first_moved": -1}
+
+    def _observation_space_for_horizon(self) -> None:
+        """The observation space and the normalisation, whose time-left range is the episode's."""
+        parts = self._observation_parts
         low, high = normalization_ranges(
             parts, (self.robot.joint_lower, self.robot.joint_upper), self.episode_steps * self.dt
         )
@@ -243,12 +277,18 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                     part = self.observation_slices[name]
                     low[part], high[part] = -np.inf, np.inf
             self.observation_space = spaces.Box(low, high, dtype=np.float64)
-        self._elapsed_steps = 0
-        self._goals: np.ndarray | None = None
-        self._last_state: SceneState | None = None
-        self._start_positions: np.ndarray | None = None
-        self._goal_path: tuple[np.ndarray, np.ndarray] | None = None
-        self._first = {"first_lifted": -1, "first_moved": -1}
+
+    def set_episode_steps(self, episode_steps: int) -> None:
+        """Change the episode length of a built env: the time-left countdown, its observation bounds
+        and the truncation step, from the next observation on (an env under a ``TimeLimit`` also
+        needs a new limit: ``gym.make(ID, max_episode_steps=N)`` sets both at once)."""
+        if isinstance(episode_steps, bool) or not isinstance(episode_steps, (int, np.integer)):
+            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
+        if episode_steps < 1:
+            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
+        self.episode_steps = int(episode_steps)
+        self._init_arguments[1]["episode_steps"] = self.episode_steps  # a copy keeps the length
+        self._observation_space_for_horizon()
 
     def _layout(self) -> None:
         """Slices the observation writer fills, derived once from the layout."""
@@ -298,6 +338,16 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     def training_space(self) -> FactorSpace:
         """The causal factors restricted to the paper's training range."""
         return self.task.training_space
+
+    @classmethod
+    def declare_factors(cls, **kwargs: Any) -> FactorDeclaration:
+        """The task's factor space, training space and grid (``task`` kwarg, default ``"mass"``)."""
+        return _task_of(kwargs.get("task", "mass")).declaration()
+
+    @classmethod
+    def describe(cls, **kwargs: Any) -> str:
+        """The task's scene, goal, factors and grid (:func:`~cc_envs.manipulation.tasks.describe_task`)."""
+        return describe_task(_task_of(kwargs.get("task", "mass")))
 
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The paper's experiment grid of this task, one factor dict per environment."""

@@ -28,7 +28,7 @@ Reward, success and episode end
 The paper's reward, ``R = -sum_t dist(goal_t, block_t)``: after every step, minus the block
 centre's distance (m) from the goal's. ``info["is_success"]``: the goal has reached its end pose and
 the block centre lies within :data:`LIFT_TOLERANCE` (Lifting) or :data:`TRAVEL_TOLERANCE` (Travel) of
-it. Episodes are truncated at 198 steps (``episode_steps``); they never terminate early.
+it. Episodes are truncated at 198 steps (Gymnasium's ``max_episode_steps``); they never terminate early.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from cc_envs.manipulation.tasks import (
     BlockTask,
     SceneState,
     goal_distance,
+    register_task,
 )
 
 FINGERTIP_FRICTION = TOWER_FRICTION
@@ -123,10 +124,22 @@ _COMMON = dict(
 
 DOWNSTREAM_TASKS: dict[str, BlockTask] = {
     "lifting": BlockTask(
-        name="lifting", goal_sampler=lift_goal, goal_motion_time=LIFT_RISE_TIME, success=lifted, **_COMMON
+        name="lifting",
+        goal_sampler=lift_goal,
+        goal_motion_time=LIFT_RISE_TIME,
+        success=lifted,
+        summary="follow a goal that rises 4-8 cm",
+        **_COMMON,
     ),
     "travel": BlockTask(
-        name="travel", goal_sampler=travel_goal, goal_motion_time=TRAVEL_TIME, success=travelled, **_COMMON
+        name="travel",
+        goal_sampler=travel_goal,
+        goal_motion_time=TRAVEL_TIME,
+        success=travelled,
+        summary="follow a goal moving at 0.1 m/s",
+        **_COMMON,
     ),
 }
-"""The downstream tasks by name (the env's ``task`` argument)."""
+"""The downstream tasks by name (the env's ``task`` argument; registered)."""
+for _task in DOWNSTREAM_TASKS.values():
+    register_task(_task)

@@ -54,7 +54,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from cc_envs.factors import FactorValue
-from cc_envs.manipulation.tasks import BlockTask, SceneState, scene_factors
+from cc_envs.manipulation.tasks import BlockTask, SceneState, register_task, scene_factors
 
 CUBE_SIZE = 0.065
 """Edge of both cubes (m): the paper's block."""
@@ -198,7 +198,7 @@ def dense_reward(previous: SceneState, current: SceneState) -> float:
     return -DENSE_SCALE * tower_distance(current)
 
 
-STACKING_TASK = BlockTask(
+STACKING_TASK = register_task(BlockTask(
     name="stacking_tower",
     varied=("block0_mass", "block1_mass"),
     grid_factors=SPLITS["train"],
@@ -217,6 +217,7 @@ STACKING_TASK = BlockTask(
     fingertip_friction=FINGERTIP_FRICTION,
     defaults={"block0_mass": LIGHT_MASSES[1], "block1_mass": HEAVY_MASSES[1]},
     relations=RELATIONS,
-)
+    summary="stack a tower of one light and one heavy cube",
+))
 """The StackingTower task. Both blocks keep the scene's default properties other than their masses:
 cubes of :data:`CUBE_SIZE` (the default size), friction 1."""

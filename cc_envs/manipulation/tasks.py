@@ -22,11 +22,13 @@ are narrower and are data, not limits.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cc_envs.core import FactorDeclaration
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 from cc_envs.manipulation.arena import BLOCK_SHAPES
 from cc_envs.manipulation.robot import URDF_FINGER_FRICTION
@@ -194,6 +196,10 @@ class BlockTask:
         :func:`goal_distance`, each block's distance from its own goal.
     fingertip_friction
         The task's default fingertip friction (the env's ``fingertip_friction`` overrides it).
+    summary
+        What the robot is asked to do, in a few words (``"place and orient the cube at a goal
+        pose"``); empty for the experiment tasks. :func:`describe_task` builds the one-line
+        description of an env ID from it, the blocks, the factors and the grid.
     """
 
     name: str
@@ -214,6 +220,7 @@ class BlockTask:
     grid_factors: tuple[Mapping[str, FactorValue], ...] | None = None
     defaults: Mapping[str, FactorValue] = field(default_factory=dict)
     relations: Mapping[str, Callable[[Mapping[str, FactorValue]], FactorValue]] = field(default_factory=dict)
+    summary: str = ""
 
     def __post_init__(self) -> None:
         if self.num_blocks < 1 or len(self.start_xy) != self.num_blocks:
@@ -254,11 +261,71 @@ class BlockTask:
                 factors.append(factor)
         return FactorSpace(factors)
 
+    def declaration(self) -> FactorDeclaration:
+        """The factor space, training space and grid of an env of this task."""
+        return FactorDeclaration(self.factor_space, self.training_space, tuple(self.experiment_grid()))
+
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The paper's experiment grid, one factor dict per environment."""
         if self.grid_factors is not None:
             return [self.factor_space.validate(dict(f)) for f in self.grid_factors]
         return self.factor_space.grid({name: list(self.grid[name]) for name in self.varied})
+
+
+_REGISTRY: dict[str, BlockTask] = {}
+
+
+def register_task(task: BlockTask) -> BlockTask:
+    """Add ``task`` to the registry under ``task.name`` and return it (a task module calls it for
+    each of its tasks, at import). Registering the same task again is a no-op; another task under a
+    taken name is refused."""
+    if not isinstance(task, BlockTask):
+        raise TypeError(f"register_task takes a BlockTask, got {task!r}")
+    known = _REGISTRY.get(task.name)
+    if known is not None and known is not task:
+        raise ValueError(f"a different task is already registered as {task.name!r}")
+    _REGISTRY[task.name] = task
+    return task
+
+
+def get_task(name: str) -> BlockTask:
+    """The registered task ``name``; ``"package.module:name"`` imports that module first (which
+    registers its tasks), so a task defined outside this package can be named in an env's kwargs.
+
+    Raises
+    ------
+    ValueError
+        If no task of that name is registered (the message lists the registered names).
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"task must be a task name or a BlockTask, got {name!r}")
+    if ":" in name:
+        module, _, name = name.partition(":")
+        importlib.import_module(module)
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; choose one of {sorted(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+def registered_tasks() -> dict[str, BlockTask]:
+    """Every registered task by name (a copy), in registration order."""
+    return dict(_REGISTRY)
+
+
+def describe_task(task: BlockTask) -> str:
+    """One line on an env of ``task``: the scene, what the robot is asked, the factors' training
+    ranges and the size of the grid, e.g. ``"TriFinger + cube; factors: mass 0.1-0.5 kg (grid: 5)"``."""
+    declaration = task.declaration()
+    shapes = set()
+    for factors in declaration.experiment_grid:
+        for i in range(task.num_blocks):
+            shapes.add(factors.get(factor_prefix(i, task.num_blocks) + "shape"))
+    shapes.discard(None)
+    fixed_shape = task.scene_factors.default[factor_prefix(0, task.num_blocks) + "shape"]
+    blocks = "block" if len(shapes) > 1 else str(shapes.pop() if shapes else fixed_shape)
+    scene = f"TriFinger + {blocks}" if task.num_blocks == 1 else f"TriFinger + {task.num_blocks} {blocks}s"
+    what = f": {task.summary}" if task.summary else ""
+    return f"{scene}{what}; {declaration.describe()}"
 
 
 TASKS: dict[str, BlockTask] = {
@@ -281,4 +348,6 @@ TASKS: dict[str, BlockTask] = {
         training_range={"mass": (0.1, 0.5), "size": (0.05, 0.10)},
     ),
 }
-"""The registered tasks by name."""
+"""The paper's experiment tasks by name (registered)."""
+for _task in TASKS.values():
+    register_task(_task)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from cc_envs.factors import FactorValue
-from cc_envs.manipulation.tasks import BLOCK_FACTORS, BlockTask, SceneState, goal_distance
+from cc_envs.manipulation.tasks import BLOCK_FACTORS, BlockTask, SceneState, goal_distance, register_task
 
 FRAME_SKIP = 10
 """Physics steps per env step (40 ms): the paper's repeated control signal."""
@@ -162,6 +162,7 @@ def _task(name: str, varied: tuple[str, ...], training_range: dict[str, tuple[fl
         reward=dense_reward,
         reward_options=REWARDS,
         success=cube_at_goal,
+        summary="place and orient at a goal pose",
     )
 
 
@@ -171,4 +172,6 @@ TRANSFER_TASKS: dict[str, BlockTask] = {
         "transfer_size_mass", ("mass", "size"), {"mass": (0.1, 0.5), "size": TRAINING_SIZES}
     ),
 }
-"""The transfer tasks by name."""
+"""The transfer tasks by name (registered)."""
+for _task_ in TRANSFER_TASKS.values():
+    register_task(_task_)
