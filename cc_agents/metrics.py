@@ -1,4 +1,5 @@
-"""How well a binary split of environments matches each ground-truth causal factor."""
+"""Metrics: how well a binary split of environments matches each ground-truth causal factor, and
+the intervals the results tables print (t-intervals of means over seeds, Wilson intervals of rates)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import itertools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy import stats
 
 from cc_envs.factors import FactorValue
 
@@ -142,3 +144,50 @@ def _judge(judged: Mapping[str, str | None]) -> dict[str, object]:
             path_ok = False
     level_ok = path_ok and all(len(set(factors)) == 1 for factors in per_level.values())
     return {"per_level": per_level, "path_disentangled": path_ok, "level_consistent": level_ok}
+
+
+# -- intervals of results ----------------------------------------------------------------------
+def interval(values: Sequence[float]) -> tuple[float, float]:
+    """Mean of ``values`` and the half-width of its 95 % t-interval (0 for a single value).
+
+    Parameters
+    ----------
+    values
+        (n,) one number per seed (or run).
+
+    Returns
+    -------
+    tuple of float
+        ``(mean, half_width)``: the interval is ``mean ± half_width``.
+    """
+    a = np.asarray(values, float)
+    if len(a) < 2:
+        return float(a.mean()), 0.0
+    return float(a.mean()), float(stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / np.sqrt(len(a)))
+
+
+def fmt_interval(values: Sequence[float], digits: int = 0) -> str:
+    """``"mean ± half-width"`` of :func:`interval`, both with ``digits`` decimals."""
+    mean, half = interval(values)
+    return f"{mean:.{digits}f} ± {half:.{digits}f}"
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate ``k / n`` (95 % at the default ``z``).
+
+    Parameters
+    ----------
+    k, n
+        Successes and trials (``n >= 1``).
+    z
+        The normal quantile of the interval's confidence.
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)``, within [0, 1].
+    """
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)

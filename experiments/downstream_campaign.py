@@ -26,11 +26,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from campaign_stats import fmt_interval, interval
 
 from cc_agents.downstream import PLANNERS, TASK_ENVS
 from cc_agents.downstream.run import curious_tree, run_downstream
 from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.metrics import fmt_interval, interval
 
 RUNS = Path("runs/downstream")
 RECORDS = Path("experiments/records/downstream.json")

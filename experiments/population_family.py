@@ -2,18 +2,19 @@
 
 The paper's grids are regular (5 masses x 6 sizes x 2 shapes). Users bring their own: two sizes or
 six, masses unevenly spaced or with a gap, one shape or both, unbalanced counts, factors sampled
-rather than gridded. Every grid of :data:`FAMILY` is a ``CausalShapeSizeMass-v0`` population; a tree
+rather than gridded. Every grid of the family (:data:`cc_agents.discovery.family.FAMILY`, where the
+grids and their parts are defined) is a ``CausalShapeSizeMass-v0`` population; a tree
 gets one level per factor that varies in it, and is scored by the rules of ``cc_agents.metrics``
 (each node of >= 8 envs isolates a factor when one threshold or category reproduces its split with
 alignment >= 0.9, and a split that several factors reproduce equally well isolates whichever its
 path allows; path-disentangled: every judged node isolates one, no factor twice on a path;
 level-consistent: one factor per level).
 
-The family is split once, here, into a part that settings may be tuned on and a part held out of all
-tuning (:data:`HELD_OUT`, fixed from this file's first commit): the held-out figure is the honest
-one. A second to a fifth held-out part (:data:`HELD_OUT_2`, :data:`HELD_OUT_3`,
-:data:`HELD_OUT_4`, :data:`HELD_OUT_5`) were each fixed after the one before had been seen, for
-settings chosen since.
+The family is split once into a part that settings may be tuned on and a part held out of all
+tuning (``HELD_OUT``, fixed from this file's first commit, and kept unchanged in
+``cc_agents/discovery/family.py`` since): the held-out figure is the honest one. A second to a fifth
+held-out part (``HELD_OUT_2``, ``HELD_OUT_3``, ``HELD_OUT_4``, ``HELD_OUT_5``) were each fixed after
+the one before had been seen, for settings chosen since.
 Screen settings at ``--budget reduced`` on the tuned part; run the held-out parts at ``--budget
 full`` (the env's defaults, the paper's).
 
@@ -35,200 +36,18 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cc_agents import discover
+from cc_agents.discovery.family import ENV_ID, FAMILY, PARTS, TUNED, Grid, part_of
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.report import node_label, node_report, tree_summary
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
-
-ENV_ID = "CausalShapeSizeMass-v0"
-BOTH = ("cube", "sphere")
-
-
-@dataclass(frozen=True)
-class Grid:
-    """One population of the family: a full factorial of ``masses x sizes x shapes`` with each size
-    repeated ``size_counts`` times in the order given (unbalanced counts), or ``sampled`` envs drawn
-    uniformly from the training ranges with ``sample_seed``."""
-
-    name: str
-    what: str
-    masses: tuple[float, ...] = ()
-    sizes: tuple[float, ...] = ()
-    shapes: tuple[str, ...] = BOTH
-    sampled: int = 0
-    sample_seed: int = 0
-
-    def factors(self) -> list[dict[str, Any]]:
-        if self.sampled:
-            rng = np.random.default_rng(self.sample_seed)
-            return [
-                {
-                    "mass": round(float(rng.uniform(0.1, 0.5)), 4),
-                    "size": round(float(rng.uniform(0.05, 0.10)), 4),
-                    "shape": self.shapes[int(rng.integers(len(self.shapes)))],
-                }
-                for _ in range(self.sampled)
-            ]
-        return [
-            {"mass": m, "size": s, "shape": shape}
-            for shape in self.shapes
-            for s in self.sizes
-            for m in self.masses
-        ]
-
-    def levels(self) -> int:
-        """One level per factor that takes more than one value."""
-        factors = self.factors()
-        return sum(len({f[name] for f in factors}) > 1 for name in ("mass", "size", "shape"))
-
-
-FAMILY: dict[str, Grid] = {
-    grid.name: grid
-    for grid in (
-        # -- the part settings may be tuned on --------------------------------------------------
-        Grid(
-            "uneven8x2x2",
-            "8 masses (4 light, 4 heavy, uneven) x 2 sizes x 2 shapes",
-            masses=(0.10, 0.13, 0.17, 0.22, 0.38, 0.41, 0.46, 0.50),
-            sizes=(0.05, 0.09),
-        ),
-        Grid("m3s2x2", "3 masses x 2 sizes x 2 shapes", masses=(0.1, 0.3, 0.5), sizes=(0.06, 0.10)),
-        Grid(
-            "gap4x6cube",
-            "4 masses with a gap x 6 sizes, cubes",
-            masses=(0.10, 0.15, 0.40, 0.45),
-            sizes=(0.05, 0.06, 0.07, 0.08, 0.09, 0.10),
-            shapes=("cube",),
-        ),
-        Grid("sampled32", "32 envs sampled: mass, size, shape", sampled=32, sample_seed=101),
-        Grid("sampled20cube", "20 cubes sampled: mass, size", shapes=("cube",), sampled=20, sample_seed=303),
-        # -- held out of all tuning --------------------------------------------------------------
-        Grid(
-            "uneven5x3x2",
-            "5 uneven masses x 3 uneven sizes x 2 shapes",
-            masses=(0.10, 0.18, 0.25, 0.42, 0.50),
-            sizes=(0.05, 0.065, 0.10),
-        ),
-        Grid(
-            "m6s2sphere",
-            "6 masses x 2 sizes, spheres",
-            masses=(0.10, 0.18, 0.26, 0.34, 0.42, 0.50),
-            sizes=(0.06, 0.09),
-            shapes=("sphere",),
-        ),
-        Grid(
-            "unbalanced4x4x2",
-            "4 masses x 4 sizes (3 small, 1 big: a 3:1 size split) x 2 shapes",
-            masses=(0.1, 0.2, 0.4, 0.5),
-            sizes=(0.05, 0.055, 0.06, 0.10),
-        ),
-        Grid("sampled24cube", "24 cubes sampled: mass, size", shapes=("cube",), sampled=24, sample_seed=202),
-        # -- the second held-out part ------------------------------------------------------------
-        Grid("sampled28", "28 envs sampled: mass, size, shape", sampled=28, sample_seed=404),
-        Grid("sampled18cube", "18 cubes sampled: mass, size", shapes=("cube",), sampled=18, sample_seed=505),
-        Grid(
-            "gap5x4sphere",
-            "5 masses with a gap x 4 sizes with a gap, spheres",
-            masses=(0.10, 0.14, 0.20, 0.42, 0.50),
-            sizes=(0.05, 0.06, 0.085, 0.10),
-            shapes=("sphere",),
-        ),
-        Grid(
-            "m4s3x2",
-            "4 masses x 3 sizes x 2 shapes",
-            masses=(0.12, 0.24, 0.36, 0.48),
-            sizes=(0.05, 0.075, 0.10),
-        ),
-        # -- the third held-out part -------------------------------------------------------------
-        Grid("sampled30", "30 envs sampled: mass, size, shape", sampled=30, sample_seed=606),
-        Grid("sampled22cube", "22 cubes sampled: mass, size", shapes=("cube",), sampled=22, sample_seed=707),
-        Grid(
-            "m3s5cube",
-            "3 masses x 5 sizes, cubes",
-            masses=(0.10, 0.25, 0.50),
-            sizes=(0.05, 0.0625, 0.075, 0.0875, 0.10),
-            shapes=("cube",),
-        ),
-        Grid(
-            "m5s2x2uneven",
-            "5 uneven masses x 2 sizes x 2 shapes",
-            masses=(0.10, 0.12, 0.30, 0.44, 0.50),
-            sizes=(0.055, 0.085),
-        ),
-        # -- the fourth held-out part ------------------------------------------------------------
-        Grid("sampled26", "26 envs sampled: mass, size, shape", sampled=26, sample_seed=808),
-        Grid("sampled25cube", "25 cubes sampled: mass, size", shapes=("cube",), sampled=25, sample_seed=909),
-        Grid(
-            "m4s4cube",
-            "4 uneven masses x 4 sizes, cubes",
-            masses=(0.10, 0.16, 0.34, 0.50),
-            sizes=(0.05, 0.065, 0.08, 0.10),
-            shapes=("cube",),
-        ),
-        Grid(
-            "m6s2x2",
-            "6 masses x 2 sizes x 2 shapes",
-            masses=(0.10, 0.18, 0.26, 0.34, 0.42, 0.50),
-            sizes=(0.06, 0.095),
-        ),
-        # -- the fifth held-out part -------------------------------------------------------------
-        Grid("sampled34", "34 envs sampled: mass, size, shape", sampled=34, sample_seed=1010),
-        Grid("sampled23cube", "23 cubes sampled: mass, size", shapes=("cube",), sampled=23, sample_seed=1111),
-        Grid(
-            "m5s3x2gap",
-            "5 masses with a gap x 3 uneven sizes x 2 shapes",
-            masses=(0.10, 0.14, 0.18, 0.40, 0.50),
-            sizes=(0.05, 0.07, 0.10),
-        ),
-        Grid(
-            "m8s2cube",
-            "8 masses x 2 sizes, cubes",
-            masses=(0.10, 0.16, 0.21, 0.27, 0.33, 0.39, 0.44, 0.50),
-            sizes=(0.06, 0.09),
-            shapes=("cube",),
-        ),
-    )
-}
-"""The family, by name."""
-
-HELD_OUT = ("uneven5x3x2", "m6s2sphere", "unbalanced4x4x2", "sampled24cube")
-"""Grids held out of all tuning (with 3 seeds: 12 trees). Never change this list."""
-HELD_OUT_2 = ("sampled28", "sampled18cube", "gap5x4sphere", "m4s3x2")
-"""A second held-out part (12 trees), fixed on 2026-12-18 after the first had been run with the
-defaults of that day and its failures seen: run it only with settings frozen before it is run.
-Never change this list."""
-HELD_OUT_3 = ("sampled30", "sampled22cube", "m3s5cube", "m5s2x2uneven")
-"""A third held-out part (12 trees), fixed on 2026-12-20 after the second had been run with
-``novelty_measure="groups_beyond_chance"`` and before ``shared_experiments`` was screened: run it
-only with settings frozen before it is run. Never change this list."""
-HELD_OUT_4 = ("sampled26", "sampled25cube", "m4s4cube", "m6s2x2")
-"""A fourth held-out part (12 trees), fixed on 2026-12-21 after the third had been seen and before
-the ``block_turn`` feature and the crossing charge at the root under ``shared_experiments`` were
-screened: run it only with settings frozen before it is run. Never change this list."""
-HELD_OUT_5 = ("sampled34", "sampled23cube", "m5s3x2gap", "m8s2cube")
-"""A fifth held-out part (12 trees), fixed on 2026-12-21 after the fourth had been seen and before
-CEM restarts were screened: run it only with settings frozen before it is run. Never change this
-list."""
-PARTS: dict[str, tuple[str, ...]] = {
-    "tuned": tuple(
-        name for name in FAMILY
-        if name not in HELD_OUT + HELD_OUT_2 + HELD_OUT_3 + HELD_OUT_4 + HELD_OUT_5
-    ),
-    "held_out": HELD_OUT,
-    "held_out_2": HELD_OUT_2,
-    "held_out_3": HELD_OUT_3,
-    "held_out_4": HELD_OUT_4,
-    "held_out_5": HELD_OUT_5,
-}
-"""The grids of each part, by part name."""
-TUNED = PARTS["tuned"]
 
 BUDGETS: dict[str, dict[str, int]] = {
     "full": {},
@@ -239,11 +58,6 @@ BUDGETS: dict[str, dict[str, int]] = {
 
 CURIOSITY_SETTINGS = frozenset(f.name for f in fields(CausalCuriosity))
 """Settings of a run that are the curiosity's (the rest are discovery settings)."""
-
-
-def part_of(grid: str) -> str:
-    """The name of the part (a key of :data:`PARTS`) that holds ``grid``."""
-    return next(part for part, grids in PARTS.items() if grid in grids)
 
 
 PART_TITLES = {

@@ -3,9 +3,10 @@
 Discovery's CEM maximises a score; if the best-scoring plans of a node split along an interaction
 cell (the light cubes only) rather than one factor, no budget will fix it. This script rolls a
 fixed set of random plans (the CEM's first iteration: uniform over the action bounds) out once on
-nodes of the *tuned* part of ``population_family.py`` where discovery failed, caches the features
-(``--cache``, one file per node), and for every score ranks the plans: the alignment of each
-score's top plans with the factors tells what that score rewards, at no further simulation cost.
+nodes of the *tuned* part of the population family (``cc_agents.discovery.family``) where
+discovery failed, caches the features (``--cache``, one file per node), and for every score ranks
+the plans: the alignment of each score's top plans with the factors tells what that score rewards,
+at no further simulation cost.
 
 Usage::
 
@@ -19,9 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from population_family import ENV_ID, FAMILY, TUNED
 
 from cc_agents.discovery.consensus import crossing_charge, support_choice
+from cc_agents.discovery.family import ENV_ID, FAMILY, TUNED
 from cc_agents.discovery.novelty import balance_charge, imbalance, novelty_score
 from cc_agents.metrics import factor_alignment, isolated_factor
 from cc_agents.report import ISOLATION_THRESHOLD, MIN_SIDE_FRACTION

@@ -30,11 +30,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from campaign_stats import fmt_interval
 
 from cc_agents.cli import EXECUTOR_HELP
 from cc_agents.discovery import ExperimentTree
 from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.metrics import fmt_interval, interval
 from cc_agents.transfer import (
     AGENTS,
     TRANSFER_CODES,
@@ -392,8 +392,6 @@ def verdict(by_agent: dict[str, list[dict[str, Any]]], setup: Any) -> list[str]:
     """The pre-registered judgement (docs/transfer.md): per test split, the Oracle's paired edge over
     the Generalist with its 95 % t-interval; where that interval lies above 0, the share of the edge
     each causal agent recovers, with its bootstrap interval over seeds."""
-    from campaign_stats import interval
-
     lines = [
         "Verdict (the rule pre-registered in docs/transfer.md): the Oracle's edge over the Generalist "
         "(paired by seed, mean ± 95 % t-interval) and, where it is above 0, the share of it each causal "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -12,8 +13,13 @@ import pytest
 from cc_agents.transfer import TRANSFER_CODES, TransferConfig, agent_label, get_setup, parse_label
 from cc_agents.transfer.agents import code_substitutes
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-import transfer_campaign  # noqa: E402
+# The verdict and the shares are still computed in the campaign script (it imports only the
+# package): load it from its file, without putting experiments/ on the path.
+_spec = importlib.util.spec_from_file_location(
+    "transfer_campaign", Path(__file__).resolve().parents[1] / "experiments" / "transfer_campaign.py"
+)
+transfer_campaign = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(transfer_campaign)
 
 
 def test_labels_name_the_causal_agent_with_its_code_and_parse_back() -> None:
