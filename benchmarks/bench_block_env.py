@@ -15,7 +15,11 @@ spread; the second core of a shared machine is noisy, so compare ratios, not abs
 
 Usage::
 
-    python benchmarks/bench_block_env.py [--env CausalShapeSizeMass-v0] [--repeats 5] [--out x.json]
+    python benchmarks/bench_block_env.py [--env CausalShapeSizeMass-v0] [--repeats 5] [--episodes 10]
+                                         [--quick] [--out x.json]
+
+``--quick`` is a smoke run of a few seconds (2 repeats of 1 episode), the same loops and output;
+its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ import cc_envs  # noqa: F401  (registers the IDs)
 from cc_agents.io import write_json_atomic
 
 HORIZON, REPEAT = 6, 33
+# --quick: sizes that run the same loops in seconds (2 repeats, so that the spread has two ends).
+QUICK = {"repeats": 2, "episodes": 1}
 
 
 def _plan(seed: int) -> np.ndarray:
@@ -49,13 +55,24 @@ def _time_env(env: gym.Env, plan: np.ndarray, episodes: int) -> tuple[float, np.
     return (time.perf_counter() - start) / (episodes * len(plan)), obs
 
 
+def _pd_targets(env, plan: np.ndarray) -> list[list[float]]:
+    """Joint-position targets of the plan's actions, the env's affine map of [-1, 1] onto the
+    robot's action bounds (the same float arithmetic, so the loops simulate the same thing)."""
+    robot = env.robot
+    center = 0.5 * (robot.action_high + robot.action_low)
+    half = 0.5 * (robot.action_high - robot.action_low)
+    return [(center + half * a).tolist() for a in plan]
+
+
 def _time_raw_pd(env, plan: np.ndarray, episodes: int) -> tuple[float, list[list[float]], tuple]:
     robot, client = env.robot, env.client
-    targets = [(env._act_center + env._act_half * a).tolist() for a in plan]
+    targets = _pd_targets(env, plan)
     torques: list[list[float]] = []
     start = time.perf_counter()
     for episode in range(episodes):
-        pb.restoreState(env._start_state, physicsClientId=client)
+        # The env's own reset of the scene (restoreState alone would keep the last episode's
+        # contact manifolds, so the loops would not simulate the same thing; see TriFingerScene).
+        env.scene.restore_start()
         for target in targets:
             q, dq = robot.read_joints()
             tau = robot.pd_torques(target, q, dq)
@@ -74,7 +91,7 @@ def _time_physics(env, torques: list[list[float]], episodes: int) -> float:
     robot, client = env.robot, env.client
     start = time.perf_counter()
     for _ in range(episodes):
-        pb.restoreState(env._start_state, physicsClientId=client)
+        env.scene.restore_start()
         for tau in torques:
             pb.setJointMotorControlArray(
                 robot.body, robot.joints, pb.TORQUE_CONTROL, forces=tau, physicsClientId=client
@@ -113,12 +130,23 @@ def run(env_id: str, repeats: int, episodes: int, seed: int) -> dict:
     return {
         "env_id": env_id,
         "repeats": repeats,
+        "episodes": episodes,
         "steps_per_repeat": episodes * len(plan),
         "seconds_per_step": samples,
         "median_steps_per_second": {k: 1.0 / v for k, v in median.items()},
         "python_overhead_vs": {k: statistics.median(v) for k, v in overhead.items()},
         "python_overhead_spread_vs": {k: [min(v), max(v)] for k, v in overhead.items()},
     }
+
+
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
 
 
 def main() -> None:
@@ -128,8 +156,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10, help="198-step episodes per loop and repeat")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = parser.parse_args()
-    result = run(args.env, args.repeats, args.episodes, args.seed)
+    args = _parse_args(parser)
+    result = {**run(args.env, args.repeats, args.episodes, args.seed), "quick": args.quick}
     rates = result["median_steps_per_second"]
     print(f"{args.env}, frame_skip 1, {result['steps_per_repeat']} steps x {args.repeats} repeats (median)")
     print(f"{'loop':<40}{'steps/s':>10}{'us/step':>10}")

@@ -1,9 +1,10 @@
 """One ShapeSizeMass CEM iteration through Ray and Dask against the local process pool, and a scaling model.
 
 The work is one CEM iteration of the root of a ShapeSizeMass discovery: ``--plans`` plans (the
-paper's 30; 6 actions held 33 steps) in each of the 60 envs of the paper's grid, from the common
-start state. Three engines on this machine's cores, each warmed up first (its workers build their
-envs), then timed ``--repeats`` times in turn:
+paper's 30; 6 actions held 33 steps) in each of the 60 envs of the paper's grid (or of ``--envs``
+envs sampled from the training space), from the common start state. Three engines on this
+machine's cores, each warmed up first (its workers build their envs), then timed ``--repeats``
+times in turn:
 
 - ``process pool``: the default path, ``make_population(..., workers=W)``;
 - ``ray``: :class:`cc_envs.executors.RayExecutor` over a local runtime of W CPUs;
@@ -23,7 +24,11 @@ can reach.
 
 Usage::
 
-    python benchmarks/bench_cluster.py [--plans 30] [--repeats 3] [--workers 2]
+    python benchmarks/bench_cluster.py [--plans 30] [--repeats 3] [--workers 2] [--envs N] [--quick]
+                                       [--out x.json]
+
+``--quick`` is a smoke run (4 sampled envs, 2 plans, 1 repeat), the same engines and output; its
+figures mean nothing. Most of its time is the start of the local Ray runtime and Dask cluster.
 """
 
 from __future__ import annotations
@@ -42,6 +47,19 @@ from cc_envs.curiosity import CausalCuriosity
 from cc_envs.executors import RayExecutor, dask_executor
 
 ENV = "CausalShapeSizeMass-v0"
+# --quick: sizes that run the same engines in seconds (as many plans as the 2 workers of a 2-core
+# machine, so that every worker gets a task).
+QUICK = {"envs": 4, "plans": 2, "repeats": 1}
+
+
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
 
 
 def main() -> None:
@@ -49,8 +67,11 @@ def main() -> None:
     parser.add_argument("--plans", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--envs", type=int, default=None, help="sample this many envs (default: the paper's grid)"
+    )
     parser.add_argument("--out", default=None, help="also write the numbers as JSON here")
-    args = parser.parse_args()
+    args = _parse_args(parser)
     w = args.workers
 
     import ray
@@ -59,10 +80,11 @@ def main() -> None:
     ray_executor = RayExecutor(num_cpus=w, include_dashboard=False, log_to_driver=False)
     cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(cluster)
+    sample = {"num_envs": args.envs, "seed": 0}
     populations = {
-        "process pool": make_population(ENV, workers=w),
-        "ray": make_population(ENV, workers=w, executor=ray_executor),
-        "dask": make_population(ENV, workers=w, executor=dask_executor(client)),
+        "process pool": make_population(ENV, workers=w, **sample),
+        "ray": make_population(ENV, workers=w, executor=ray_executor, **sample),
+        "dask": make_population(ENV, workers=w, executor=dask_executor(client), **sample),
     }
     first = populations["process pool"]
     repeat = first.experiment_defaults.action_repeat
@@ -93,8 +115,11 @@ def main() -> None:
                 start = time.perf_counter()
                 run(population, only_features)
                 times[name].append(time.perf_counter() - start)
-        # The serial part: the driver scores the 30 plans' outcomes (soft-DTW distances, 2-medoids).
+        # The serial part: the driver scores the plans' outcomes (soft-DTW distances, 2-medoids).
         curiosity = CausalCuriosity()
+        # Warm-up: the first call loads (or compiles) the numba kernels, a one-off cost per process
+        # that is no part of an iteration's serial work.
+        curiosity.evaluate(reference[0])
         start = time.perf_counter()
         for p in range(args.plans):
             curiosity.evaluate(reference[p])
@@ -127,7 +152,8 @@ def main() -> None:
     fraction = serial / iteration
     print(f"\nscaling model: {w} tasks per iteration here (plans split across workers)")
     print(
-        f"bytes per task: {per_task_args:,} out (env spec, 60 factor dicts, plans, feature names), "
+        f"bytes per task: {per_task_args:,} out (env spec, {first.num_envs} factor dicts, plans, "
+        f"feature names), "
         f"{per_task_back:,} back ({per_task_whole:,} with the whole observations)"
     )
     print(
@@ -149,6 +175,7 @@ def main() -> None:
                 "bytes_out": per_task_args,
                 "bytes_back": per_task_back,
                 "bytes_back_whole_observations": per_task_whole,
+                "quick": args.quick,
             },
         )
 

@@ -1,8 +1,9 @@
 """One curiosity score on real block trajectories: ours against the paper's code path, same run.
 
-The trajectories are real: the block positions of the paper's 60-env ShapeSizeMass grid under
-``--plans`` random plans from the CEM's initial distribution (6 actions x 33 steps, 198 steps).
-For each plan both routes score the same (60, 198, 3) array:
+The trajectories are real: the block positions of the paper's 60-env ShapeSizeMass grid (or of
+``--envs`` envs sampled from the training space) under ``--plans`` random plans from the CEM's
+initial distribution (6 actions x 33 steps, 198 steps). For each plan both routes score the same
+(N, 198, 3) array (N = 60 on the grid):
 
 - ours: ``CausalCuriosity().evaluate`` (soft-DTW divergence matrix, exhaustive 2-medoids, paper score);
 - the paper's code: tslearn ``TimeSeriesKMeans(n_clusters=2, metric="softdtw", gamma=0.5,
@@ -13,7 +14,10 @@ Prints per-plan times, the median ratio and its spread; ``--out`` writes JSON.
 
 Usage::
 
-    python benchmarks/bench_curiosity_score.py [--plans 5] [--seed 0] [--out x.json]
+    python benchmarks/bench_curiosity_score.py [--plans 5] [--envs N] [--seed 0] [--quick] [--out x.json]
+
+``--quick`` is a smoke run (4 sampled envs, 2 plans), the same routes and output; its figures mean
+nothing. Most of its time is tslearn's import and numba compilation, which tslearn does not cache.
 """
 
 from __future__ import annotations
@@ -27,6 +31,10 @@ import numpy as np
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
+
+# --quick: sizes that run both routes in seconds (4 envs: two clusters of two can form; 2 plans:
+# the spread has two ends).
+QUICK = {"envs": 4, "plans": 2}
 
 
 def paper_code_score(x: np.ndarray) -> float:
@@ -47,17 +55,30 @@ def paper_code_score(x: np.ndarray) -> float:
     return float(silhouette_score(x, labels, metric="dtw"))
 
 
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
     parser.add_argument("--plans", type=int, default=5)
+    parser.add_argument(
+        "--envs", type=int, default=None, help="sample this many envs (default: the paper's grid)"
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    parser.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = _parse_args(parser)
 
     rng = np.random.default_rng(args.seed)
     plans = rng.uniform(-1.0, 1.0, size=(args.plans, 6, 9))
-    population = make_population(args.env)
+    population = make_population(args.env, num_envs=args.envs, seed=args.seed)
     try:
         x = population.rollout(plans, action_repeat=33).features("block_position")
     finally:
@@ -100,7 +121,9 @@ def main() -> None:
         f"paper's code {statistics.median(r['paper_code_s'] for r in rows):.2f} s"
     )
     if args.out:
-        write_json_atomic(args.out, {"env_id": args.env, "shape": list(shape), "rows": rows})
+        write_json_atomic(
+            args.out, {"env_id": args.env, "shape": list(shape), "rows": rows, "quick": args.quick}
+        )
 
 
 if __name__ == "__main__":

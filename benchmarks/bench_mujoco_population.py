@@ -16,6 +16,10 @@ the batched path against the plain loop and against raw x threads.
 Usage::
 
     python benchmarks/bench_mujoco_population.py [--env CausalHopper-v0] [--envs 60] [--plans 30]
+                                                 [--repeats 5] [--threads N] [--quick] [--out x.json]
+
+``--quick`` is a smoke run of a few seconds (2 envs, 2 plans, 2 repeats), the same loops and output;
+its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ import numpy as np
 
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
+
+# --quick: sizes that run the same loops in seconds (2 repeats, so that the spread has two ends).
+QUICK = {"envs": 2, "plans": 2, "repeats": 2}
 
 
 def plain_loop(envs: list[gym.Env], plans: np.ndarray, repeat: int) -> float:
@@ -64,6 +71,16 @@ def raw_mj_step(envs: list[gym.Env], plans: np.ndarray, repeat: int) -> float:
     return time.perf_counter() - start
 
 
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalHopper-v0")
@@ -72,8 +89,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    parser.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = _parse_args(parser)
 
     population = make_population(args.env, num_envs=args.envs, seed=args.seed, workers=args.threads)
     horizon = population.experiment_defaults.horizon
@@ -132,6 +149,7 @@ def main() -> None:
                 "samples_physics_steps_per_s": samples,
                 "batched_vs_plain": vs_plain,
                 "batched_vs_raw_times_threads": vs_limit,
+                "quick": args.quick,
             },
         )
 

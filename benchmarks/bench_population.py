@@ -1,7 +1,8 @@
 """Population rollout throughput against a plain loop and the raw engine, side by side in one run.
 
 All loops simulate the same work: ``--plans`` random plans (6 actions x 33 steps) in every env of
-the paper's grid, each from the common start state.
+the paper's grid (or of ``--envs`` envs sampled from the training space), each from the common
+start state.
 
 - ``plain loop``: ``gym.make`` envs in this process, ``reset`` + ``step`` one env after another;
 - ``Population.rollout``: the same through ``workers`` processes (warm: pool and envs built);
@@ -14,6 +15,10 @@ the population's speed-up over the plain loop, and each worker's rate against th
 Usage::
 
     python benchmarks/bench_population.py [--env CausalShapeSizeMass-v0] [--plans 2] [--repeats 5]
+                                          [--envs N] [--quick] [--out x.json]
+
+``--quick`` is a smoke run of a few seconds (2 sampled envs, 1 plan, 2 repeats), the same loops and
+output; its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -29,6 +34,9 @@ import pybullet as pb
 
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
+
+# --quick: sizes that run the same loops in seconds (2 repeats, so that the spread has two ends).
+QUICK = {"envs": 2, "plans": 1, "repeats": 2}
 
 
 def plain_loop(envs: list[gym.Env], plans: np.ndarray) -> float:
@@ -46,7 +54,9 @@ def raw_engine(env: gym.Env, plans: np.ndarray) -> float:
     """Seconds for the same plans in one env with only the pybullet calls of a PD loop."""
     base = env.unwrapped
     robot, client = base.robot, base.client
-    center, half = np.asarray(base._act_center), np.asarray(base._act_half)
+    # The env's affine map of actions in [-1, 1] onto the robot's joint-target bounds.
+    center = 0.5 * (robot.action_high + robot.action_low)
+    half = 0.5 * (robot.action_high - robot.action_low)
     start = time.perf_counter()
     for plan in plans:
         base.reset()
@@ -64,18 +74,31 @@ def raw_engine(env: gym.Env, plans: np.ndarray) -> float:
     return time.perf_counter() - start
 
 
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
+    parser.add_argument(
+        "--envs", type=int, default=None, help="sample this many envs (default: the paper's grid)"
+    )
     parser.add_argument("--plans", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    args = _parse_args(parser)
 
     plans = np.random.default_rng(args.seed).uniform(-1.0, 1.0, size=(args.plans, 6, 9))
-    population = make_population(args.env, workers=args.workers)
+    population = make_population(args.env, num_envs=args.envs, seed=args.seed, workers=args.workers)
     envs = [gym.make(args.env, factors=f).unwrapped for f in population.factors]
     steps = len(envs) * args.plans * 6 * 33
     population.rollout(plans, action_repeat=33)  # warm-up: workers spawned, their envs built
@@ -127,6 +150,7 @@ def main() -> None:
                 "samples": samples,
                 "speedup": speedup,
                 "per_worker_vs_raw": per_worker,
+                "quick": args.quick,
             },
         )
 

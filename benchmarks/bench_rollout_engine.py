@@ -15,6 +15,10 @@ default path's, measured in the same run. Results are checked bit-identical.
 Usage::
 
     python benchmarks/bench_rollout_engine.py [--env CausalHopper-v0] [--envs 60] [--plans 30]
+                                              [--repeats 5] [--workers N] [--quick] [--out x.json]
+
+``--quick`` is a smoke run of a few seconds (2 envs, 2 plans, 2 repeats), the same backends and
+output; its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -31,11 +35,24 @@ import numpy as np
 from cc_agents.io import write_json_atomic
 from cc_envs import Population, make_population
 
+# --quick: sizes that run the same backends in seconds (2 repeats, so that the spread has two ends).
+QUICK = {"envs": 2, "plans": 2, "repeats": 2}
+
 
 def timed(population: Population, plans: np.ndarray, repeat: int) -> tuple[float, np.ndarray]:
     start = time.perf_counter()
     observations = population.rollout(plans, action_repeat=repeat).observations
     return time.perf_counter() - start, observations
+
+
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
 
 
 def main() -> None:
@@ -46,8 +63,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    parser.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = _parse_args(parser)
 
     w = args.workers
     executors: dict[str, Executor] = {
@@ -62,9 +79,7 @@ def main() -> None:
     default = populations["default"]
     defaults = default.experiment_defaults
     act_dim = default.single_action_space.shape[0]
-    plans = np.random.default_rng(args.seed).uniform(
-        -1.0, 1.0, size=(args.plans, defaults.horizon, act_dim)
-    )
+    plans = np.random.default_rng(args.seed).uniform(-1.0, 1.0, size=(args.plans, defaults.horizon, act_dim))
     repeat = defaults.action_repeat
     env_steps = args.envs * args.plans * defaults.horizon * repeat
     samples: dict[str, list[float]] = {name: [] for name in populations}
@@ -91,11 +106,20 @@ def main() -> None:
     for name, values in samples.items():
         ratios[name] = [v / d for v, d in zip(values, samples["default"])]
         spread = f"{min(values):.0f}-{max(values):.0f}"
-        print(f"{name:<16}{statistics.median(values):>14.0f}{spread:>22}{statistics.median(ratios[name]):>12.2f}")
+        print(
+            f"{name:<16}{statistics.median(values):>14.0f}{spread:>22}{statistics.median(ratios[name]):>12.2f}"
+        )
     if args.out:
         write_json_atomic(
             args.out,
-            {"env_id": args.env, "workers": w, "env_steps": env_steps, "samples": samples, "ratios": ratios},
+            {
+                "env_id": args.env,
+                "workers": w,
+                "env_steps": env_steps,
+                "samples": samples,
+                "ratios": ratios,
+                "quick": args.quick,
+            },
         )
 
 

@@ -26,6 +26,10 @@ Usage::
 
     python benchmarks/bench_softdtw.py [--cases 60x198x3:walk,60x198x3:block] [--repeats 3]
                                        [--gamma 0.5] [--quick] [--out results.json]
+
+``--quick`` is a smoke run (one call per setting of two 4 x 100 x 3 cases, one per kind of data,
+so that both exponential domains run), the same code path and output; its figures mean nothing.
+Most of its time is tslearn's import and numba compilation, which tslearn does not cache.
 """
 
 from __future__ import annotations
@@ -53,9 +57,9 @@ DEFAULT_CASES = (
     ((200, 198, 3), "walk"),
     ((60, 198, 3), "block"),
 )
-# --quick drops cases above this many DP cells (the 200 x 198 case: ~7.9e8 cells, tens of seconds
-# per tslearn call).
-QUICK_MAX_CELLS = 1e8
+# --quick: sizes that run the same code in seconds. At T = 100 every pair of these walks leaves the
+# plain exponential domain (at T = 50 most still fit), so the quick cases run both of our domains.
+QUICK = {"cases": [((4, 100, 3), "walk"), ((4, 100, 3), "block")], "repeats": 1}
 
 
 def _parse_cases(text: str) -> list[tuple[tuple[int, int, int], str]]:
@@ -166,6 +170,16 @@ def _print_table(rows: list[dict]) -> None:
         )
 
 
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument(
@@ -177,14 +191,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per setting (median reported)")
     parser.add_argument("--gamma", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--quick", action="store_true", help=f"skip cases above {QUICK_MAX_CELLS:.0e} DP cells"
-    )
     parser.add_argument("--out", help="write the results as JSON to this file")
-    args = parser.parse_args()
+    args = _parse_args(parser)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
-    cases = [c for c in args.cases if not (args.quick and _cells(c[0]) > QUICK_MAX_CELLS)]
 
     start = time.perf_counter()
     pairwise_distances(np.zeros((2, 3, 1)))
@@ -194,7 +204,7 @@ def main() -> None:
         f"tslearn {tslearn.__version__}, {os.cpu_count()} CPUs; first call (compile or cache load) "
         f"{first_call:.2f} s; gamma {args.gamma}, median of {args.repeats}"
     )
-    rows = run(cases, args.repeats, args.gamma, args.seed)
+    rows = run(args.cases, args.repeats, args.gamma, args.seed)
     _print_table(rows)
     if args.out:
         write_json_atomic(
@@ -211,6 +221,7 @@ def main() -> None:
                 "cpu_count": os.cpu_count(),
                 "machine": platform.processor() or platform.machine(),
                 "rows": rows,
+                "quick": args.quick,
             },
         )
         print(f"wrote {args.out}")

@@ -14,7 +14,11 @@ new factor set (the experiment run in the twin and the tree walked).
 
 Usage::
 
-    python benchmarks/bench_transfer.py [--steps 6000] [--repeats 3] [--envs 4]
+    python benchmarks/bench_transfer.py [--steps 6000] [--repeats 3] [--envs 4] [--quick] [--out x.json]
+
+``--quick`` is a smoke run (one pair of runs of 64 steps on 2 sub-envs, PPO rollouts of 32 steps
+per sub-env in 2 minibatches, 2 epochs), the same code path and output; its figures mean nothing.
+Most of its time is starting torch, SB3 and the sub-env processes.
 """
 
 from __future__ import annotations
@@ -30,6 +34,11 @@ from cc_agents import CausalCode, discover
 from cc_agents.io import write_json_atomic
 from cc_agents.transfer import get_setup, make_training_vec_env, ppo_preset
 from cc_envs import make_population
+
+# --quick: sizes that run the same code in seconds: the command-line sizes, and the PPO settings
+# that bound how many steps one learn() call collects (the preset's rollout is 3000 steps).
+QUICK = {"steps": 64, "repeats": 1, "envs": 2}
+QUICK_PPO = {"n_steps": 32, "n_minibatches": 2, "n_epochs": 2}
 
 
 def plain_sb3(steps: int, kwargs: dict, seed: int, threads: int) -> float:
@@ -80,6 +89,16 @@ def coding_cost(repeats: int) -> float:
     return statistics.median(times)
 
 
+def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        # Quick sizes replace only the defaults: a size given on the command line still wins.
+        parser.set_defaults(**QUICK)
+        args = parser.parse_args()
+    return args
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=6000)
@@ -87,8 +106,8 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON")
-    args = parser.parse_args()
-    preset = ppo_preset("trifinger", n_envs=args.envs)
+    args = _parse_args(parser)
+    preset = ppo_preset("trifinger", n_envs=args.envs, **(QUICK_PPO if args.quick else {}))
     kwargs = preset.sb3_kwargs()
     # The plain run collects the same rollout with one env: n_steps x n_envs steps per update.
     plain_kwargs = {**kwargs, "n_steps": preset.n_steps * preset.n_envs}
@@ -122,6 +141,7 @@ def main() -> None:
                 "pairs": pairs,
                 "code_s": code_s,
                 "steps": args.steps,
+                "quick": args.quick,
             },
         )
 
