@@ -6,7 +6,7 @@ step (``self.num_timesteps`` counts steps x sub-envs; returning False stops trai
 SB3's logger (``self.logger.record``: stdout, CSV, TensorBoard as configured) and, given a
 ``log_path``, write their records as JSON (atomically) at every evaluation or at the training end.
 
-- :class:`ZeroShotEvalCallback`: the policy on held-out factor sets every ``eval_freq`` steps (like
+- :class:`ZeroShotEvalCallback`: the policy on held-out factor sets every ``eval_every_timesteps`` steps (like
   SB3's ``EvalCallback``, grouped by factor set).
 - :class:`FactorStatsCallback`: the training episodes' returns grouped by ``info["factors"]``.
 - :class:`CuriosityLogCallback`: the population's score and split under ``CuriosityReward``.
@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
+import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
 from pathlib import Path
@@ -96,7 +97,7 @@ def evaluation_task(
 
 
 class ZeroShotEvalCallback(BaseCallback):
-    """Evaluate the policy zero-shot on held-out factor sets every ``eval_freq`` steps.
+    """Evaluate the policy zero-shot on held-out factor sets every ``eval_every_timesteps`` steps.
 
     For every factor set of every test set, ``n_episodes`` episodes are run in ``eval_env`` (reset
     with ``options={"factors": ...}`` and seeds ``seed, seed + 1, ...``, so every evaluation sees
@@ -109,7 +110,7 @@ class ZeroShotEvalCallback(BaseCallback):
     (``outcomes``: one dict per episode, where asked for), and ``final`` (the evaluation
     of the trained policy at the training end); written to ``<log_path>/zero_shot.json``. Records put in
     :attr:`evaluations` before training (a resumed run's) are kept, and the next evaluation comes
-    ``eval_freq`` steps after the last of them.
+    ``eval_every_timesteps`` steps after the last of them.
 
     Parameters
     ----------
@@ -118,8 +119,11 @@ class ZeroShotEvalCallback(BaseCallback):
         ``CausalCode(gym.make("CausalTransferMass-v0"), tree)``; its factors change per episode.
     test_sets
         Set name -> factor dicts, e.g. ``{"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}``.
-    eval_freq
-        Evaluate when at least this many steps (``num_timesteps``) passed since the last one.
+    eval_every_timesteps
+        Evaluate when at least this many env steps (``num_timesteps``, summed over the sub-envs)
+        passed since the last evaluation. (SB3's ``EvalCallback.eval_freq`` counts calls, i.e.
+        steps of the vectorised env, a factor of ``n_envs`` fewer; this callback's ``eval_freq``
+        keyword, which counted timesteps, is deprecated.)
     n_episodes
         Episodes per factor set.
     seed
@@ -144,7 +148,7 @@ class ZeroShotEvalCallback(BaseCallback):
         self,
         eval_env: gym.Env,
         test_sets: Mapping[str, Sequence[Mapping[str, Any]]],
-        eval_freq: int = 10_000,
+        eval_every_timesteps: int = 10_000,
         n_episodes: int = 5,
         seed: int = 0,
         deterministic: bool = True,
@@ -153,18 +157,27 @@ class ZeroShotEvalCallback(BaseCallback):
         info_keys: Sequence[str] = (),
         executor: Executor | None = None,
         verbose: int = 0,
+        eval_freq: int | None = None,
     ) -> None:
         super().__init__(verbose)
+        if eval_freq is not None:
+            warnings.warn(
+                "ZeroShotEvalCallback(eval_freq=...) is deprecated: it counts timesteps, not calls as "
+                "SB3's EvalCallback.eval_freq does; pass eval_every_timesteps",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            eval_every_timesteps = eval_freq
         if executor is not None and not isinstance(executor, Executor):
             raise ValueError(f"executor must be a concurrent.futures.Executor, got {executor!r}")
         if not test_sets or any(not sets for sets in test_sets.values()):
             raise ValueError("test_sets must map each set name to at least one factor dict")
-        for name, value in (("eval_freq", eval_freq), ("n_episodes", n_episodes)):
+        for name, value in (("eval_every_timesteps", eval_every_timesteps), ("n_episodes", n_episodes)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         self.eval_env = eval_env
         self.test_sets = {name: [dict(f) for f in sets] for name, sets in test_sets.items()}
-        self.eval_freq, self.n_episodes, self.seed = eval_freq, n_episodes, seed
+        self.eval_every_timesteps, self.n_episodes, self.seed = eval_every_timesteps, n_episodes, seed
         self.deterministic, self.final = deterministic, final
         self.log_path = None if log_path is None else Path(log_path)
         self.info_keys = tuple(info_keys)
@@ -177,7 +190,7 @@ class ZeroShotEvalCallback(BaseCallback):
         self._last = max((int(e["timesteps"]) for e in self.evaluations), default=self.num_timesteps)
 
     def _on_step(self) -> bool:
-        if self.num_timesteps - self._last >= self.eval_freq:
+        if self.num_timesteps - self._last >= self.eval_every_timesteps:
             self.evaluate()
         return True
 

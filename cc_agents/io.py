@@ -1,10 +1,11 @@
 """Atomic file writes: the whole file or the previous one, never half of it.
 
 Every file the project writes (trees, reports, plots, videos, benchmark results) goes through
-:func:`write_atomic`: the data goes to a temporary file in the target's folder, is flushed to disk
-and renamed over the target (``os.replace``, atomic on POSIX and Windows within one file
-system). A reader sees the old file or the new one; an error leaves the old one and no temporary
-file. The file gets the usual permissions (``0o666`` less the umask), not ``tempfile``'s ``0o600``.
+:func:`write_atomic` (or :func:`save_atomic`, for a library's saver that takes a file name): the
+data goes to a temporary file in the target's folder, is flushed to disk and renamed over the
+target (``os.replace``, atomic on POSIX and Windows within one file system). A reader sees the old
+file or the new one; an error leaves the old one and no temporary file. The file gets the usual
+permissions (``0o666`` less the umask), not ``tempfile``'s ``0o600``.
 :func:`json_argument` reads the JSON that command-line flags take (inline, or a file's path).
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,20 +29,35 @@ def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
         data = data.encode("utf-8")
     elif not isinstance(data, (bytes, bytearray, memoryview)):
         raise TypeError(f"write_atomic writes bytes or str, not {type(data).__name__}")
+    payload = bytes(data)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(payload)
+
+    return save_atomic(path, write)
+
+
+def save_atomic(path: str | os.PathLike, save: Callable[[str], object]) -> Path:
+    """Let ``save(file_name)`` write a file, as a library's own saver does (SB3's
+    ``VecNormalize.save``), and put it at ``path`` atomically; returns the path.
+
+    ``save`` writes a fresh temporary file in ``path``'s folder, which is flushed to disk and renamed
+    over ``path``. Whatever ``save`` or the rename raises propagates, leaving no temporary file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     while True:
         tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
         try:
             # O_EXCL: a new file of our own; mode 0o666 lets the umask decide the permissions.
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             break
         except FileExistsError:
             continue
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
+        save(str(tmp))
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:

@@ -61,7 +61,11 @@ def main() -> None:
     callbacks = [
         FactorStatsCallback(log_path=args.out),
         ZeroShotEvalCallback(
-            eval_env, {"unseen_mass": split["unseen_mass"]}, eval_freq=1500, n_episodes=1, log_path=args.out
+            eval_env,
+            {"unseen_mass": split["unseen_mass"]},
+            eval_every_timesteps=1500,
+            n_episodes=1,
+            log_path=args.out,
         ),
     ]
     model.learn(args.timesteps, callback=callbacks)

@@ -43,7 +43,7 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     eval_env = gym.make("CausalTransferMass-v0")
     test_sets = {"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}
     callback = ZeroShotEvalCallback(
-        eval_env, test_sets, eval_freq=300, n_episodes=1, seed=9, log_path=tmp_path
+        eval_env, test_sets, eval_every_timesteps=300, n_episodes=1, seed=9, log_path=tmp_path
     )
     venv = _population()
     model = _ppo(venv, tmp_path, 150)
@@ -79,8 +79,11 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     )
     with pytest.raises(ValueError, match="test_sets"):
         ZeroShotEvalCallback(eval_env, {"empty": []})
-    with pytest.raises(ValueError, match="eval_freq"):
-        ZeroShotEvalCallback(eval_env, test_sets, eval_freq=0)
+    with pytest.raises(ValueError, match="eval_every_timesteps must be an int >= 1"):
+        ZeroShotEvalCallback(eval_env, test_sets, eval_every_timesteps=0)
+    with pytest.warns(DeprecationWarning, match="pass eval_every_timesteps"):
+        old = ZeroShotEvalCallback(eval_env, test_sets, eval_freq=300)
+    assert old.eval_every_timesteps == 300  # the old keyword, same meaning: timesteps
 
 
 def test_zero_shot_eval_keeps_the_info_keys_asked_for(tmp_path: Path) -> None:

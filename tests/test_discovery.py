@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -704,6 +705,29 @@ def test_atomic_writer_writes_bytes_text_and_json_and_leaves_nothing_on_error(tm
         write_json_atomic(tmp_path / "folder.json", [1])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data.json", "folder.json", "new"]
     assert [p.name for p in target.parent.iterdir()] == ["file.bin"]
+
+
+def test_save_atomic_puts_a_savers_file_in_place_or_leaves_the_old_one(tmp_path) -> None:
+    from cc_agents.io import save_atomic
+
+    target = tmp_path / "stats.pkl"
+    names = []
+
+    def save(name: str) -> None:  # a library saver: it opens the file name it is given
+        names.append(name)
+        Path(name).write_bytes(b"new")
+
+    assert save_atomic(target, save) == target and target.read_bytes() == b"new"
+    assert Path(names[0]).parent == tmp_path and Path(names[0]).name != target.name
+    assert target.stat().st_mode & 0o777 == 0o666 & ~_umask()
+
+    def fail(name: str) -> None:
+        Path(name).write_bytes(b"half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_atomic(target, fail)
+    assert target.read_bytes() == b"new" and [p.name for p in tmp_path.iterdir()] == ["stats.pkl"]
 
 
 def test_tree_json_helpers_and_codes_as_text() -> None:

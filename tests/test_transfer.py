@@ -302,7 +302,15 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     assert 0 < interrupted.num_timesteps < 3000
     state = json.loads((out / "state.json").read_text())
     assert set(state) == {"episodes", "evaluations", "wall_s"}
-    assert (out / "reward_norm.pkl").is_file()  # the reward normaliser's running statistics
+    # The reward normaliser's running statistics, by SB3's VecNormalize.save (without the sub-envs).
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    hopper = DummyVecEnv([lambda: gym.make("CausalHopper-v0")])
+    stats = VecNormalize.load(str(out / "vecnormalize.pkl"), hopper)
+    assert stats.ret_rms.count > 1 and not stats.norm_obs and stats.norm_reward
+    stats.close()
+    # Checkpoints written before named the same pickle reward_norm.pkl: a resume still reads it.
+    (out / "vecnormalize.pkl").rename(out / "reward_norm.pkl")
     # Resuming with other settings is refused; with the same ones it finishes the budget.
     other = [c if c != "3000" else "4000" for c in command]
     assert subprocess.run(other + ["--resume"], cwd=REPO, env=env, capture_output=True).returncode == 2
@@ -311,7 +319,8 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     result = json.loads((out / "result.json").read_text())
     assert 3000 <= result["timesteps"] < 3000 + 64
     assert (out / "logs_resumed_1" / "progress.csv").is_file()
-    assert not (out / "checkpoint.zip").exists() and not (out / "reward_norm.pkl").exists()
+    running = {"checkpoint.zip", "state.json", "vecnormalize.pkl", "reward_norm.pkl"}
+    assert running & {p.name for p in out.iterdir()} == set()
 
 
 def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> None:

@@ -19,10 +19,11 @@
 - ``logs/``: SB3's logger (``progress.csv``; TensorBoard events where ``tensorboard`` is installed),
   a new ``logs_resumed_<k>/`` for every resume.
 
-While training, ``checkpoint.zip`` and ``state.json`` are saved every ``checkpoint_freq`` steps and
-when the run is interrupted (Ctrl-C, or any error); ``resume=True`` continues from them to the
-configured budget. A resumed run is not bitwise the uninterrupted one (its sub-envs restart their
-episodes), but it counts every step once.
+While training, ``checkpoint.zip``, ``state.json`` and (with reward normalisation)
+``vecnormalize.pkl`` are saved every ``checkpoint_freq`` steps and when the run is interrupted
+(Ctrl-C, or any error); ``resume=True`` continues from them to the configured budget. A resumed run
+is not bitwise the uninterrupted one (its sub-envs restart their episodes), but it counts every step
+once.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ import csv
 import io
 import json
 import os
-import pickle
 import time
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field, replace
@@ -42,7 +42,7 @@ import numpy as np
 
 from cc_agents.context import SCHEDULES, factor_key
 from cc_agents.discovery import ExperimentTree, discover
-from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.io import save_atomic, write_atomic, write_json_atomic
 from cc_agents.transfer.agents import (
     TRANSFER_CODES,
     check_agent,
@@ -62,6 +62,10 @@ EVAL_SEED = 10_000
 RANDOM_EPISODES = 20
 """Episodes of the random policy whose mean return ``result.json`` reports (``random_return``)."""
 FILES = ("config.json", "model.zip", "curve.csv", "curve.png", "zero_shot.json", "result.json")
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+"""A checkpoint's reward-normalisation statistics (``VecNormalize.save``)."""
+LEGACY_VECNORMALIZE_FILE = "reward_norm.pkl"
+"""The same statistics as checkpoints written before :data:`VECNORMALIZE_FILE` name them (still read)."""
 """What a finished run's folder always holds (plus ``tree.json`` for the causal agent)."""
 
 
@@ -347,125 +351,234 @@ def train_agent(
     KeyboardInterrupt
         Re-raised after saving the checkpoint when the run is interrupted.
     """
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.logger import configure
+    return TransferRun(config, out, resume=resume, progress=progress, executor=executor).run()
 
-    from cc_agents.callbacks import (
-        FactorStatsCallback,
-        PeriodicCheckpoint,
-        ReturnProgressBar,
-        ZeroShotEvalCallback,
-    )
 
-    config = config.resolve()
-    base = get_setup(config.setup)
-    setup = replace(base, env_kwargs={**base.env_kwargs, **config.env_kwargs})
-    out = Path(out)
-    saved_config = out / "config.json"
-    if resume:
-        if not (out / "checkpoint.zip").is_file():
-            raise FileNotFoundError(f"nothing to resume in {out}: no checkpoint.zip")
-        saved = TransferConfig.from_dict(json.loads(saved_config.read_text()))
-        if saved != config:
-            raise ValueError(f"{out} holds a run with other settings ({saved.to_dict()}); cannot resume it")
-    elif saved_config.exists():
-        raise ValueError(f"{out} already holds a run: pass resume=True (--resume) or another out folder")
-    write_json_atomic(saved_config, config.to_dict())
+class TransferRun:
+    """One run of :func:`train_agent`, its state on ``self`` as SB3 keeps a learner's.
 
-    source = None if config.adapt_from is None else _adaptation_source(config)
-    tree = None
-    if config.agent == "causal":
-        if resume:
-            tree = ExperimentTree.load(out / "tree.json")
-        elif source is not None:
-            tree = ExperimentTree.load(source / "tree.json")
-            tree.save(out / "tree.json")
+    :meth:`run` checks the out folder (:meth:`claim_folder`), gets the causal agent's tree
+    (:meth:`get_tree`), builds the training and evaluation envs (:meth:`make_envs`), the model and
+    its callbacks (:meth:`make_model`, :meth:`make_callbacks`), trains (:meth:`learn`, which saves
+    a checkpoint on any interruption) and finishes (curve, final evaluation, ``result.json``,
+    video). Checkpoints use SB3's own serialisation (``PPO.save``/``load``,
+    ``VecNormalize.save``/``load``), written atomically.
+    """
+
+    CHECKPOINT_FILES = ("checkpoint.zip", "state.json", VECNORMALIZE_FILE, LEGACY_VECNORMALIZE_FILE)
+    """What a running (or interrupted) run keeps beside the finished run's files, removed at its end."""
+
+    def __init__(
+        self,
+        config: TransferConfig,
+        out: str | os.PathLike,
+        resume: bool = False,
+        progress: bool = True,
+        executor: Executor | None = None,
+    ) -> None:
+        self.config = config.resolve()
+        base = get_setup(self.config.setup)
+        self.setup = replace(base, env_kwargs={**base.env_kwargs, **self.config.env_kwargs})
+        self.out, self.resume, self.progress, self.executor = Path(out), resume, progress, executor
+        assert self.config.ppo is not None and self.config.timesteps is not None  # resolved
+        self.ppo: PPOSettings = self.config.ppo
+        self.source = None if self.config.adapt_from is None else _adaptation_source(self.config)
+        self.coding = {
+            "code": self.config.code,
+            "substitutes": code_substitutes(self.setup, self.config.code, self.config.seed),
+        }
+        self.tree: ExperimentTree | None = None
+        self.venv: Any = None
+        self.eval_env: Any = None
+        self.model: Any = None
+        self.state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
+        self._start = 0.0
+
+    # -- the steps -------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Every step of the run; returns ``result.json``'s content."""
+        import torch
+
+        self.claim_folder()
+        self.tree = self.get_tree()
+        torch.set_num_threads(1)
+        self.make_envs()
+        try:
+            self.make_model()
+            callbacks = self.make_callbacks()
+            self.learn(callbacks)
+            wall = self.state["wall_s"] + time.perf_counter() - self._start
+            _save_model(self.model, self.out / "model.zip")
+            stats, zero_shot = callbacks[0], callbacks[1]
+            result = _finish(
+                self.config,
+                self.setup,
+                self.out,
+                self.model,
+                stats,
+                zero_shot,
+                self.eval_env,
+                self.tree,
+                wall,
+                self.coding,
+            )
+        finally:
+            self.venv.close()
+            self.eval_env.close()
+        for name in self.CHECKPOINT_FILES:
+            (self.out / name).unlink(missing_ok=True)
+        return result
+
+    def claim_folder(self) -> None:
+        """Check that the out folder holds nothing (or, resuming, this run) and write ``config.json``."""
+        saved_config = self.out / "config.json"
+        if self.resume:
+            if not (self.out / "checkpoint.zip").is_file():
+                raise FileNotFoundError(f"nothing to resume in {self.out}: no checkpoint.zip")
+            saved = TransferConfig.from_dict(json.loads(saved_config.read_text()))
+            if saved != self.config:
+                raise ValueError(
+                    f"{self.out} holds a run with other settings ({saved.to_dict()}); cannot resume it"
+                )
+        elif saved_config.exists():
+            raise ValueError(
+                f"{self.out} already holds a run: pass resume=True (--resume) or another out folder"
+            )
+        write_json_atomic(saved_config, self.config.to_dict())
+
+    def get_tree(self) -> ExperimentTree | None:
+        """The causal agent's tree (None for the others): the run's own when resuming, the source
+        run's when adapting, the given one, or one discovered with the run's seed; saved in the run."""
+        config = self.config
+        if config.agent != "causal":
+            return None
+        if self.resume:
+            return ExperimentTree.load(self.out / "tree.json")
+        if self.source is not None:
+            tree = ExperimentTree.load(self.source / "tree.json")
         elif config.tree is not None:
             if not Path(config.tree).is_file():
                 raise FileNotFoundError(f"no tree at {config.tree}")
             tree = ExperimentTree.load(config.tree)
-            tree.save(out / "tree.json")
         else:
-            tree = setup_tree(setup, config.seed, progress=progress, executor=executor)
-            tree.save(out / "tree.json")
+            tree = setup_tree(self.setup, config.seed, progress=self.progress, executor=self.executor)
+        tree.save(self.out / "tree.json")
+        return tree
 
-    torch.set_num_threads(1)
-    ppo = config.ppo
-    assert ppo is not None and config.timesteps is not None
-    sets = setup.specialist_train if source is not None else None
-    coding = {"code": config.code, "substitutes": code_substitutes(setup, config.code, config.seed)}
-    venv = make_training_vec_env(
-        setup, config.agent, tree, ppo.n_envs, config.seed, config.schedule, sets, **coding
-    )
-    if ppo.normalize_reward:
-        from stable_baselines3.common.vec_env import VecNormalize
+    def make_envs(self) -> None:
+        """The training sub-envs (reward-normalised where the preset says, with the statistics of the
+        checkpoint when resuming) and the zero-shot evaluation env."""
+        config, ppo = self.config, self.ppo
+        sets = self.setup.specialist_train if self.source is not None else None
+        venv = make_training_vec_env(
+            self.setup,
+            config.agent,
+            self.tree,
+            ppo.n_envs,
+            config.seed,
+            config.schedule,
+            sets,
+            **self.coding,
+        )
+        if ppo.normalize_reward:
+            from stable_baselines3.common.vec_env import VecNormalize
 
-        if resume and (out / "reward_norm.pkl").is_file():
-            normalised = pickle.loads((out / "reward_norm.pkl").read_bytes())
-            normalised.set_venv(venv)
-            venv = normalised
+            saved = self._saved_vecnormalize() if self.resume else None
+            if saved is not None:
+                venv = VecNormalize.load(str(saved), venv)
+            else:
+                venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
+        self.venv = venv
+        self.eval_env = make_agent_env(self.setup, config.agent, self.tree, **self.coding)
+
+    def make_model(self) -> None:
+        """PPO from the checkpoint (resuming), from the source run's model (adapting) or new."""
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.logger import configure
+
+        config = self.config
+        if self.resume:
+            self.model = PPO.load(self.out / "checkpoint.zip", env=self.venv, device="cpu")
+            self.state = json.loads((self.out / "state.json").read_text())
+        elif self.source is not None:
+            self.model = PPO.load(self.source / "model.zip", env=self.venv, device="cpu")
+            self.model.set_random_seed(config.seed)
         else:
-            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
-    eval_env = make_agent_env(setup, config.agent, tree, **coding)
-    try:
-        state: dict[str, Any] = {"episodes": {}, "evaluations": [], "wall_s": 0.0}
-        if resume:
-            model = PPO.load(out / "checkpoint.zip", env=venv, device="cpu")
-            state = json.loads((out / "state.json").read_text())
-        elif source is not None:
-            model = PPO.load(source / "model.zip", env=venv, device="cpu")
-            model.set_random_seed(config.seed)
-        else:
-            model = PPO("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=0, **ppo.sb3_kwargs())
-        model.set_logger(configure(str(_log_folder(out, resume)), _log_formats()))
+            self.model = PPO(
+                "MlpPolicy", self.venv, seed=config.seed, device="cpu", verbose=0, **self.ppo.sb3_kwargs()
+            )
+        self.model.set_logger(configure(str(_log_folder(self.out, self.resume)), _log_formats()))
 
-        stats = FactorStatsCallback(log_path=out)
-        stats.episodes = state["episodes"]
+    def make_callbacks(self) -> list[Any]:
+        """The per-factor statistics, the zero-shot evaluation (both carrying a resumed run's
+        records), the periodic checkpoint and, with ``progress``, the progress bar, in that order."""
+        from cc_agents.callbacks import (
+            FactorStatsCallback,
+            PeriodicCheckpoint,
+            ReturnProgressBar,
+            ZeroShotEvalCallback,
+        )
+
+        config = self.config
+        assert config.eval_freq is not None and config.eval_episodes is not None and config.timesteps
+        stats = FactorStatsCallback(log_path=self.out)
+        stats.episodes = self.state["episodes"]
         zero_shot = ZeroShotEvalCallback(
-            eval_env,
-            setup.test,
-            eval_freq=config.eval_freq,
+            self.eval_env,
+            self.setup.test,
+            eval_every_timesteps=config.eval_freq,
             n_episodes=config.eval_episodes,
             seed=EVAL_SEED,
-            log_path=out,
-            info_keys=setup.outcome_keys,
-            executor=executor,
+            log_path=self.out,
+            info_keys=self.setup.outcome_keys,
+            executor=self.executor,
         )
-        zero_shot.evaluations = state["evaluations"]
-        start = time.perf_counter()
-
-        def save_checkpoint(m: Any) -> None:
-            _save_model(m, out / "checkpoint.zip")
-            if ppo.normalize_reward:  # the running return statistics (the sub-envs are not pickled)
-                write_atomic(out / "reward_norm.pkl", pickle.dumps(venv))
-            wall = state["wall_s"] + time.perf_counter() - start
-            write_json_atomic(
-                out / "state.json",
-                {"episodes": stats.episodes, "evaluations": zero_shot.evaluations, "wall_s": wall},
-            )
-
-        callbacks = [stats, zero_shot, PeriodicCheckpoint(config.checkpoint_freq, save_checkpoint)]
-        if progress:
+        zero_shot.evaluations = self.state["evaluations"]
+        self._stats, self._zero_shot = stats, zero_shot
+        callbacks: list[Any] = [
+            stats,
+            zero_shot,
+            PeriodicCheckpoint(config.checkpoint_freq, self.save_checkpoint),
+        ]
+        if self.progress:
             callbacks.append(
                 ReturnProgressBar(config.timesteps, description=f"{config.agent} {config.setup}")
             )
-        remaining = config.timesteps - (model.num_timesteps if resume else 0)
+        return callbacks
+
+    def learn(self, callbacks: list[Any]) -> None:
+        """Train to the budget; on any interruption save a checkpoint first, then re-raise."""
+        assert self.config.timesteps is not None
+        self._start = time.perf_counter()
+        remaining = self.config.timesteps - (self.model.num_timesteps if self.resume else 0)
         try:
             if remaining > 0:
-                model.learn(remaining, callback=callbacks, reset_num_timesteps=not resume)
+                self.model.learn(remaining, callback=callbacks, reset_num_timesteps=not self.resume)
         except BaseException:
-            save_checkpoint(model)
+            self.save_checkpoint()
             raise
-        wall = state["wall_s"] + time.perf_counter() - start
-        _save_model(model, out / "model.zip")
-        result = _finish(config, setup, out, model, stats, zero_shot, eval_env, tree, wall, coding)
-    finally:
-        venv.close()
-        eval_env.close()
-    for name in ("checkpoint.zip", "state.json", "reward_norm.pkl"):
-        (out / name).unlink(missing_ok=True)
-    return result
+
+    def save_checkpoint(self, model: Any = None) -> None:
+        """The model (``checkpoint.zip``), the reward normalisation's running statistics
+        (``vecnormalize.pkl``: ``VecNormalize.save``, without the sub-envs) and the callbacks' records
+        with the wall time so far (``state.json``), each written atomically."""
+        _save_model(self.model if model is None else model, self.out / "checkpoint.zip")
+        if self.ppo.normalize_reward:
+            save_atomic(self.out / VECNORMALIZE_FILE, self.venv.save)
+            (self.out / LEGACY_VECNORMALIZE_FILE).unlink(missing_ok=True)
+        wall = self.state["wall_s"] + time.perf_counter() - self._start
+        write_json_atomic(
+            self.out / "state.json",
+            {"episodes": self._stats.episodes, "evaluations": self._zero_shot.evaluations, "wall_s": wall},
+        )
+
+    def _saved_vecnormalize(self) -> Path | None:
+        """The checkpoint's normalisation statistics: ``vecnormalize.pkl``, or the
+        ``reward_norm.pkl`` that runs before SB3's ``VecNormalize.save`` wrote (the same pickle)."""
+        for name in (VECNORMALIZE_FILE, LEGACY_VECNORMALIZE_FILE):
+            if (self.out / name).is_file():
+                return self.out / name
+        return None
 
 
 def _finish(
@@ -517,9 +630,8 @@ def _finish(
             setup, config.agent, tree, render_mode="rgb_array", render_width=240, render_height=180, **coding
         )
         try:
-            every = 3 if setup.env_id.startswith("CausalTransfer") else 4
             _, result["video_return"] = record_policy(
-                model, video_env, first, out / "policy.gif", every=every
+                model, video_env, first, out / "policy.gif", every=setup.video_every
             )
         finally:
             video_env.close()

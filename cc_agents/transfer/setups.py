@@ -66,6 +66,8 @@ class TransferSetup:
     outcome_keys: tuple[str, ...] = ()
     """``info`` keys of an episode's last step the zero-shot records keep (``ZeroShotEvalCallback``'s
     ``info_keys``)."""
+    video_every: int = 4
+    """``policy.gif`` keeps every this many env steps' frames."""
 
     @property
     def specialist_train(self) -> tuple[FactorSet, ...]:
@@ -114,6 +116,7 @@ SETUPS: dict[str, TransferSetup] = {
         levels=1,
         ppo_preset="trifinger",
         timesteps=150_000,
+        video_every=3,
     ),
     "transfer_size_mass": TransferSetup(
         name="transfer_size_mass",
@@ -125,6 +128,7 @@ SETUPS: dict[str, TransferSetup] = {
         ppo_preset="trifinger",
         timesteps=150_000,
         eval_episodes=3,
+        video_every=3,
     ),
     "hopper": _walker_setup("hopper", "CausalHopper-v0"),
     "walker2d": _walker_setup("walker2d", "CausalWalker2d-v0"),
