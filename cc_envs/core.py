@@ -18,15 +18,43 @@ In ``__init__``
     :meth:`CausalEnv.__new__` and replayed when the env is pickled or copied.
 
 Override
+    Each hook has one kind; override it in that kind (defaults in :class:`CausalEnv`).
+
+    Methods:
+
     - :meth:`_apply_factors` (required): push changed factor values into the simulator;
     - :meth:`experiment_grid` (required): the default population, one factor dict per env;
     - :meth:`_get_sim_state` / :meth:`_set_sim_state` (required for pickling and copying): the
       simulator's complete state as picklable data, and its exact restoration in a fresh env
       built with the same arguments and factors (the next steps must be bit-identical);
-    - :attr:`training_space`, :attr:`default_curiosity_features`, :meth:`rest_action`,
-      :attr:`derived_features`, :attr:`experiment_defaults` (optional; defaults below);
-    - :attr:`batched_rollout` (optional): a function that rolls many envs of the class out in one
-      call (MuJoCo's ``mujoco.rollout``); the rollout engine uses it where it is declared.
+    - :meth:`rest_action` (optional; default: the middle of the action space).
+
+    Class data (a class attribute, never set on an instance):
+
+    - :attr:`reset_option_names` (optional; default none): the reset options besides
+      ``"factors"`` that the env takes.
+
+    Class methods, taking the constructor's keyword arguments (the ID's registered kwargs with the
+    caller's over them) and building no simulator:
+
+    - :meth:`declare_factors` (default: builds the env once; every env of the suite overrides it):
+      the factor space, training space and experiment grid, for ``causal-curiosity envs`` and
+      :func:`factors_of`;
+    - :meth:`describe` (optional; default the factors and the size of the grid): one line on the
+      env, for ``causal-curiosity envs``;
+    - :meth:`batched_rollout_for` (optional; default None): a :data:`BatchedRollout` that rolls
+      many envs built with these arguments out in one call (MuJoCo's ``mujoco.rollout``); the
+      rollout engine uses it where it is not None.
+
+    Read-only instance properties, which may depend on the constructor's arguments (compute the
+    value in ``__init__``, keep it in a private attribute if needed, and override the property:
+    never a class attribute or an assignment to the instance):
+
+    - :attr:`training_space` (optional; default :attr:`factor_space`);
+    - :attr:`default_curiosity_features` (optional; default every observation part);
+    - :attr:`derived_features` (optional; default none: an empty read-only mapping);
+    - :attr:`experiment_defaults` (optional; default the paper's :class:`CEMSettings`);
+    - :attr:`factor_relations` (optional; default none: an empty read-only mapping).
 
 In ``reset`` and ``step``
     call :meth:`_reset_options` with ``options`` (it applies ``{"factors": {...}}`` and rejects
@@ -42,6 +70,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -148,7 +177,7 @@ class FactorDeclaration:
         of categorical factors) and the size of the grid."""
         parts = []
         for factor in self.training_space:
-            if factor.is_categorical:
+            if factor.choices is not None:
                 parts.append(f"{factor.name} {'/'.join(str(c) for c in factor.choices)}")
             else:
                 unit = f" {factor.unit}" if factor.unit else ""
@@ -174,10 +203,12 @@ def _causal_class(env_id: str) -> type[CausalEnv]:
     from gymnasium.envs.registration import load_env_creator
 
     spec = gym.spec(env_id)
-    creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
-    if not (isinstance(creator, type) and issubclass(creator, CausalEnv)):
-        raise ValueError(f"{env_id}'s entry point {spec.entry_point!r} is not a causal env")
-    return creator
+    entry_point = spec.entry_point
+    if entry_point is not None:
+        creator: object = entry_point if callable(entry_point) else load_env_creator(entry_point)
+        if isinstance(creator, type) and issubclass(creator, CausalEnv):
+            return creator
+    raise ValueError(f"{env_id}'s entry point {entry_point!r} is not a causal env")
 
 
 def describe_env(env_id: str) -> str:
@@ -188,6 +219,11 @@ def describe_env(env_id: str) -> str:
     text = _causal_class(env_id).describe(**gym.spec(env_id).kwargs)
     summary = registrations.ENV_TABLE.get(env_id, {}).get("summary")
     return f"{summary}; {text}" if summary else text
+
+
+_NO_DERIVED_FEATURES: Mapping[str, DerivedFeature] = MappingProxyType({})
+_NO_RELATIONS: Mapping[str, FactorRelation] = MappingProxyType({})
+_PAPER_EXPERIMENT = CEMSettings()
 
 
 class CausalEnv:
@@ -206,25 +242,35 @@ class CausalEnv:
     reset(options={"factors": {...}})
         Intervenes, then resets; ``info["factors"]`` (reset and step) carries the ground truth.
     training_space
-        The factor space restricted to the range the paper trained on.
+        (property) The factor space restricted to the range the paper trained on.
     experiment_grid()
         The default population (the paper's grid), one factor dict per env.
     observation_slices
         Name -> slice of every part of the observation vector.
     derived_features
-        Name -> ``f(observations, observation_slices)`` for features computed from observations.
+        (property) Name -> ``f(observations, observation_slices)`` for features computed from
+        observations.
     default_curiosity_features
-        Observation parts (or derived features) the curiosity reward compares by default.
+        (property) Observation parts (or derived features) the curiosity reward compares by
+        default.
     rest_action()
         The action that leaves the env still after a reset (a no-op for experiments and tests).
     experiment_defaults
-        :class:`CEMSettings` of this env's experiments.
+        (property) :class:`CEMSettings` of this env's experiments.
     factor_relations
-        Name -> ``f(factors) -> value``: quantities of a factor dict that a split may follow
-        rather than one factor (StackingTower: which block is the heavier); the node reports
-        judge a split's alignment with these too.
-    batched_rollout
-        None, or a :data:`BatchedRollout` (a static function) for the rollout engine.
+        (property) Name -> ``f(factors) -> value``: quantities of a factor dict that a split may
+        follow rather than one factor (StackingTower: which block is the heavier); the node
+        reports judge a split's alignment with these too.
+    reset_option_names
+        (class data) The reset options besides ``"factors"`` that the env takes.
+    declare_factors(**kwargs), describe(**kwargs)
+        (class methods) The :class:`FactorDeclaration` and the one-line description of an env
+        built with ``kwargs``, without building one.
+    batched_rollout_for(**kwargs)
+        (class method) None, or a :data:`BatchedRollout` for the rollout engine that rolls envs
+        built with ``kwargs`` out in one call.
+
+    The module docstring says which of these an env overrides, and how.
 
     Pickling and copying
     --------------------
@@ -236,11 +282,8 @@ class CausalEnv:
 
     factor_space: FactorSpace
     observation_slices: dict[str, slice]
-    derived_features: ClassVar[Mapping[str, DerivedFeature]] = {}
-    experiment_defaults: ClassVar[CEMSettings] = CEMSettings()
-    factor_relations: Mapping[str, FactorRelation] = {}
-    batched_rollout: ClassVar[BatchedRollout | None] = None
     _factors: dict[str, FactorValue]
+    _init_arguments: tuple[tuple[Any, ...], dict[str, Any]]
 
     def __new__(cls, *args: Any, **kwargs: Any) -> CausalEnv:
         self = super().__new__(cls)
@@ -302,7 +345,8 @@ class CausalEnv:
         return options
 
     reset_option_names: ClassVar[tuple[str, ...]] = ()
-    """Reset options besides ``"factors"`` that the env takes."""
+    """Reset options besides ``"factors"`` that the env takes (class data: the same for every
+    instance)."""
 
     def _check_action(self, action: Any) -> np.ndarray:
         """``action`` as float64; ``ValueError`` for a shape other than the action space's or NaN/inf
@@ -348,10 +392,38 @@ class CausalEnv:
         :meth:`FactorDeclaration.describe`); ``causal-curiosity envs`` prints it."""
         return cls.declare_factors(**kwargs).describe()
 
+    @classmethod
+    def batched_rollout_for(cls, **kwargs: Any) -> BatchedRollout | None:
+        """The fast path of the rollout engine for envs of this class built with ``kwargs`` (the
+        ID's registered kwargs with the caller's over them): a :data:`BatchedRollout` that rolls
+        many of them out in one call, or None (the default) for the generic path, step by step.
+
+        Override it where the simulator can roll many envs out at once (MuJoCo's
+        ``mujoco.rollout``); it may depend on the arguments (``simulator=``) but builds no env.
+        """
+        return None
+
     @property
     def default_curiosity_features(self) -> tuple[str, ...]:
         """Features the curiosity reward compares by default (default: the whole observation)."""
         return tuple(self.observation_slices)
+
+    @property
+    def derived_features(self) -> Mapping[str, DerivedFeature]:
+        """Name -> ``f(observations, observation_slices)``: features computed from observations
+        (default: none)."""
+        return _NO_DERIVED_FEATURES
+
+    @property
+    def experiment_defaults(self) -> CEMSettings:
+        """The shape of this env's experiments and the CEM budget (default: the paper's)."""
+        return _PAPER_EXPERIMENT
+
+    @property
+    def factor_relations(self) -> Mapping[str, FactorRelation]:
+        """Name -> ``f(factors) -> value``: quantities of a factor dict that a split may follow
+        rather than one factor (default: none)."""
+        return _NO_RELATIONS
 
     def rest_action(self) -> np.ndarray:
         """The action that leaves the env still after a reset (default: the middle of the action

@@ -88,9 +88,22 @@ class Factor:
         """Whether the factor takes one of ``choices`` rather than a number."""
         return self.choices is not None
 
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """``(low, high)`` of a continuous factor; ``ValueError`` for a categorical one."""
+        if self.low is None or self.high is None:
+            raise ValueError(f"factor {self.name!r} is categorical and has no bounds")
+        return self.low, self.high
+
+    def _default(self) -> FactorValue:
+        """``default``, which ``__post_init__`` has set (never None after it)."""
+        if self.default is None:
+            raise ValueError(f"factor {self.name!r} has no default")
+        return self.default
+
     def describe_range(self) -> str:
         """The allowed values, as used in error messages (e.g. ``"[0.01, 2.0] kg"``)."""
-        if self.is_categorical:
+        if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         unit = f" {self.unit}" if self.unit else ""
         return f"[{self.low:g}, {self.high:g}]{unit}"
@@ -106,7 +119,7 @@ class Factor:
         """
         if isinstance(value, np.ndarray) and value.ndim == 0:
             value = value.item()
-        if self.is_categorical:
+        if self.choices is not None:
             if isinstance(value, np.str_):
                 value = str(value)
             if not isinstance(value, str):
@@ -125,7 +138,8 @@ class Factor:
         number = float(value)
         if not math.isfinite(number):
             raise ValueError(f"factor {self.name!r} must be finite, in {self.describe_range()}; got {number}")
-        if not (self.low <= number <= self.high):
+        low, high = self.bounds
+        if not (low <= number <= high):
             raise ValueError(f"factor {self.name!r} must be in {self.describe_range()}; got {number:g}")
         return number
 
@@ -133,28 +147,29 @@ class Factor:
         """A copy restricted to ``[low, high]``, which must lie inside this factor's bounds."""
         if self.is_categorical:
             raise ValueError(f"factor {self.name!r} is categorical and has no bounds")
-        low, high = self.validate(low), self.validate(high)
-        default = min(max(self.default, low), high)
+        low, high = float(self.validate(low)), float(self.validate(high))
+        default = min(max(float(self._default()), low), high)
         return replace(self, low=low, high=high, default=default)
 
-    def with_choices(self, choices: Sequence[str]) -> Factor:
-        """A copy restricted to ``choices``, each of which must be one of this factor's choices."""
+    def with_choices(self, choices: Sequence[FactorValue]) -> Factor:
+        """A copy restricted to ``choices``, each of which must be one of this factor's choices
+        (``ValueError`` otherwise)."""
         if not self.is_categorical:
             raise ValueError(f"factor {self.name!r} is continuous and has no choices")
-        choices = tuple(self.validate(c) for c in choices)
-        default = self.default if self.default in choices else choices[0]
-        return replace(self, choices=choices, default=default)
+        valid = tuple(str(self.validate(c)) for c in choices)
+        default = self.default if self.default in valid else valid[0]
+        return replace(self, choices=valid, default=default)
 
     def linspace(self, num: int) -> list[FactorValue]:
         """``num`` evenly spaced values from ``low`` to ``high`` (all choices if categorical)."""
-        if self.is_categorical:
+        if self.choices is not None:
             return list(self.choices)
         if num < 1:
             raise ValueError(f"factor {self.name!r}: need at least 1 grid point, got {num}")
         if num == 1:
-            return [self.default]
+            return [self._default()]
         # Rounding to 12 significant digits keeps grid values such as 0.3 exact in JSON and logs.
-        return [float(f"{v:.12g}") for v in np.linspace(self.low, self.high, num)]
+        return [float(f"{v:.12g}") for v in np.linspace(*self.bounds, num)]
 
 
 class FactorSpace:
@@ -207,7 +222,7 @@ class FactorSpace:
     @property
     def default(self) -> dict[str, FactorValue]:
         """The default value of every factor."""
-        return {f.name: f.default for f in self}
+        return {f.name: f._default() for f in self}
 
     def validate(self, values: Mapping[str, object], partial: bool = False) -> dict[str, FactorValue]:
         """Check a factor dict and return it with plain values, in factor order.
@@ -281,7 +296,7 @@ class FactorSpace:
         for f in self:
             spec = points.get(f.name) if isinstance(points, Mapping) else points
             if isinstance(points, Mapping) and f.name not in points:
-                axes.append([f.default])
+                axes.append([f._default()])
             elif isinstance(spec, numbers.Integral) and not isinstance(spec, bool):
                 axes.append(f.linspace(int(spec)))
             elif isinstance(spec, Sequence) and not isinstance(spec, str):

@@ -160,7 +160,7 @@ class Population(VectorEnv):
             self._vector = SyncVectorEnv(fns, autoreset_mode=AutoresetMode.NEXT_STEP)
         return self._vector
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every sub-env; see :meth:`gymnasium.vector.VectorEnv.reset`."""
         return self.vector_env.reset(seed=seed, options=options)
 
@@ -282,7 +282,10 @@ class Population(VectorEnv):
             self.simulated_steps += len(plans) * len(factors) * plans.shape[1] * action_repeat
 
     def _check_plans(self, plans: np.ndarray) -> np.ndarray:
-        act_dim = self.single_action_space.shape[0]
+        space = self.single_action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ValueError(f"plans need a Box action space, got {space}")
+        act_dim = space.shape[0]
         plans = np.asarray(plans, dtype=np.float64)
         if plans.ndim == 2:
             plans = plans[None]
@@ -292,7 +295,7 @@ class Population(VectorEnv):
             )
         if not np.isfinite(plans).all():
             raise ValueError("plans must be finite (no NaN or inf)")
-        low, high = self.single_action_space.low, self.single_action_space.high
+        low, high = space.low, space.high
         if (plans < low).any() or (plans > high).any():
             raise ValueError(f"plan actions must lie in the action space [{low.min()}, {high.max()}]")
         return plans
@@ -329,17 +332,16 @@ def make_population(
     if factors is None:
         probe = gym.make(env_id, **env_kwargs)
         base = probe.unwrapped
+        if not isinstance(base, CausalEnv):
+            probe.close()
+            raise ValueError(f"{env_id} is not a causal env (its env is not a cc_envs.core.CausalEnv)")
         if num_envs is None:
-            if not hasattr(base, "experiment_grid"):
-                probe.close()
-                raise ValueError(f"{env_id} has no experiment_grid(); pass factors or num_envs")
             factors = base.experiment_grid()
         else:
             if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 2:
                 probe.close()
                 raise ValueError(f"num_envs must be an int >= 2, got {num_envs!r}")
-            space = getattr(base, "training_space", base.factor_space)
-            factors = space.sample(int(num_envs), np.random.default_rng(seed))
+            factors = base.training_space.sample(int(num_envs), np.random.default_rng(seed))
         probe.close()
     elif num_envs is not None and num_envs != len(factors):
         raise ValueError(f"num_envs={num_envs} does not match the {len(factors)} factor dicts given")

@@ -5,12 +5,12 @@ Backends (:attr:`RolloutEngine.backend`):
 ``"executor"``
     Tasks submitted to a caller's :class:`concurrent.futures.Executor` (a thread or process pool,
     Ray, Dask); its lifetime is the caller's. ``workers`` sets how many tasks a rollout is split
-    into. An env class with a batched rollout runs it in every task, on the task's share.
+    into. An env with a batched rollout runs it in every task, on the task's share.
 ``"batched"``
-    No executor, and the env class declares a batched rollout
-    (:attr:`cc_envs.core.CausalEnv.batched_rollout`; MuJoCo's ``mujoco.rollout`` for the walkers):
-    one call in this process with ``workers`` C threads (threads over one call beat processes:
-    nothing is pickled).
+    No executor, and the env class declares a batched rollout for the env's arguments
+    (:meth:`cc_envs.core.CausalEnv.batched_rollout_for`, given the ID's registered kwargs with the
+    engine's over them; MuJoCo's ``mujoco.rollout`` for the walkers): one call in this process
+    with ``workers`` C threads (threads over one call beat processes: nothing is pickled).
 ``"local"``
     Step by step in this process (``workers=1``).
 ``"processes"``
@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
+from cc_envs.core import BatchedRollout, CausalEnv
 from cc_envs.factors import FactorValue
 from cc_envs.features import select_features
 
@@ -59,7 +60,10 @@ def run_plans(env: gym.Env, plans: np.ndarray, action_repeat: int) -> np.ndarray
     """
     num_plans, horizon, _ = plans.shape
     steps = horizon * action_repeat
-    out = np.empty((num_plans, steps) + env.observation_space.shape)
+    obs_shape = env.observation_space.shape
+    if obs_shape is None:
+        raise ValueError(f"run_plans needs an observation space with a shape, got {env.observation_space}")
+    out = np.empty((num_plans, steps) + obs_shape)
     # The env's own RNG is left as it was: experiments in a user's env (``infer``) do not reseed it.
     base = env.unwrapped
     saved = base._np_random, base._np_random_seed
@@ -113,9 +117,26 @@ def _worker_cache() -> EnvCache:
     return cache
 
 
-def rollout_envs(envs: Sequence[gym.Env], plans: np.ndarray, action_repeat: int, threads: int) -> np.ndarray:
-    """(P, N, T, obs_dim) for ``envs``: the class's batched rollout where declared, else step by step."""
-    batched = getattr(type(envs[0]), "batched_rollout", None)
+def batched_rollout_of(env_class: type, env_id: str, env_kwargs: Mapping[str, Any]) -> BatchedRollout | None:
+    """The batched rollout ``env_class`` (``env_id``'s unwrapped class) declares for envs made with
+    ``env_kwargs`` (:meth:`cc_envs.core.CausalEnv.batched_rollout_for`, given the ID's registered
+    kwargs with ``env_kwargs`` over them), or None."""
+    hook = getattr(env_class, "batched_rollout_for", None)
+    if hook is None:
+        return None
+    batched: BatchedRollout | None = hook(**{**gym.spec(env_id).kwargs, **env_kwargs})
+    return batched
+
+
+def rollout_envs(
+    envs: Sequence[gym.Env],
+    plans: np.ndarray,
+    action_repeat: int,
+    threads: int,
+    batched: BatchedRollout | None,
+) -> np.ndarray:
+    """(P, N, T, obs_dim) for ``envs``: the ``batched`` rollout (see :func:`batched_rollout_of`)
+    where given and it applies to these envs, else step by step."""
     if batched is not None:
         observations = batched(envs, plans, action_repeat, threads)
         if observations is not None:
@@ -130,6 +151,8 @@ def envs_features(
     if features is None:
         return observations
     base = envs[0]
+    if not isinstance(base, CausalEnv):
+        raise ValueError(f"named features need causal envs (a cc_envs.core.CausalEnv), got {type(base)}")
     return select_features(observations, features, base.observation_slices, base.derived_features)
 
 
@@ -145,7 +168,8 @@ def rollout_task(
     (P, n, T, F) of the named ``features`` (computed in the worker: only they travel back)."""
     cache = _worker_cache()
     envs = [cache.get(env_id, env_kwargs, f) for f in factors]
-    return envs_features(envs, rollout_envs(envs, plans, action_repeat, threads=1), features)
+    batched = batched_rollout_of(type(envs[0]), env_id, env_kwargs)
+    return envs_features(envs, rollout_envs(envs, plans, action_repeat, 1, batched), features)
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -220,9 +244,14 @@ class RolloutEngine:
         if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
             raise ValueError(f"retries must be an int >= 0, got {retries!r}")
         self.retries = retries
+        # The executor's tasks ask the env class themselves, where they run.
+        self._batched: BatchedRollout | None = (
+            None if executor is not None
+            else batched_rollout_of(_env_class(env_id, self.env_kwargs), env_id, self.env_kwargs)
+        )
         if executor is not None:
             backend = "executor"
-        elif getattr(_env_class(env_id, self.env_kwargs), "batched_rollout", None) is not None:
+        elif self._batched is not None:
             backend = "batched"
         else:
             backend = "local" if workers == 1 else "processes"
@@ -250,7 +279,7 @@ class RolloutEngine:
         features = None if features is None else tuple(features)
         if self.backend in ("batched", "local"):
             envs = [self._local.get(self.env_id, self.env_kwargs, f) for f in factors]
-            observations = rollout_envs(envs, plans, action_repeat, threads=self.workers)
+            observations = rollout_envs(envs, plans, action_repeat, self.workers, self._batched)
             return envs_features(envs, observations, features)
         return self._run_tasks(list(factors), plans, action_repeat, features)
 
@@ -318,7 +347,10 @@ class RolloutEngine:
                     f"{attempt + 1} attempt(s): {error!r}"
                 ) from error
             break
-        return np.concatenate(parts, axis=0 if by_plans else 1)
+        finished = [part for part in parts if part is not None]
+        if len(finished) != len(parts):  # not reached: every attempt finishes all its tasks or raises
+            raise RuntimeError(f"population rollout left {len(parts) - len(finished)} task(s) unfinished")
+        return np.concatenate(finished, axis=0 if by_plans else 1)
 
     def close(self) -> None:
         """Close the engine's own sub-envs and process pool (a caller's executor stays open)."""

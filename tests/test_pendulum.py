@@ -187,7 +187,7 @@ def test_batched_rollout_equals_the_generic_path(monkeypatch: pytest.MonkeyPatch
         fast = batched.rollout(plans, action_repeat=6).observations
         batched.close()
         with monkeypatch.context() as patch:
-            patch.setattr(CausalPendulumEnv, "batched_rollout", None)
+            patch.setattr(CausalPendulumEnv, "batched_rollout_for", classmethod(lambda cls, **kwargs: None))
             generic = make_population(ENV_ID, workers=1, **kwargs)
             assert generic.engine.backend == "local"
             slow = generic.rollout(plans, action_repeat=6).observations

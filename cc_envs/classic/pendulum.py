@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration
+from cc_envs.core import BatchedRollout, CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
 PENDULUM_FACTORS = FactorSpace(
@@ -43,6 +44,23 @@ def pole_inertia(factors: Mapping[str, FactorValue]) -> float:
     """The pole's moment of inertia about the pivot, ``m l^2 / 3`` (kg m^2): what sets the response
     to a torque, and a quantity a split may follow rather than one factor."""
     return float(factors["mass"]) * float(factors["length"]) ** 2 / 3.0
+
+
+PENDULUM_RELATIONS: Mapping[str, FactorRelation] = MappingProxyType({"inertia": pole_inertia})
+"""The env's ``factor_relations``: the pole's inertia, which mixes both factors."""
+
+# Experiments: 6 torques each held 33 steps, 198 steps (9.9 s, inside the 200-step episode)
+# from rest. A torque held 1.65 s, about one small-angle period (1.40-1.99 s for the grid's
+# 0.75-1.5 m), starts a swing about a shifted equilibrium whose timing at the next switch is
+# set by the length alone (its size by mass and length): the trajectories part by length.
+# Shorter holds pump the swing in resonance and the split follows the inertia m l^2, which
+# mixes both factors. Measured on the grid, root split aligned >= 0.9 with length (10 plans, 3
+# CEM iterations, 20 seeds): 6 x 33 in 20 (always the 0.75 m poles apart), 4 x 33 in 20,
+# 5 x 40 in 17, 10 x 10 in 12 (with the inertia in 20), 4 x 25 in 2; 8 x 25 split by mass in
+# 7 and by length in 6. 6 x 33 also isolates length on 10 of 10 sampled populations of 16, and
+# with the paper's CEM budget (30 plans, 10 iterations) in 10 of 10 seeds (10 x 10: 5).
+PENDULUM_EXPERIMENT = CEMSettings(horizon=6, action_repeat=33)
+"""The env's ``experiment_defaults``: 6 torques each held 33 steps, the paper's CEM budget."""
 
 
 def angle_normalize(theta: np.ndarray) -> np.ndarray:
@@ -119,16 +137,18 @@ def pendulum_batched_rollout(
     """
     first = envs[0]
     constants = ("dt", "max_speed", "max_torque")
-    if not all(type(env) is type(first) for env in envs):
+    pendulums = [env for env in envs if type(env) is type(first) and isinstance(env, CausalPendulumEnv)]
+    if len(pendulums) != len(envs):
         return None
-    if any(getattr(env, c) != getattr(first, c) for env in envs for c in constants):
+    if any(getattr(env, c) != getattr(first, c) for env in pendulums for c in constants):
         return None
+    first = pendulums[0]
     plans = np.asarray(plans, dtype=np.float64)
     if plans.ndim != 3 or plans.shape[2:] != first.action_space.shape or not np.isfinite(plans).all():
         return None
     num_plans, horizon, _ = plans.shape
-    starts = np.array([env.experiment_start_state() for env in envs])  # (N, 2)
-    gains = np.array([pendulum_gains(env.g, env.length, env.mass) for env in envs])  # (N, 2)
+    starts = np.array([env.experiment_start_state() for env in pendulums])  # (N, 2)
+    gains = np.array([pendulum_gains(env.g, env.length, env.mass) for env in pendulums])  # (N, 2)
     shape = (num_plans, len(envs))
     theta = np.ascontiguousarray(np.broadcast_to(starts[:, 0], shape))
     speed = np.ascontiguousarray(np.broadcast_to(starts[:, 1], shape))
@@ -231,21 +251,6 @@ class CausalPendulumEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}  # 1 / dt: frames in real time
     factor_space = PENDULUM_FACTORS
-    factor_relations = {"inertia": pole_inertia}
-    # Experiments: 6 torques each held 33 steps, 198 steps (9.9 s, inside the 200-step episode)
-    # from rest. A torque held 1.65 s, about one small-angle period (1.40-1.99 s for the grid's
-    # 0.75-1.5 m), starts a swing about a shifted equilibrium whose timing at the next switch is
-    # set by the length alone (its size by mass and length): the trajectories part by length.
-    # Shorter holds pump the swing in resonance and the split follows the inertia m l^2, which
-    # mixes both factors. Measured on the grid, root split aligned >= 0.9 with length (10 plans, 3
-    # CEM iterations, 20 seeds): 6 x 33 in 20 (always the 0.75 m poles apart), 4 x 33 in 20,
-    # 5 x 40 in 17, 10 x 10 in 12 (with the inertia in 20), 4 x 25 in 2; 8 x 25 split by mass in
-    # 7 and by length in 6. 6 x 33 also isolates length on 10 of 10 sampled populations of 16, and
-    # with the paper's CEM budget (30 plans, 10 iterations) in 10 of 10 seeds (10 x 10: 5).
-    experiment_defaults = CEMSettings(horizon=6, action_repeat=33)
-    batched_rollout = staticmethod(pendulum_batched_rollout)
-    """The rollout engine's fast path: every plan in every env in one vectorised NumPy loop."""
-
     dt = 0.05
     max_speed = 8.0
     max_torque = 2.0
@@ -322,10 +327,26 @@ class CausalPendulumEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         grid = tuple({"length": ln, "mass": m} for ln in PENDULUM_GRID_LENGTHS for m in PENDULUM_GRID_MASSES)
         return FactorDeclaration(PENDULUM_FACTORS, PENDULUM_TRAINING_FACTORS, grid)
 
+    @classmethod
+    def batched_rollout_for(cls, **kwargs: Any) -> BatchedRollout | None:
+        """The rollout engine's fast path, whatever the arguments: every plan in every env in one
+        vectorised NumPy loop (:func:`pendulum_batched_rollout`)."""
+        return pendulum_batched_rollout
+
     @property
     def default_curiosity_features(self) -> tuple[str, ...]:
         """The whole observation: ``angle`` (cos, sin) and ``angular_velocity``."""
         return ("angle", "angular_velocity")
+
+    @property
+    def experiment_defaults(self) -> CEMSettings:
+        """:data:`PENDULUM_EXPERIMENT`: 6 torques each held 33 steps (9.9 s) from rest."""
+        return PENDULUM_EXPERIMENT
+
+    @property
+    def factor_relations(self) -> Mapping[str, FactorRelation]:
+        """:data:`PENDULUM_RELATIONS`: ``inertia``, the pole's ``m l^2 / 3``."""
+        return PENDULUM_RELATIONS
 
     def rest_action(self) -> np.ndarray:
         """Zero torque: the pendulum hangs still from its start state."""
@@ -425,7 +446,7 @@ def draw_pendulum(
     rows, cols = np.mgrid[0:height, 0:width].astype(np.float64)
     side = min(width, height)
     centre_col, centre_row = (width - 1) / 2.0, (height - 1) / 2.0
-    reach = 0.45 * side * length / PENDULUM_FACTORS["length"].high
+    reach = 0.45 * side * length / PENDULUM_FACTORS["length"].bounds[1]
     d_col, d_row = -reach * math.sin(theta), -reach * math.cos(theta)  # pivot -> tip
     # Distance of every pixel from the segment pivot -> tip.
     x, y = cols - centre_col, rows - centre_row

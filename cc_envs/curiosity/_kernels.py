@@ -49,6 +49,7 @@ allows fused multiply-adds (no reassociation, so infinities and rounding stay IE
 from __future__ import annotations
 
 import math
+from typing import Literal, TypedDict
 
 import numpy as np
 from numba import njit, prange, types
@@ -57,8 +58,17 @@ from numba.extending import intrinsic
 
 __all__ = ["pair_values", "euclidean_cross"]
 
+
+class _JitOptions(TypedDict):
+    """The keyword arguments of ``njit`` that every kernel shares."""
+
+    cache: bool
+    error_model: Literal["python", "numpy"]
+    fastmath: set[str]
+
+
 _FM = {"contract"}
-_OPTS = {"cache": True, "error_model": "numpy", "fastmath": _FM}
+_OPTS: _JitOptions = {"cache": True, "error_model": "numpy", "fastmath": _FM}
 
 # Pairs per batch: 16 pairs x 198 steps x 3 features keep a batch's working set (~0.25 MB) in L2, and
 # make each anti-diagonal loop long enough to amortise its setup.
@@ -115,6 +125,8 @@ LOG2_DELANNOY = math.log2(1.0 + math.sqrt(2.0))
 EXP_DOMAIN_OCTAVES = 2000.0
 
 
+# numba's stubs type an ``@intrinsic`` as its typing function, ``(typingctx, *args)``; jitted code calls
+# it without ``typingctx``, so those calls carry ``type: ignore[call-arg]``.
 @intrinsic
 def _prefer_512_bit_vectors(typingctx):
     """Mark the calling kernel with LLVM's ``"prefer-vector-width"="512"`` function attribute.
@@ -232,7 +244,7 @@ def _soft_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     first three features plus ``extra[t]`` (the other features). Infinite arguments (DP borders) give
     exponent -inf, clamped inside ``_exp2_nonpos``.
     """
-    _prefer_512_bit_vectors()
+    _prefer_512_bit_vectors()  # type: ignore[call-arg]  # numba's stub: see the intrinsic
     for t in range(n):
         cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         a = diag[t]
@@ -261,7 +273,7 @@ def _exp_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n, alpha, grow
     the scaling costs nothing per cell. ``_solve_batch`` picks ``alpha`` and uses this step only
     where ``exp_domain_fits``.
     """
-    _prefer_512_bit_vectors()
+    _prefer_512_bit_vectors()  # type: ignore[call-arg]  # numba's stub: see the intrinsic
     for t in range(n):
         cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         out[t] = _exp2_reduced(alpha - cost) * (grow * diag[t] + (up[t] + left[t]))
@@ -285,7 +297,7 @@ def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y
     Borders have ``m = 0`` and a far-negative exponent. Only where ``wide_domain_fits``.
     Most of the exponent work is integer arithmetic, which runs beside the floating-point pipe.
     """
-    _prefer_512_bit_vectors()
+    _prefer_512_bit_vectors()  # type: ignore[call-arg]  # numba's stub: see the intrinsic
     for t in range(n):
         cost = _local_cost(x0, x1, x2, y0, y1, y2, extra, t)
         ea = e_diag[t]
@@ -304,7 +316,7 @@ def _wide_step(e_diag, m_diag, e_up, m_up, e_left, m_left, x0, x1, x2, y0, y1, y
 @njit(**_OPTS)
 def _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
     """One anti-diagonal of DTW (squared costs): ``out = cost + min(diag, up, left)``."""
-    _prefer_512_bit_vectors()
+    _prefer_512_bit_vectors()  # type: ignore[call-arg]  # numba's stub: see the intrinsic
     for t in range(n):
         out[t] = _local_cost(x0, x1, x2, y0, y1, y2, extra, t) + min(diag[t], min(up[t], left[t]))
 
@@ -312,7 +324,7 @@ def _hard_step(diag, up, left, x0, x1, x2, y0, y1, y2, extra, out, n):
 @njit(**_OPTS)
 def _extra_cost(xs, yr, extra, n, xo, yo):
     """``extra[t] = sum_{d >= FUSED_DIMS} (xs[d, xo + t] - yr[d, yo + t])**2`` for ``t < n``."""
-    _prefer_512_bit_vectors()
+    _prefer_512_bit_vectors()  # type: ignore[call-arg]  # numba's stub: see the intrinsic
     for t in range(n):
         extra[t] = 0.0
     for d in range(FUSED_DIMS, xs.shape[0]):
@@ -540,7 +552,7 @@ def pair_values(a, b, ia, ib, gamma, soft, n_threads):
     next_batch = np.zeros(1, dtype=np.int64)
     for _ in prange(n_threads):
         while True:
-            p0 = _fetch_add(next_batch, 1) * width
+            p0 = _fetch_add(next_batch, 1) * width  # type: ignore[call-arg]  # numba's stub: see _fetch_add
             if p0 >= n_pairs:
                 break
             nb = min(width, n_pairs - p0)

@@ -23,8 +23,11 @@ from cc_envs.features import select_features, validate_features
 def _sub_env_attribute(env: VectorEnv, name: str, default: Any = None) -> Any:
     if hasattr(env, name):
         return getattr(env, name)
+    get_attr = getattr(env, "get_attr", None)  # SyncVectorEnv, AsyncVectorEnv (not every VectorEnv)
+    if get_attr is None:
+        return default
     try:
-        return env.get_attr(name)[0]
+        return get_attr(name)[0]
     except AttributeError:
         return default
 
@@ -76,7 +79,8 @@ class CuriosityReward(VectorWrapper):
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         """Reset every sub-env and clear the recorded trajectories."""
         self._buffer, self._autoreset = [], False
-        return self.env.reset(seed=seed, options=options)
+        # Gymnasium types VectorEnv.reset's seed as int | None; its vector envs take a list too.
+        return self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
 
     def step(self, actions: np.ndarray):
         """Step every sub-env; the reward is 0 except on the step that ends the episode."""

@@ -39,6 +39,10 @@ MASS_GRID = tuple(float(k) for k in np.round(np.linspace(0.5, 1.5, 10), 12))
 PAPER_CODE_MASS_GRID = tuple(round(0.5 + 0.1 * i, 10) for i in range(10))
 """The paper's code: 0.5, 0.6, ..., 1.4."""
 
+MUJOCO_EXPERIMENT = CEMSettings(horizon=10, action_repeat=5, num_plans=10, iterations=1)
+"""The paper's code for MuJoCo: 10 actions held 5 steps, 10 random plans, one CEM iteration (the
+``experiment_defaults`` of the locomotion envs but the Ant's)."""
+
 
 class MassScaler:
     """Scales every body of ``model`` relative to the masses and inertias it had when created.
@@ -84,8 +88,6 @@ class MassFactorMixin(CausalEnv):
     """
 
     factor_space: FactorSpace = MASS_FACTORS
-    # The paper's code for MuJoCo: 10 actions held 5 steps, 10 random plans, one CEM iteration.
-    experiment_defaults = CEMSettings(horizon=10, action_repeat=5, num_plans=10, iterations=1)
     _scaler: MassScaler
 
     def _init_factors(self, factors: Mapping[str, FactorValue] | None) -> dict[str, FactorValue]:
@@ -97,6 +99,12 @@ class MassFactorMixin(CausalEnv):
     def training_space(self) -> FactorSpace:
         """The factors the paper trained on: mass scale 0.5-1.5."""
         return MASS_FACTORS
+
+    @property
+    def experiment_defaults(self) -> CEMSettings:
+        """The paper's code for MuJoCo (:data:`MUJOCO_EXPERIMENT`): 10 actions held 5 steps, 10
+        random plans, one CEM iteration."""
+        return MUJOCO_EXPERIMENT
 
     def experiment_grid(self) -> list[dict[str, FactorValue]]:
         """The default population: 10 mass scales spanning 0.5x-1.5x."""

@@ -17,7 +17,7 @@ mujoco-py Ant reported zeros for them), pass ``True`` for Gymnasium's (105,).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -26,13 +26,22 @@ from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
 from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
 from gymnasium.envs.mujoco.walker2d_v5 import Walker2dEnv
 
+from cc_envs.core import BatchedRollout, CEMSettings
 from cc_envs.factors import FactorValue
 from cc_envs.locomotion import HEADLESS
-from cc_envs.locomotion.mass import MassFactorMixin, MassScaler
+from cc_envs.locomotion.mass import MUJOCO_EXPERIMENT, MassFactorMixin, MassScaler
 from cc_envs.locomotion.quiet import settotalmass_warning_dropped
 
 VELOCITY_CLIP = {"Hopper": 10.0, "Walker2d": 10.0, "HalfCheetah": None, "Ant": None}
 """Gymnasium clips the observed velocities of Hopper and Walker2d to [-10, 10]."""
+
+# 3 actions held 2 steps (0.3 s) instead of the paper's 10 x 5 (2.5 s): the free-floating Ant
+# under random full torques is chaotic, and over a long experiment which env flips over stops
+# following its mass. Measured (clean mass splits, 10 seeds per population): 10 x 5 gave 2 of
+# 10 on the grid; 3 x 5 gave 25 of 30 on sampled masses; 3 x 2 gave 69 of 70 on the grid and
+# sampled masses.
+ANT_EXPERIMENT = MUJOCO_EXPERIMENT.updated(horizon=3, action_repeat=2)
+"""The Ant's ``experiment_defaults``: 3 actions held 2 steps, 10 random plans, one CEM iteration."""
 
 
 def mujoco_batched_rollout(
@@ -89,15 +98,32 @@ def mujoco_batched_rollout(
     return observations.reshape(num_plans, n, steps, -1)
 
 
-class CausalMujocoMixin(MassFactorMixin):
+if TYPE_CHECKING:
+    # For the type checker the mixin is a MujocoEnv (its model, data, reset, step, ...); at run time
+    # it is a plain mixin, listed before the Gymnasium class that provides them.
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+    _MujocoBase = MujocoEnv
+else:
+    _MujocoBase = object
+
+
+class CausalMujocoMixin(MassFactorMixin, _MujocoBase):
     """The causal-env API on top of a Gymnasium ``MujocoEnv`` subclass (listed before it).
 
     Each env sets ``body``, its name in :data:`VELOCITY_CLIP`.
     """
 
     body: str = ""
-    batched_rollout = staticmethod(mujoco_batched_rollout)
-    """The rollout engine's fast path: every plan in every env in one ``mujoco.rollout`` call."""
+    observation_structure: dict[str, int]
+    """Gymnasium's v5 walkers set it in ``__init__``: sizes of the observation's parts."""
+
+    @classmethod
+    def batched_rollout_for(cls, **kwargs: Any) -> BatchedRollout | None:
+        """The rollout engine's fast path, whatever the arguments: every plan in every env in one
+        ``mujoco.rollout`` call (:func:`mujoco_batched_rollout`; it declines, returning None, for
+        envs whose observation holds contact forces)."""
+        return mujoco_batched_rollout
 
     @staticmethod
     def _gymnasium_kwargs(defaults: Mapping[str, Any], kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -227,12 +253,11 @@ class CausalAntEnv(CausalMujocoMixin, AntEnv):
     """
 
     body = "Ant"
-    # 3 actions held 2 steps (0.3 s) instead of the paper's 10 x 5 (2.5 s): the free-floating Ant
-    # under random full torques is chaotic, and over a long experiment which env flips over stops
-    # following its mass. Measured (clean mass splits, 10 seeds per population): 10 x 5 gave 2 of
-    # 10 on the grid; 3 x 5 gave 25 of 30 on sampled masses; 3 x 2 gave 69 of 70 on the grid and
-    # sampled masses.
-    experiment_defaults = MassFactorMixin.experiment_defaults.updated(horizon=3, action_repeat=2)
+
+    @property
+    def experiment_defaults(self) -> CEMSettings:
+        """:data:`ANT_EXPERIMENT`: 3 actions held 2 steps, the paper's MuJoCo CEM budget otherwise."""
+        return ANT_EXPERIMENT
 
     def __init__(self, factors: Mapping[str, FactorValue] | None = None, **kwargs: Any) -> None:
         defaults = {

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
@@ -18,8 +19,9 @@ import numpy as np
 import pybullet as pb
 from gymnasium import spaces
 
-from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration
+from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
 from cc_envs.factors import FactorSpace, FactorValue
+from cc_envs.features import DerivedFeature
 from cc_envs.horizon import length_from_make
 from cc_envs.manipulation.arena import BLOCK_SHAPES
 from cc_envs.manipulation.observation import (
@@ -43,6 +45,9 @@ from cc_envs.manipulation.tasks import (
 ACTION_MODES = ("joint_positions", "joint_torques")
 DEFAULT_EPISODE_STEPS = 198
 """The length of an env built directly: the paper's experiment, 6 actions held 33 steps each."""
+PAPER_EXPERIMENT = CEMSettings(horizon=6, action_repeat=33)
+"""The paper's experiment shape: 6 actions, each held 33 physics steps of 4 ms (0.8 s in all); the
+``experiment_defaults`` of an env with ``frame_skip`` 1."""
 
 
 def _task_of(task: str | BlockTask) -> BlockTask:
@@ -145,12 +150,6 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
-    default_curiosity_features: tuple[str, ...] = ("block_position",)
-    """Observation parts the causal-curiosity reward compares by default (the paper's code)."""
-    experiment_defaults = CEMSettings(horizon=6, action_repeat=33)
-    """The paper's experiment shape: 6 actions, each held 33 physics steps of 4 ms (0.8 s in all).
-    An env with ``frame_skip`` k holds each action ``round(33 / k)`` env steps (at least 1), so
-    that an experiment lasts about as long (0.72 s at ``frame_skip`` 10)."""
 
     def __init__(
         self,
@@ -203,10 +202,11 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"goal_seed must be None or an int, got {goal_seed!r}")
         self.goal_seed = None if goal_seed is None else int(goal_seed)
         self.task: BlockTask = task
-        self.factor_relations = dict(task.relations)
+        self._factor_relations: Mapping[str, FactorRelation] = MappingProxyType(dict(task.relations))
+        self._experiment_defaults = PAPER_EXPERIMENT
         if frame_skip != 1:
-            repeat = max(1, round(type(self).experiment_defaults.action_repeat / frame_skip))
-            self.experiment_defaults = type(self).experiment_defaults.updated(action_repeat=repeat)
+            repeat = max(1, round(PAPER_EXPERIMENT.action_repeat / frame_skip))
+            self._experiment_defaults = PAPER_EXPERIMENT.updated(action_repeat=repeat)
         self._has_objective = any(f is not None for f in (task.reward, task.success, task.termination))
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
@@ -239,12 +239,12 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         parts = observation_parts(self.num_blocks, goals=task.goal_sampler is not None)
         self.observation_slices: dict[str, slice] = observation_slices(parts)
         """Name -> slice of every part of the observation vector."""
-        self.derived_features = derived_features(self.num_blocks)
-        """Name -> function: ``block_pose``, ``block_displacement`` and ``block_turn`` of each block."""
-        if self.num_blocks > 1:
-            self.default_curiosity_features = tuple(
-                part_prefix("block", i, self.num_blocks) + "position" for i in range(self.num_blocks)
-            )
+        self._derived_features: Mapping[str, DerivedFeature] = MappingProxyType(
+            derived_features(self.num_blocks)
+        )
+        self._default_curiosity_features = tuple(
+            part_prefix("block", i, self.num_blocks) + "position" for i in range(self.num_blocks)
+        )
         self._layout()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(NUM_JOINTS,), dtype=np.float32)
         has_goals = task.goal_sampler is not None
@@ -338,6 +338,31 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     def training_space(self) -> FactorSpace:
         """The causal factors restricted to the paper's training range."""
         return self.task.training_space
+
+    @property
+    def default_curiosity_features(self) -> tuple[str, ...]:
+        """The block positions (the paper's code: ``block_position``; ``block0_position``,
+        ``block1_position``, ... where the scene has several blocks)."""
+        return self._default_curiosity_features
+
+    @property
+    def derived_features(self) -> Mapping[str, DerivedFeature]:
+        """Name -> function: ``block_pose``, ``block_displacement`` and ``block_turn`` of each block."""
+        return self._derived_features
+
+    @property
+    def experiment_defaults(self) -> CEMSettings:
+        """The paper's experiment shape (:data:`PAPER_EXPERIMENT`: 6 actions, each held 33 physics
+        steps of 4 ms, 0.8 s in all). An env with ``frame_skip`` k holds each action
+        ``round(33 / k)`` env steps (at least 1), so that an experiment lasts about as long
+        (0.72 s at ``frame_skip`` 10)."""
+        return self._experiment_defaults
+
+    @property
+    def factor_relations(self) -> Mapping[str, FactorRelation]:
+        """The task's relations (:attr:`BlockTask.relations`): quantities of a factor dict that a
+        split may follow (StackingTower: which block is the heavier)."""
+        return self._factor_relations
 
     @classmethod
     def declare_factors(cls, **kwargs: Any) -> FactorDeclaration:
@@ -454,31 +479,34 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         # finite action can overflow the sum).
         if total - total != 0.0 and not np.isfinite(a).all():
             raise ValueError(f"action must be finite (no NaN or inf), got {a}")
-        a = [1.0 if x > 1.0 else -1.0 if x < -1.0 else x for x in values]
+        clipped = [1.0 if x > 1.0 else -1.0 if x < -1.0 else x for x in values]
         robot, c = self.scene.robot, self.scene.client
         if self.action_mode == "joint_positions":
-            target = [m + h * x for m, h, x in zip(self._act_center, self._act_half, a)]
+            target = [m + h * x for m, h, x in zip(self._act_center, self._act_half, clipped)]
             for _ in range(self.frame_skip):
                 robot.apply_torques(robot.pd_torques(target, self._q, self._dq))
                 pb.stepSimulation(physicsClientId=c)
                 self._q, self._dq = robot.read_joints()
         else:
-            tau = [MAX_TORQUE * x for x in a]
+            tau = [MAX_TORQUE * x for x in clipped]
             for _ in range(self.frame_skip):
                 robot.apply_torques(robot.safe_torques(tau, self._dq))
                 pb.stepSimulation(physicsClientId=c)
                 self._q, self._dq = robot.read_joints()
         self._elapsed_steps += 1
         truncated = self._elapsed_steps >= self.episode_steps
-        if self._goal_path is not None:
-            self._move_goals()
+        path, motion_time = self._goal_path, self.task.goal_motion_time
+        if path is not None and motion_time is not None:
+            self._move_goals(path, motion_time)
         observation = self._observation()
         info = self._factor_info()
         reward, terminated = 0.0, False
         if self._has_objective:
             task, state = self.task, self._scene_state()
             if task.reward is not None:
-                reward = float(task.reward(self._last_state, state))
+                # Stepped before any reset: the start is now (as for first_lifted/first_moved).
+                previous = state if self._last_state is None else self._last_state
+                reward = float(task.reward(previous, state))
             if task.termination is not None:
                 terminated = bool(task.termination(state))
             if task.success is not None:
@@ -490,11 +518,12 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             self._last_state = state
         return observation, reward, terminated, truncated, info
 
-    def _move_goals(self) -> None:
-        """The goals of a goal trajectory at the current time: a straight line from the start pose
-        to the end pose over the task's ``goal_motion_time``, the end pose's orientation."""
-        start, end = self._goal_path
-        fraction = min(1.0, self._elapsed_steps * self._dt / self.task.goal_motion_time)
+    def _move_goals(self, path: tuple[np.ndarray, np.ndarray], motion_time: float) -> None:
+        """The goals of a goal trajectory ``path`` (start pose, end pose) at the current time: a
+        straight line from the start pose to the end pose over ``motion_time`` (the task's
+        ``goal_motion_time``), the end pose's orientation."""
+        start, end = path
+        fraction = min(1.0, self._elapsed_steps * self._dt / motion_time)
         goals = end.copy()
         goals[:, :3] = start[:, :3] + fraction * (end[:, :3] - start[:, :3])
         self._set_goals(goals)

@@ -41,7 +41,9 @@ from cc_envs.manipulation.tasks import (
     BLOCK_FACTORS,
     PAPER_MASSES,
     BlockTask,
+    GoalSampler,
     SceneState,
+    StateTest,
     goal_distance,
     register_task,
 )
@@ -113,31 +115,32 @@ SPLITS: dict[str, tuple[dict[str, FactorValue], ...]] = {
 }
 """``"train"``: the Mass grid the planners train on; ``"unseen_mass"``: the masses between its values."""
 
-_COMMON = dict(
-    varied=("mass",),
-    grid={"mass": PAPER_MASSES},
-    training_range={"mass": (0.1, 0.5)},
-    reward=trajectory_reward,
-    reward_options={"trajectory": trajectory_reward},
-    fingertip_friction=FINGERTIP_FRICTION,
-)
+def _downstream_task(
+    name: str, goal_sampler: GoalSampler, goal_motion_time: float, success: StateTest, summary: str
+) -> BlockTask:
+    """A downstream task: what Lifting and Travel share (the Mass factor and grid, the trajectory
+    reward, the fingertip friction), with its own goal, success test and summary."""
+    return BlockTask(
+        name=name,
+        goal_sampler=goal_sampler,
+        goal_motion_time=goal_motion_time,
+        success=success,
+        summary=summary,
+        varied=("mass",),
+        grid={"mass": PAPER_MASSES},
+        training_range={"mass": (0.1, 0.5)},
+        reward=trajectory_reward,
+        reward_options={"trajectory": trajectory_reward},
+        fingertip_friction=FINGERTIP_FRICTION,
+    )
+
 
 DOWNSTREAM_TASKS: dict[str, BlockTask] = {
-    "lifting": BlockTask(
-        name="lifting",
-        goal_sampler=lift_goal,
-        goal_motion_time=LIFT_RISE_TIME,
-        success=lifted,
-        summary="follow a goal that rises 4-8 cm",
-        **_COMMON,
+    "lifting": _downstream_task(
+        "lifting", lift_goal, LIFT_RISE_TIME, lifted, "follow a goal that rises 4-8 cm"
     ),
-    "travel": BlockTask(
-        name="travel",
-        goal_sampler=travel_goal,
-        goal_motion_time=TRAVEL_TIME,
-        success=travelled,
-        summary="follow a goal moving at 0.1 m/s",
-        **_COMMON,
+    "travel": _downstream_task(
+        "travel", travel_goal, TRAVEL_TIME, travelled, "follow a goal moving at 0.1 m/s"
     ),
 }
 """The downstream tasks by name (the env's ``task`` argument; registered)."""

@@ -205,7 +205,7 @@ class TriFinger:
         for link in self.lower_links:
             pb.changeDynamics(self.body, link, lateralFriction=self.fingertip_friction, physicsClientId=c)
 
-    def reset_joints(self, positions: Sequence[float]) -> None:
+    def reset_joints(self, positions: Sequence[float] | np.ndarray) -> None:
         """Teleport the joints to ``positions`` (9,) rad with zero velocity."""
         for j, q in zip(self.joints, positions):
             pb.resetJointState(self.body, j, float(q), 0.0, physicsClientId=self.client)

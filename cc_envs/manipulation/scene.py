@@ -45,7 +45,7 @@ class TriFingerScene:
     ) -> None:
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
-        self.start_xy = [tuple(map(float, xy)) for xy in start_xy]
+        self.start_xy: list[tuple[float, float]] = [(float(x), float(y)) for x, y in start_xy]
         self.has_goals = bool(goals)
         self.client = pb.connect(pb.DIRECT)
         self.blocks: list[int] = []
@@ -63,11 +63,13 @@ class TriFingerScene:
         build_stage(c)
         self.robot = TriFinger(c, self.robot_name, self.fingertip_friction)
         self.blocks = [
-            create_block(c, p["shape"], p["size"], xy) for p, xy in zip(properties, self.start_xy)
+            create_block(c, str(p["shape"]), float(p["size"]), xy) for p, xy in zip(properties, self.start_xy)
         ]
         self.geometry = tuple((p["shape"], p["size"]) for p in properties)
         self.goal_markers = (
-            [create_goal_marker(c, p["shape"], p["size"]) for p in properties] if self.has_goals else []
+            [create_goal_marker(c, str(p["shape"]), float(p["size"])) for p in properties]
+            if self.has_goals
+            else []
         )
         self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
         self.set_dynamics(properties)
@@ -76,7 +78,7 @@ class TriFingerScene:
     def set_dynamics(self, properties: Sequence[Mapping[str, FactorValue]]) -> None:
         """Set every block's mass and friction (shape and size need :meth:`build`)."""
         for block, p in zip(self.blocks, properties):
-            set_block_dynamics(self.client, block, p["mass"], p["friction"])
+            set_block_dynamics(self.client, block, float(p["mass"]), float(p["friction"]))
 
     def restore_start(self) -> None:
         """Put the world back in the saved start state, as if freshly built."""

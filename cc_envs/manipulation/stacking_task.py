@@ -157,10 +157,11 @@ def tower_goals(rng: np.random.Generator, start: SceneState) -> np.ndarray:
 def _tower_errors(state: SceneState, base: int) -> tuple[float, float]:
     """(base block's distance from its start, top block's distance from the goal above it)."""
     top = 1 - base
-    base_start = state.goal_positions[base] - np.array([0.0, 0.0, state.block_sizes[base]])
+    goal_positions = state.goals()[0]
+    base_start = goal_positions[base] - np.array([0.0, 0.0, state.block_sizes[base]])
     return (
         float(np.linalg.norm(state.block_positions[base] - base_start)),
-        float(np.linalg.norm(state.block_positions[top] - state.goal_positions[base])),
+        float(np.linalg.norm(state.block_positions[top] - goal_positions[base])),
     )
 
 

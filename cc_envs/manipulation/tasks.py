@@ -123,6 +123,12 @@ class SceneState:
     goal_positions: np.ndarray | None = None
     goal_orientations: np.ndarray | None = None
 
+    def goals(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(goal_positions, goal_orientations)``; ``ValueError`` for a state without goals."""
+        if self.goal_positions is None or self.goal_orientations is None:
+            raise ValueError("this state has no goals (a task with a goal_sampler has them)")
+        return self.goal_positions, self.goal_orientations
+
 
 def goal_distance(state: SceneState) -> float:
     """Distance (m) of the block centres from their goals, summed over blocks."""
@@ -253,7 +259,7 @@ class BlockTask:
         """The varied factors restricted to the paper's training range and grid choices."""
         factors = []
         for factor in self.factor_space:
-            if factor.is_categorical:
+            if factor.choices is not None:
                 factors.append(factor.with_choices(self.grid.get(factor.name, factor.choices)))
             elif factor.name in self.training_range:
                 factors.append(factor.with_bounds(*self.training_range[factor.name]))

@@ -116,9 +116,10 @@ def shaped_reward(previous: SceneState, current: SceneState) -> float:
 
 def cube_at_goal(state: SceneState) -> bool:
     """Within :data:`POSITION_TOLERANCE` of the goal, yaw within :data:`YAW_TOLERANCE` modulo 90 degrees."""
-    if np.any(np.linalg.norm(state.block_positions - state.goal_positions, axis=1) > POSITION_TOLERANCE):
+    goal_positions, goal_orientations = state.goals()
+    if np.any(np.linalg.norm(state.block_positions - goal_positions, axis=1) > POSITION_TOLERANCE):
         return False
-    error = yaw_of(state.block_orientations) - yaw_of(state.goal_orientations)
+    error = yaw_of(state.block_orientations) - yaw_of(goal_orientations)
     quarter = np.pi / 2.0
     error = np.abs((error + quarter / 2.0) % quarter - quarter / 2.0)
     return bool(np.all(error <= YAW_TOLERANCE))
