@@ -292,8 +292,8 @@ class FactorStatsCallback(BaseCallback):
         super().__init__(verbose)
         self.log_path = None if log_path is None else Path(log_path)
         self.episodes: dict[str, list[dict[str, Any]]] = {}
-        self._returns: np.ndarray | None = None
-        self._lengths: np.ndarray | None = None
+        self._returns: np.ndarray = np.zeros(0)
+        self._lengths: np.ndarray = np.zeros(0, dtype=np.int64)
         self._rollout: dict[str, list[float]] = {}
 
     def _on_training_start(self) -> None:

@@ -205,6 +205,7 @@ class CEM:
         if self.mean is None:
             plans = self.rng.uniform(self.lower, self.upper, size=shape)
         else:
+            assert self.std is not None  # the Gaussian refit sets mean and std together
             plans = np.clip(self.rng.normal(self.mean, self.std, size=shape), self.low, self.high)
         if self._first is not None:
             plans[0], self._first = self._first, None
@@ -240,7 +241,7 @@ class CEM:
         """The search's whole state as JSON-ready data (:meth:`load_state_dict` restores it): the
         generator's state, the sampling distribution and the best plan so far."""
 
-        def array(a: np.ndarray | None) -> list | None:
+        def array(a: np.ndarray | None) -> list[Any] | None:
             return None if a is None else a.tolist()
 
         return {
@@ -257,11 +258,13 @@ class CEM:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue the search saved by :meth:`state_dict` (of a CEM with the same settings)."""
 
-        def array(a: list | None) -> np.ndarray | None:
+        def array(a: list[Any] | None) -> np.ndarray | None:
             return None if a is None else np.asarray(a, dtype=np.float64)
 
         self.rng.bit_generator.state = state["rng"]
-        self.lower, self.upper = array(state["lower"]), array(state["upper"])
+        # The uniform bounds are always there (state_dict never saves None for them).
+        self.lower = np.asarray(state["lower"], dtype=np.float64)
+        self.upper = np.asarray(state["upper"], dtype=np.float64)
         self.mean, self.std = array(state["mean"]), array(state["std"])
         self.best_plan = array(state["best_plan"])
         self.best_score = -math.inf if state["best_score"] is None else float(state["best_score"])
@@ -298,4 +301,9 @@ class CEM:
             history.append(entry)
             if callback is not None:
                 callback(iteration, entry)
+        if self.best_plan is None:  # a full history passed to a search that was not restored
+            raise ValueError(
+                f"history already holds all {self.total_iterations} iterations but this search has no "
+                "best plan: restore the search's state with load_state_dict first"
+            )
         return CEMResult(best_plan=self.best_plan.copy(), best_score=self.best_score, history=history)

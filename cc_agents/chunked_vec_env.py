@@ -16,6 +16,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from typing import Any
 
 import gymnasium as gym
@@ -25,7 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
 
 
-def _worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper) -> None:
+def _worker(remote: Connection, parent_remote: Connection, env_fns: CloudpickleWrapper) -> None:
     parent_remote.close()
     venv = DummyVecEnv(env_fns.var)
     try:
@@ -52,7 +54,8 @@ def _worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper) -> Non
             elif command == "get_attr":
                 remote.send(venv.get_attr(data[0], data[1]))
             elif command == "set_attr":
-                remote.send(venv.set_attr(data[0], data[1], data[2]))
+                venv.set_attr(data[0], data[1], data[2])
+                remote.send(None)
             elif command == "env_method":
                 name, args, kwargs, indices = data
                 remote.send(venv.env_method(name, *args, indices=indices, **kwargs))
@@ -94,11 +97,14 @@ class ChunkedSubprocVecEnv(VecEnv):
         ctx = mp.get_context(start_method)
         edges = np.linspace(0, n, workers + 1).round().astype(int)
         self.chunks = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-        self.remotes, self.processes = [], []
+        self.remotes: list[Connection] = []
+        self.processes: list[BaseProcess] = []
         self.waiting = self.closed = False
         for a, b in self.chunks:
             remote, work_remote = ctx.Pipe()
-            process = ctx.Process(
+            # typeshed's BaseContext (what get_context(str) returns) lacks the Process every
+            # concrete context has.
+            process = ctx.Process(  # type: ignore[attr-defined]
                 target=_worker,
                 args=(work_remote, remote, CloudpickleWrapper(list(env_fns[a:b]))),
                 daemon=True,
@@ -154,11 +160,11 @@ class ChunkedSubprocVecEnv(VecEnv):
             remote.close()
         self.closed = True
 
-    def _targets(self, indices: Any) -> tuple[list[int], list[tuple[Any, list[int], list[int]]]]:
+    def _targets(self, indices: Any) -> tuple[list[int], list[tuple[Connection, list[int], list[int]]]]:
         """The sub-envs ``indices`` names, and per worker: (remote, chunk-local indices, their
         positions in that list)."""
         wanted = list(self._get_indices(indices))
-        out = []
+        out: list[tuple[Connection, list[int], list[int]]] = []
         for remote, (a, b) in zip(self.remotes, self.chunks):
             positions = [p for p, i in enumerate(wanted) if a <= i < b]
             if positions:

@@ -22,6 +22,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 
@@ -45,7 +46,7 @@ def _list_envs(args: argparse.Namespace) -> int:
     return 0
 
 
-def _factor_list(text: str) -> list[dict]:
+def _factor_list(text: str) -> list[dict[str, Any]]:
     """``--factors``: JSON text, or the path of a JSON file, holding a factor dict or a list of them."""
     value = json_argument(text, "--factors", "e.g. '[{\"mass\": 0.1}]'")
     if isinstance(value, dict):
@@ -57,8 +58,8 @@ def _factor_list(text: str) -> list[dict]:
     return value
 
 
-def _given(**options: object) -> dict[str, object]:
-    """The options the user set (argparse leaves the others None)."""
+def _given(**options: Any) -> dict[str, Any]:
+    """The options the user set (argparse leaves the others None); values as argparse parsed them."""
     return {k: v for k, v in options.items() if v is not None}
 
 
@@ -146,6 +147,7 @@ def _discover(args: argparse.Namespace) -> int:
 
 
 def _infer(args: argparse.Namespace) -> int:
+    from cc_agents.context import causal_base
     from cc_agents.discovery import ExperimentTree, format_code
     from cc_agents.inference import infer
     from cc_agents.report import format_factors
@@ -158,7 +160,7 @@ def _infer(args: argparse.Namespace) -> int:
         env = gym.make(env_id, factors=factors, **tree.env_kwargs)
         try:
             code = infer(env, tree)
-            shown = env.unwrapped.factors
+            shown = causal_base(env, "infer").factors
         finally:
             env.close()
         print(f"{format_factors(shown):<40} {format_code(code)}")
@@ -195,7 +197,7 @@ def add_cem_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def cem_flags(args: argparse.Namespace) -> dict[str, object]:
+def cem_flags(args: argparse.Namespace) -> dict[str, Any]:
     """The CEM settings the user gave with :func:`add_cem_flags`' flags."""
     from cc_envs.core import CEMSettings
 

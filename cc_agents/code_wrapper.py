@@ -91,7 +91,7 @@ class CausalCode(gym.ObservationWrapper):
                 f"the tree was discovered on {tree.env_id}, another scene than this env's "
                 f"({_scene(self._twin)[0].__name__} vs {_scene(env)[0].__name__}, robot, blocks)"
             )
-        twin_factors = set(self._twin.unwrapped.factor_space.names)
+        twin_factors = set(causal_base(self._twin, "CausalCode's twin").factor_space.names)
         missing = sorted(set(base.factor_space.names) - twin_factors)
         if missing:
             raise ValueError(
@@ -138,7 +138,7 @@ class CausalCode(gym.ObservationWrapper):
         key = json.dumps(self.substitutes[key], sort_keys=True) if key in self.substitutes else key
         coded = self.codes.get(key)
         if coded is None:
-            twin = self._twin.unwrapped
+            twin = causal_base(self._twin, "CausalCode's twin")
             twin.set_factors(**self._coding_factors(json.loads(key)))
             coded = infer_both(self._twin, self.tree)
             self.codes[key] = coded
@@ -150,11 +150,11 @@ class CausalCode(gym.ObservationWrapper):
         base = self.env.unwrapped
         properties = dict(getattr(base, "block_properties", {}))
         properties.update(factors)
-        names = self._twin.unwrapped.factor_space.names
+        names = causal_base(self._twin, "CausalCode's twin").factor_space.names
         return {name: properties[name] for name in names if name in properties}
 
     def _current_z(self) -> np.ndarray:
-        factors = self.env.unwrapped.factors
+        factors = causal_base(self.env, "CausalCode").factors
         key = json.dumps(factors, sort_keys=True)
         if key != self._key:
             self._z = self.z_of(factors)

@@ -108,13 +108,14 @@ class VisibleFactors(gym.ObservationWrapper):
 
     def normalised_factors(self) -> np.ndarray:
         """The env's current factors (n,) in [-1, 1], in factor-space order."""
-        values = self.env.unwrapped.factors
+        values = causal_base(self.env, "VisibleFactors").factors
         out = []
         for f in self._factors:
-            if f.is_categorical:
+            if f.choices is not None:  # categorical
                 index, top = f.choices.index(values[f.name]), max(len(f.choices) - 1, 1)
                 out.append(2.0 * index / top - 1.0)
             else:
+                assert f.low is not None and f.high is not None  # a continuous Factor has both bounds
                 out.append(2.0 * (float(values[f.name]) - f.low) / (f.high - f.low) - 1.0)
         return np.asarray(out)
 

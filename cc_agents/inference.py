@@ -16,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from cc_agents.context import causal_base
 from cc_agents.discovery import GRADED_NOT_SPLIT, ExperimentTree
 from cc_envs.features import select_features
 from cc_envs.population import Population
@@ -82,16 +83,18 @@ def infer_both(env: gym.Env, tree: ExperimentTree) -> tuple[np.ndarray, np.ndarr
     """The bits and the graded values of ``env`` (see :func:`infer`), from one run of each experiment."""
     check_env_matches(env, tree)
     base = env.unwrapped
+    causal = causal_base(env, "infer")  # the same env, typed as the causal env it is
     derived = getattr(base, "derived_features", {})
     code = np.full(tree.levels, -1, dtype=np.int64)
     values = np.full(tree.levels, GRADED_NOT_SPLIT, dtype=np.float64)
     path = ""
     for level in range(tree.levels):
         node = tree.nodes.get(path)
-        if node is None or not node.is_split:
+        if node is None or node.plan is None:  # not split
             break
+        assert node.model is not None  # a split node has its clustering model
         observations = run_plans(base, node.plan[None], node.action_repeat)[0]
-        features = select_features(observations, node.features, base.observation_slices, derived)
+        features = select_features(observations, node.features, causal.observation_slices, derived)
         bits, graded = node.model.grade(features)
         code[level], values[level] = int(bits[0]), float(graded[0])
         path += str(code[level])
@@ -104,9 +107,9 @@ def infer_population(population: Population, tree: ExperimentTree, graded: bool 
     then :meth:`ExperimentTree.assign` follows each env's branch."""
     if population.env_id != tree.env_id:
         raise ValueError(f"the tree was discovered on {tree.env_id}, not on {population.env_id}")
-    features = {}
+    features: dict[str, np.ndarray] = {}
     for path, node in tree.nodes.items():
-        if node.is_split:
+        if node.plan is not None:  # split
             trajectories = population.rollout(node.plan, node.action_repeat)
             features[path] = trajectories.features(node.features)[0]
     return tree.assign(features, graded=graded)

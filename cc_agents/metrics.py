@@ -13,7 +13,7 @@ from cc_envs.factors import FactorValue
 
 
 def threshold_alignment(
-    values: Sequence[float], bits: Sequence[int], min_side_fraction: float = 0.0
+    values: Sequence[float] | np.ndarray, bits: Sequence[int] | np.ndarray, min_side_fraction: float = 0.0
 ) -> float:
     """Best accuracy with which one threshold on ``values`` (n,) reproduces ``bits`` (n,).
 
@@ -34,7 +34,9 @@ def threshold_alignment(
     return best
 
 
-def category_alignment(values: Sequence[str], bits: Sequence[int], min_side_fraction: float = 0.0) -> float:
+def category_alignment(
+    values: Sequence[str] | np.ndarray, bits: Sequence[int] | np.ndarray, min_side_fraction: float = 0.0
+) -> float:
     """Best accuracy with which "value == c" for one category c reproduces ``bits`` (n,)."""
     v = np.asarray(values, dtype=object)
     b = np.asarray(bits)
@@ -51,7 +53,7 @@ def category_alignment(values: Sequence[str], bits: Sequence[int], min_side_frac
 
 
 def factor_alignment(
-    bits: Sequence[int],
+    bits: Sequence[int] | np.ndarray,
     factors: Sequence[Mapping[str, FactorValue]],
     min_side_fraction: float = 0.0,
 ) -> dict[str, float]:
@@ -67,9 +69,9 @@ def factor_alignment(
         if len(set(values)) < 2:
             continue
         if isinstance(values[0], str):
-            out[name] = category_alignment(values, bits, min_side_fraction)
+            out[name] = category_alignment([str(v) for v in values], bits, min_side_fraction)
         else:
-            out[name] = threshold_alignment(values, bits, min_side_fraction)
+            out[name] = threshold_alignment([float(v) for v in values], bits, min_side_fraction)
     return out
 
 
@@ -77,7 +79,7 @@ def isolated_factor(alignment: Mapping[str, float], threshold: float = 0.9) -> s
     """The factor a split isolates: the best-aligned one, if its alignment reaches ``threshold``."""
     if not alignment:
         return None
-    best = max(alignment, key=alignment.get)
+    best = max(alignment, key=alignment.__getitem__)
     return best if alignment[best] >= threshold else None
 
 

@@ -11,7 +11,7 @@ import io
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -22,7 +22,7 @@ CLUSTER_COLOURS = ("tab:blue", "tab:red")
 
 def plot_clustered_trajectories(
     values: np.ndarray,
-    bits: Sequence[int],
+    bits: Sequence[int] | np.ndarray,
     labels: Sequence[str],
     path: str | os.PathLike,
     dt: float = 1.0,
@@ -178,11 +178,12 @@ def record_behaviour(
     )
     try:
         env.reset()
-        frames = [env.render()]
+        # render_mode="rgb_array": every render is one (H, W, 3) frame.
+        frames = [cast(np.ndarray, env.render())]
         for k, action in enumerate(np.repeat(np.asarray(plan), action_repeat, axis=0)):
             env.unwrapped.step(action)
             if (k + 1) % every == 0:
-                frames.append(env.render())
+                frames.append(cast(np.ndarray, env.render()))
     finally:
         env.close()
     fps = max(1, round(1.0 / (every * env.unwrapped.dt))) if hasattr(env.unwrapped, "dt") else 20

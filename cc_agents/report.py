@@ -44,6 +44,7 @@ def node_report(
     for node in tree.nodes.values():
         if not node.is_split:
             continue
+        assert node.bits is not None  # a split node has its bits
         members = [factors[i] for i in node.env_indices]
         alignment = factor_alignment(node.bits, members, min_side_fraction=MIN_SIDE_FRACTION)
         rows.append(
@@ -99,6 +100,7 @@ def _plot_feature(population: Population) -> str:
 def _behaviour_members(node: ExperimentNode, factors: list[dict[str, Any]]) -> list[int | None]:
     """The env to film on each side of a split: with one continuous factor (a walker's mass), the
     extremes (the lightest on the lighter side, the heaviest on the heavier); else the first."""
+    assert node.bits is not None  # only split nodes are filmed, and they have their bits
     sides = [[i for i, b in zip(node.env_indices, node.bits) if b == bit] for bit in (0, 1)]
     names = list(factors[0]) if factors else []
     if len(names) == 1 and all(sides) and not isinstance(factors[0][names[0]], str):
@@ -135,8 +137,9 @@ def write_outputs(
     files = ["tree.json", "report.json"]
     root_features = None
     for node in tree.nodes.values():
-        if not node.is_split:
+        if node.plan is None:  # not split
             continue
+        assert node.bits is not None  # a split node has its bits
         name = node.path or "root"
         trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
         values = trajectories.features(feature)[0, :, :, 0]
@@ -169,6 +172,7 @@ def write_outputs(
     nodes = node_report(tree, population.factor_relations)
     summary = tree_summary(nodes)
     if tree.root.is_split:
+        assert root_features is not None  # set when the loop above ran the (split) root
         files.append(plot_tree(nodes, out / "tree.png", title=f"{tree.env_id}, seed {tree.seed}").name)
         pca = plot_principal_components(
             root_features,

@@ -14,7 +14,7 @@ episodes, as every block ID's fixed-length episodes and ``CuriosityReward`` have
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -84,7 +84,9 @@ class SB3VecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         seeds = self._seeds if any(s is not None for s in self._seeds) else None
         options = self._options[0] or None  # a Gymnasium vector env takes one options dict
-        obs, info = self.vector.reset(seed=seeds, options=options)
+        # Gymnasium's base VectorEnv.reset annotates seed as an int only; the vector envs (Sync,
+        # Async, a population) take one seed per sub-env.
+        obs, info = self.vector.reset(seed=seeds, options=options)  # type: ignore[arg-type]
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = unbatch_info(info, self.num_envs)
@@ -111,8 +113,8 @@ class SB3VecEnv(VecEnv):
                         f"together; sub-envs {np.flatnonzero(dones).tolist()} ended alone (make the "
                         "vector env with autoreset_mode=AutoresetMode.SAME_STEP)"
                     )
-                for i in range(self.num_envs):
-                    infos[i]["terminal_observation"] = obs[i]
+                for k in range(self.num_envs):
+                    infos[k]["terminal_observation"] = obs[k]
                 # The reset step: next-step autoreset resets every sub-env and ignores the actions.
                 obs, _, _, _, reset_info = self.vector.step(self._actions)
                 self.reset_infos = unbatch_info(reset_info, self.num_envs)
@@ -160,4 +162,5 @@ class SB3VecEnv(VecEnv):
         return out
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [env.render() for env in self._sub_envs(None)]
+        # SB3 renders its envs in "rgb_array" mode: one (H, W, 3) frame (or None) per sub-env.
+        return [cast("np.ndarray | None", env.render()) for env in self._sub_envs(None)]

@@ -58,7 +58,9 @@ def test_episode_ends_follow_sb3_with_next_step_autoreset() -> None:
 
 
 def test_episode_ends_follow_sb3_with_same_step_autoreset_and_unequal_episodes() -> None:
-    fns = [lambda n=n: gym.make("CausalTransferMass-v0", max_episode_steps=n) for n in (3, 5)]
+    # Time limits put around made envs: gym.make(ID, max_episode_steps=n) would give each env its own
+    # time-left range, and vector envs need one observation space.
+    fns = [lambda n=n: gym.wrappers.TimeLimit(gym.make("CausalTransferMass-v0"), n) for n in (3, 5)]
     venv = SB3VecEnv(SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP))
     venv.reset()
     ends = []

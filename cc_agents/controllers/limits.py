@@ -11,13 +11,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import gymnasium as gym
 import numpy as np
 import pybullet as pb
 
 from cc_agents.controllers.forces import fit_torque
-from cc_agents.controllers.rig import ENV_ID, TIP_RADIUS, LiftOutcome, PushOutcome, Rig
+from cc_agents.controllers.rig import ENV_ID, TIP_RADIUS, LiftOutcome, PushOutcome, Rig, trifinger_base
 
 Outcome = LiftOutcome | PushOutcome
 PROBES = ("lift", "push")
@@ -32,6 +33,9 @@ REFERENCE_MASSES = (0.1, 0.5, 0.7, 0.75)
 TrialLog = Callable[[str, str, float, float, float, Outcome], None]
 """``log(probe, shape, size, friction, mass, outcome)``, called after every trial."""
 
+_O = TypeVar("_O")
+"""The outcome type of a trial (:func:`heaviest`)."""
+
 
 def succeeded(outcome: object) -> bool:
     """Whether a trial's outcome is a success: its ``lifted`` or else its ``pushed`` attribute."""
@@ -39,11 +43,11 @@ def succeeded(outcome: object) -> bool:
 
 
 def heaviest(
-    trial: Callable[[float], object],
+    trial: Callable[[float], _O],
     ladder: Sequence[float] = LADDER,
     fine: int = FINE_STEPS,
-    log: Callable[[float, object], None] | None = None,
-) -> tuple[float | None, dict[float, object]]:
+    log: Callable[[float, _O], None] | None = None,
+) -> tuple[float | None, dict[float, _O]]:
     """Heaviest mass for which ``trial(mass)`` :func:`succeeded`, assuming success is monotone.
 
     Binary search over the coarse ``ladder``, then ``fine`` geometric bisection steps between the
@@ -67,7 +71,7 @@ def heaviest(
         ``(mass or None, {mass: outcome})``: the heaviest success of the search (None if the
         lightest mass failed) and every trial run, by mass.
     """
-    results: dict[float, object] = {}
+    results: dict[float, _O] = {}
 
     def run(m: float) -> bool:
         m = round(float(m), 4)
@@ -143,10 +147,10 @@ class Limits:
             measured), or ``(None, [])`` where nothing succeeded.
         """
         found = [
-            (self.heaviest[(probe, s, z, friction)], s, z)
+            (m, s, z)
             for s in self.shapes
             for z in self.sizes
-            if self.heaviest[(probe, s, z, friction)] is not None and (shape is None or s == shape)
+            if (m := self.heaviest[(probe, s, z, friction)]) is not None and (shape is None or s == shape)
         ]
         if not found:
             return None, []
@@ -196,9 +200,14 @@ def measure_limits(
             for f in frictions:
                 rig = Rig(shape, size, f)
                 try:
-                    for probe, trial in zip(PROBES, (rig.lift, rig.push)):
+                    probes: tuple[Callable[[float], Outcome], ...] = (rig.lift, rig.push)
+                    for probe, trial in zip(PROBES, probes):
 
-                        def note(m: float, outcome: object, key=(probe, shape, size, f)) -> None:
+                        def note(
+                            m: float,
+                            outcome: Outcome,
+                            key: tuple[str, str, float, float] = (probe, shape, size, f),
+                        ) -> None:
                             nonlocal trials
                             trials += 1
                             if log is not None:
@@ -229,9 +238,9 @@ def measure_limits(
 def finger_dynamics(env: gym.Env) -> dict[str, tuple[float, float, float]]:
     """Lateral friction, contact stiffness and contact damping of every finger link with a collision
     shape, as the simulator has them (by joint name; -1 stiffness and damping: rigid contact)."""
-    u = env.unwrapped
+    u = trifinger_base(env)
     robot, client = u.robot, u.client
-    out = {}
+    out: dict[str, tuple[float, float, float]] = {}
     for link in range(pb.getNumJoints(robot.body, physicsClientId=client)):
         if pb.getCollisionShapeData(robot.body, link, physicsClientId=client):
             info = pb.getDynamicsInfo(robot.body, link, physicsClientId=client)
@@ -246,7 +255,7 @@ def default_scene() -> tuple[float, dict[str, tuple[float, float, float]]]:
     env = gym.make(ENV_ID)
     try:
         env.reset()
-        return env.unwrapped.fingertip_friction, finger_dynamics(env)
+        return trifinger_base(env).fingertip_friction, finger_dynamics(env)
     finally:
         env.close()
 

@@ -27,7 +27,8 @@ import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the env IDs)
 from cc_agents.controllers.forces import allocate, fit_torque, largest_share, squeeze_window
-from cc_envs.manipulation.robot import MAX_TORQUE, SAFETY_KD
+from cc_envs.manipulation.block_env import TriFingerBlockEnv
+from cc_envs.manipulation.robot import MAX_TORQUE, SAFETY_KD, TriFinger
 
 ENV_ID = "CausalShapeSizeMass-v0"
 """The env a :class:`Rig` drives."""
@@ -73,6 +74,20 @@ def smoothstep(a: float) -> float:
     return a * a * (3.0 - 2.0 * a)
 
 
+def trifinger_base(env: gym.Env) -> TriFingerBlockEnv:
+    """``env.unwrapped``, checked to be a TriFinger block env (else a ``ValueError``).
+
+    The controllers read its simulator (``robot``, ``client``, ``blocks``) directly.
+    """
+    base = env.unwrapped
+    if not isinstance(base, TriFingerBlockEnv):
+        raise ValueError(
+            "the TriFinger controllers need a TriFinger block env "
+            f"(a cc_envs.manipulation.block_env.TriFingerBlockEnv), got {type(base).__name__}"
+        )
+    return base
+
+
 def ensure_fingertip_friction(env: gym.Env, fingertip_friction: float) -> bool:
     """Give the lower finger links ``fingertip_friction`` if the simulator lacks it.
 
@@ -91,7 +106,7 @@ def ensure_fingertip_friction(env: gym.Env, fingertip_friction: float) -> bool:
     bool
         True if some link had another friction and was set.
     """
-    u = env.unwrapped
+    u = trifinger_base(env)
     robot, client = u.robot, u.client
     patched = False
     for link in robot.lower_links:
@@ -116,6 +131,13 @@ class FingerState(NamedTuple):
     """Per finger, the (3, 3) translational Jacobian of its tip over its own three joints."""
     gravity: np.ndarray
     """(9,) joint torques that balance the robot's weight at ``q`` (N m)."""
+
+
+_Guarding = tuple[int, np.ndarray]
+"""A guarding finger in :meth:`Rig.hold_torques`: its index and its tip force (3,)."""
+_Squeezing = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]
+"""A squeezing finger in :meth:`Rig.hold_torques`: its index, load (3,), tracking force (3,),
+squeeze direction h (3,), contact normal n (3,) and squeeze window (lo, hi)."""
 
 
 @dataclass
@@ -203,15 +225,17 @@ class Rig:
 
     def bind(self, block: int) -> None:
         """After a reset: the simulator's robot, client and block ``block``, the tips at rest."""
-        u = self.env.unwrapped
-        self.robot, self.client, self.block = u.robot, u.client, u.blocks[block]
+        u = trifinger_base(self.env)
+        self.robot: TriFinger = u.robot
+        self.client: int | None = u.client
+        self.block: int = u.blocks[block]
         self.tips0: np.ndarray = self.state().tips
         self.azimuth: np.ndarray = np.arctan2(self.tips0[:, 1], self.tips0[:, 0])
 
     def state(self) -> FingerState:
         """The robot's joints, tips, tip Jacobians and gravity torques now."""
         r, c = self.robot, self.client
-        q, dq = r.read_joints()
+        q, joint_velocities = r.read_joints()
         tips = np.array(r.fingertip_positions()).reshape(3, 3)
         jacs = []
         for i in range(3):
@@ -219,7 +243,7 @@ class Rig:
                 r.body, r.tips[i], [0.0, 0.0, 0.0], q, _ZEROS, _ZEROS, physicsClientId=c
             )
             jacs.append(np.array(jac)[:, 3 * i : 3 * i + 3])
-        dq = np.array(dq)
+        dq = np.array(joint_velocities)
         vel = np.array([jacs[i] @ dq[3 * i : 3 * i + 3] for i in range(3)])
         return FingerState(np.array(q), dq, tips, vel, jacs, r.gravity_torques(q))
 
@@ -239,7 +263,7 @@ class Rig:
         h = 0.5 * self.size
         if self.shape == "sphere":
             d = tip - position
-            return position + d * (h / max(np.linalg.norm(d), 1e-9))
+            return position + d * (h / max(float(np.linalg.norm(d)), 1e-9))
         local = rotation.T @ (tip - position)
         return position + rotation @ np.clip(local, -h, h)
 
@@ -455,11 +479,11 @@ class Rig:
         guard_dir = np.zeros(3)
         if guard_finger is not None:
             guard_dir = np.array([*(rotation @ -outward[guard_finger])[:2], 0.0])
-            guard_dir /= max(np.linalg.norm(guard_dir), 1e-9)
+            guard_dir /= max(float(np.linalg.norm(guard_dir)), 1e-9)
         guard = 0.5 * min(self.mu, 1.0) * common if self.shape == "cube" else 0.0
         # Each squeezing finger: contact normal n, squeeze direction h, the share of the block's
         # load it carries, its own tracking (both orthogonal to h: along h the squeeze decides).
-        fingers = []
+        fingers: list[_Guarding | _Squeezing] = []
         for i in range(3):
             track = 300.0 * (targets[i] - tips[i]) - 6.0 * vel[i]
             if not squeeze[i]:
@@ -468,19 +492,26 @@ class Rig:
                 continue
             load = carry - 0.5 * guard * guard_dir  # and hold the block against the guard's push
             n = self.closest_point(tips[i], position, rotation) - tips[i]
-            n /= max(np.linalg.norm(n), 1e-9)
+            n /= max(float(np.linalg.norm(n)), 1e-9)
             h = rotation @ -outward[i] if self.shape == "cube" else position - tips[i]
             h = np.array([h[0], h[1], 0.0])
-            h /= max(np.linalg.norm(h), 1e-9)
+            h /= max(float(np.linalg.norm(h)), 1e-9)
             if not along_squeeze:
                 load -= (load @ h) * h
             track -= (track @ h) * h
             gi = g[3 * i : 3 * i + 3]
-            share = largest_share(
-                lambda a, gi=gi, jac=jacs[i], load=load, h=h, n=n: (
-                    np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0
-                )
-            )
+
+            def carries(
+                a: float,
+                gi: np.ndarray = gi,
+                jac: np.ndarray = jacs[i],
+                load: np.ndarray = load,
+                h: np.ndarray = h,
+                n: np.ndarray = n,
+            ) -> bool:
+                return bool(np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0)
+
+            share = largest_share(carries)
             load = share * load
             fingers.append((i, load, track, h, n, squeeze_window(gi, jacs[i], load, h, n, self.mu)))
         # One squeeze S for all squeezing fingers (the squeeze forces cancel): inside every
@@ -501,7 +532,16 @@ class Rig:
             _, load, track, h, n, (lo_i, hi_i) = f
             s = min(max(common, lo_i), hi_i)
 
-            def fits(a, gi=gi, jac=jacs[i], load=load, track=track, h=h, n=n, s=s):
+            def fits(
+                a: float,
+                gi: np.ndarray = gi,
+                jac: np.ndarray = jacs[i],
+                load: np.ndarray = load,
+                track: np.ndarray = track,
+                h: np.ndarray = h,
+                n: np.ndarray = n,
+                s: float = s,
+            ) -> bool:
                 lo_a, hi_a = squeeze_window(gi, jac, load + a * track, h, n, self.mu)
                 return lo_a - 1e-9 <= s <= hi_a + 1e-9
 

@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 
-from cc_agents.controllers.rig import TIP_RADIUS, Rig, smoothstep
+from cc_agents.controllers.rig import TIP_RADIUS, Rig, smoothstep, trifinger_base
 from cc_agents.discovery.tree import ExperimentTree
 from cc_agents.inference import infer
 from cc_envs.factors import FactorValue
@@ -121,7 +121,7 @@ class TowerRig(Rig):
 
     def block_positions(self) -> np.ndarray:
         """(2, 3) the centres of block 0 and block 1 now."""
-        blocks = self.env.unwrapped.blocks
+        blocks = trifinger_base(self.env).blocks
         return np.array([pb.getBasePositionAndOrientation(b, physicsClientId=self.client)[0] for b in blocks])
 
     def pinches(self, lift: int) -> list[Pinch]:
@@ -129,13 +129,10 @@ class TowerRig(Rig):
 
         Also binds the rig to that block (``self.block``).
         """
-        self.block = self.env.unwrapped.blocks[lift]
+        blocks = trifinger_base(self.env).blocks
+        self.block = blocks[lift]
         p, rot = self.block_pose()
-        q = np.array(
-            pb.getBasePositionAndOrientation(
-                self.env.unwrapped.blocks[1 - lift], physicsClientId=self.client
-            )[0]
-        )
+        q = np.array(pb.getBasePositionAndOrientation(blocks[1 - lift], physicsClientId=self.client)[0])
         to_other = (q[:2] - p[:2]) / np.linalg.norm(q[:2] - p[:2])
         sides = 0.2 * np.column_stack([np.cos(self.azimuth), np.sin(self.azimuth)])
         normals = [rot[:2, 0], -rot[:2, 0], rot[:2, 1], -rot[:2, 1]]
@@ -251,8 +248,9 @@ class TowerRig(Rig):
         outward = world @ rot  # the block's frame, as hold_torques takes it
         grasp = self.close_on(contact, world, squeeze)
         start, _ = self.block_pose()
-        lift = self.env.unwrapped.blocks.index(self.block)
-        mass = float(self.env.unwrapped.factors[f"block{lift}_mass"])
+        u = trifinger_base(self.env)
+        lift = u.blocks.index(self.block)
+        mass = float(u.factors[f"block{lift}_mass"])
         common, marked = 0.0, None
         for k in range(SETTLE + steps):
             position, rotation = self.block_pose()
@@ -275,6 +273,7 @@ class TowerRig(Rig):
                 along_squeeze=True,
             )
             self.apply(tau)
+        assert marked is not None, f"mark {mark} lies outside the path's {steps} steps"
         return marked
 
     def _let_go(self, world: np.ndarray) -> None:

@@ -25,6 +25,7 @@ that, and the charge is its mean over the independent experiments, weighted by t
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ def adjusted_rand(labels: np.ndarray) -> np.ndarray:
     zero = 1.0 - one
     n = one.shape[1]
 
-    def pairs(x: np.ndarray) -> np.ndarray:
+    def pairs(x: Any) -> Any:  # an array, or a float for the whole population
         return x * (x - 1.0) / 2.0
 
     together = sum(pairs(a @ b.T) for a in (one, zero) for b in (one, zero))

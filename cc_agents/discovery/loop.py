@@ -102,153 +102,391 @@ def discover(
         ``levels``, a ``checkpoint`` of another run, or both ``resume`` and ``checkpoint``.
     """
     with population.executing_on(executor):
-        return _discover(population, levels, seed, curiosity, progress, resume, checkpoint, settings)
+        return Discovery(population, levels, seed, curiosity, progress, **settings).run(resume, checkpoint)
 
 
-def _discover(
-    population: Population,
-    levels: int,
-    seed: int,
-    curiosity: CausalCuriosity | None,
-    progress: bool | ProgressFactory,
-    resume: ExperimentTree | None,
-    checkpoint: str | os.PathLike | None,
-    settings: dict[str, Any],
-) -> ExperimentTree:
-    config = DiscoverySettings.for_population(population, **settings)
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
-        raise ValueError(f"levels must be an int >= 1, got {levels!r}")
-    curiosity = curiosity or CausalCuriosity()
-    features = validate_features(
-        curiosity_features(curiosity, population.default_curiosity_features),
-        population.observation_slices,
-        population.derived_features,
-    )
-    if config.min_split_size < 2 * curiosity.min_cluster_size:
-        raise ValueError(
-            f"min_split_size {config.min_split_size} cannot hold two clusters of min_cluster_size "
-            f"{curiosity.min_cluster_size}"
+class Discovery:
+    """One run of :func:`discover`, its state on ``self``: the settings, the nodes found so far, the
+    distances of their experiments (the novelty term's references), the rest rollout, the checkpoint.
+
+    :meth:`run` searches the tree level by level (:meth:`search_level`): each node is split by the
+    rest rollout (``rest_first``, :meth:`split_at_rest`), by a level's shared experiment
+    (``shared_experiments``, :meth:`run_shared_experiment`) or by its own CEM search
+    (:meth:`run_experiment`), and every finished node goes to the checkpoint (:meth:`finished`).
+    """
+
+    def __init__(
+        self,
+        population: Population,
+        levels: int = 1,
+        seed: int = 0,
+        curiosity: CausalCuriosity | None = None,
+        progress: bool | ProgressFactory = True,
+        **settings: Any,
+    ) -> None:
+        self.config = DiscoverySettings.for_population(population, **settings)
+        if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
+            raise ValueError(f"levels must be an int >= 1, got {levels!r}")
+        self.population, self.levels, self.seed, self.progress = population, int(levels), seed, progress
+        self.curiosity = curiosity = curiosity or CausalCuriosity()
+        self.features = validate_features(
+            curiosity_features(curiosity, population.default_curiosity_features),
+            population.observation_slices,
+            population.derived_features,
         )
-    nodes: dict[str, ExperimentNode] = {}
-    experiment_distances: ExperimentDistances = {}
-    frontier = [ExperimentNode(path="", env_indices=list(range(population.num_envs)))]
-    start = 0
-    saved = None
-    if checkpoint is not None:
+        if self.config.min_split_size < 2 * curiosity.min_cluster_size:
+            raise ValueError(
+                f"min_split_size {self.config.min_split_size} cannot hold two clusters of min_cluster_size "
+                f"{curiosity.min_cluster_size}"
+            )
+        self.nodes: dict[str, ExperimentNode] = {}
+        self.experiment_distances: ExperimentDistances = {}
+        self.saved: DiscoveryCheckpoint | None = None
+        # The population left still -- (N, T, F) features, (N, N) distances -- when the novelty term
+        # or rest_first uses it (run() rolls it out).
+        self.rest_features: np.ndarray | None = None
+        self.rest_distances: np.ndarray | None = None
+        config = self.config
+        self.rest_novelty = (
+            config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and self.levels > 1
+        )
+        # Where the rollouts go to workers, a level's nodes are searched at once, a thread each.
+        self.concurrent = population.engine.backend in ("executor", "processes")
+
+    # -- the run -----------------------------------------------------------------------------------
+    def run(
+        self, resume: ExperimentTree | None = None, checkpoint: str | os.PathLike | None = None
+    ) -> ExperimentTree:
+        """Search every level from the root (or from a shallower ``resume`` tree, or the state of a
+        ``checkpoint`` file) and return the tree (see :func:`discover`)."""
+        frontier = [ExperimentNode(path="", env_indices=list(range(self.population.num_envs)))]
+        start = 0
+        if checkpoint is not None:
+            if resume is not None:
+                raise ValueError("pass resume (a shallower tree) or checkpoint, not both")
+            self.saved = DiscoveryCheckpoint.open(checkpoint, self.header())
         if resume is not None:
-            raise ValueError("pass resume (a shallower tree) or checkpoint, not both")
-        header = {
+            _check_resumable(resume, self.population, self.levels, self.seed, self.config, self.curiosity)
+            self.nodes, self.experiment_distances, frontier = _resumed(
+                resume, self.population, self.curiosity, self.features
+            )
+            start = resume.levels
+        if self.rest_novelty or self.config.rest_first:
+            plan = _rest_plan(self.population, self.config)
+            repeat = self.config.experiment.action_repeat
+            self.rest_features = self.population.rollout_features(plan, self.features, repeat)[0]
+            self.rest_distances = self.curiosity.distances(self.rest_features)
+        for level in range(start, self.levels):
+            self.search_level(level, self.pending(frontier))
+            frontier = [child for node in frontier if node.is_split for child in node.children()]
+        return self.tree()
+
+    def header(self) -> dict[str, Any]:
+        """What a checkpoint must match to be resumed by this run."""
+        population = self.population
+        return {
             "env_id": population.env_id,
             "env_kwargs": population.env_kwargs,
             "frame_skip": population.frame_skip,
             "factors": [dict(f) for f in population.factors],
-            "levels": int(levels),
-            "seed": int(seed),
-            "settings": config.to_dict(),
-            "curiosity": curiosity.to_dict(),
+            "levels": self.levels,
+            "seed": int(self.seed),
+            "settings": self.config.to_dict(),
+            "curiosity": self.curiosity.to_dict(),
         }
-        saved = DiscoveryCheckpoint.open(checkpoint, header)
-    if resume is not None:
-        _check_resumable(resume, population, levels, seed, config, curiosity)
-        nodes, experiment_distances, frontier = _resumed(resume, population, curiosity, features)
-        start = resume.levels
-    # The population left still -- (N, T, F) features, (N, N) distances -- when the novelty term or
-    # rest_first uses it.
-    rest_features = rest_distances = None
-    rest_novelty = config.novelty_reference in ("rest", "rest_shown") and config.novelty > 0 and levels > 1
-    if rest_novelty or config.rest_first:
-        plan = _rest_plan(population, config)
-        rest_features = population.rollout_features(plan, features, config.cem.action_repeat)[0]
-        rest_distances = curiosity.distances(rest_features)
-    concurrent = population.engine.backend in ("executor", "processes")
-    for level in range(start, levels):
+
+    def tree(self) -> ExperimentTree:
+        """The tree of the nodes found so far."""
+        population = self.population
+        return ExperimentTree(
+            env_id=population.env_id,
+            env_kwargs=population.env_kwargs,
+            frame_skip=population.frame_skip,
+            factors=[dict(f) for f in population.factors],
+            levels=self.levels,
+            seed=int(self.seed),
+            settings=self.config.to_dict(),
+            curiosity=self.curiosity.to_dict(),
+            nodes=self.nodes,
+        )
+
+    def pending(self, frontier: list[ExperimentNode]) -> list[ExperimentNode]:
+        """The frontier's nodes that need a search: not finished before an interruption (those are
+        taken from the checkpoint, in place) and large enough to split."""
         pending = []
         for k, node in enumerate(frontier):
-            if saved is not None and node.path in saved.finished:  # done before the interruption
-                node = frontier[k] = nodes[node.path] = saved.finished[node.path]
+            if self.saved is not None and node.path in self.saved.finished:  # done before the interruption
+                node = frontier[k] = self.nodes[node.path] = self.saved.finished[node.path]
                 if node.is_split:
-                    distances = _rerun(population, node, curiosity, features)
-                    experiment_distances[node.path] = (node.env_indices, distances)
+                    distances = _rerun(self.population, node, self.curiosity, self.features)
+                    self.experiment_distances[node.path] = (node.env_indices, distances)
                 continue
-            nodes[node.path] = node
-            if len(node.env_indices) < config.min_split_size:
-                if saved is not None:
-                    saved.finish(node)
+            self.nodes[node.path] = node
+            if len(node.env_indices) < self.config.min_split_size:
+                if self.saved is not None:
+                    self.saved.finish(node)
                 continue
             pending.append(node)
+        return pending
 
-        def references_of(node: ExperimentNode) -> list[np.ndarray] | None:
-            return _references(
-                node, config, curiosity, nodes, rest_distances if rest_novelty else None, experiment_distances
-            )
-
-        def at_rest(node: ExperimentNode, references: list[np.ndarray] | None) -> np.ndarray | None:
-            """rest_first: the node split by the rest rollout (its distances), else None."""
-            if config.rest_first and not _below_rest_shown(
-                node, curiosity, nodes, rest_distances, experiment_distances
-            ):
-                return _split_at_rest(
-                    population, node, config, curiosity, features, references, rest_features
-                )
-            return None
-
-        def finished(node: ExperimentNode, distances: np.ndarray | None) -> None:
-            if saved is not None:
-                saved.finish(node)
-            if distances is not None:  # else no plan split the node: its envs carry -1 from here on
-                experiment_distances[node.path] = (node.env_indices, distances)
-
-        def search(
-            node: ExperimentNode, stop: threading.Event, prior: Sequence[dict[str, float]] = ()
-        ) -> None:
-            """Search the node (``prior``: the history of a shared search it took part in first)."""
-            references = references_of(node)
-            distances = at_rest(node, references)
-            if distances is None:
-                distances = _run_experiment(
-                    population, node, config, curiosity, features, seed, progress, references, saved, stop
-                )
-                node.score_history = [*prior, *node.score_history]
-            finished(node, distances)
-
+    def search_level(self, level: int, pending: list[ExperimentNode]) -> None:
+        """Split (or leave unsplit) every ``pending`` node of ``level``."""
         key = _level_key(level)
-        shared = config.shared_experiments and level > 0 and bool(pending)
+        shared = self.config.shared_experiments and level > 0 and bool(pending)
+        searching: list[tuple[ExperimentNode, list[np.ndarray] | None]] = []
         if shared:
-            searching = []
             for node in pending:
-                references = references_of(node)
-                distances = at_rest(node, references)
+                references = self.references(node)
+                distances = self.split_at_rest(node, references)
                 if distances is not None:
-                    finished(node, distances)
+                    self.finished(node, distances)
                 else:
                     searching.append((node, references))
             # One node searches on its own, unless the level's search was under way (a resumed run).
-            shared = len(searching) > 1 or (saved is not None and saved.running_state(key) is not None)
-        if shared:
-            outcome, history = _run_shared_experiment(
-                population, searching, config, curiosity, features, seed, level, progress, saved
+            shared = len(searching) > 1 or (
+                self.saved is not None and self.saved.running_state(key) is not None
             )
-            for node, _ in searching:
-                if outcome[node.path] is not None:
-                    finished(node, outcome[node.path])
-            own = [node for node, _ in searching if outcome[node.path] is None]
-            _search_level(functools.partial(search, prior=history), own, concurrent)
-            if saved is not None:
-                saved.forget(key)
-        else:
-            _search_level(search, pending, concurrent)
-        frontier = [child for node in frontier if node.is_split for child in _children(node)]
-    return ExperimentTree(
-        env_id=population.env_id,
-        env_kwargs=population.env_kwargs,
-        frame_skip=population.frame_skip,
-        factors=[dict(f) for f in population.factors],
-        levels=int(levels),
-        seed=int(seed),
-        settings=config.to_dict(),
-        curiosity=curiosity.to_dict(),
-        nodes=nodes,
-    )
+        if not shared:
+            _search_level(self.search, pending, self.concurrent)
+            return
+        outcome, history = self.run_shared_experiment(searching, level)
+        for node, _ in searching:
+            if outcome[node.path] is not None:
+                self.finished(node, outcome[node.path])
+        own = [node for node, _ in searching if outcome[node.path] is None]
+        _search_level(functools.partial(self.search, prior=history), own, self.concurrent)
+        if self.saved is not None:
+            self.saved.forget(key)
+
+    def search(
+        self, node: ExperimentNode, stop: threading.Event, prior: Sequence[dict[str, float]] = ()
+    ) -> None:
+        """Split one node: by the rest rollout, else by its own search (``prior``: the history of a
+        shared search it took part in first)."""
+        references = self.references(node)
+        distances = self.split_at_rest(node, references)
+        if distances is None:
+            distances = self.run_experiment(node, references, stop)
+            node.score_history = [*prior, *(node.score_history or [])]
+        self.finished(node, distances)
+
+    def finished(self, node: ExperimentNode, distances: np.ndarray | None) -> None:
+        """Checkpoint a finished node and keep its experiment's distances (None: no plan split it,
+        its envs carry -1 from here on)."""
+        if self.saved is not None:
+            self.saved.finish(node)
+        if distances is not None:
+            self.experiment_distances[node.path] = (node.env_indices, distances)
+
+    # -- one node ----------------------------------------------------------------------------------
+    def references(self, node: ExperimentNode) -> list[np.ndarray] | None:
+        """The novelty term's reference distances among the node's envs (:func:`_references`)."""
+        rest = self.rest_distances if self.rest_novelty else None
+        return _references(node, self.config, self.curiosity, self.nodes, rest, self.experiment_distances)
+
+    def split_at_rest(self, node: ExperimentNode, references: list[np.ndarray] | None) -> np.ndarray | None:
+        """``rest_first``: split the node by the rest rollout unless an ancestor split what the rest
+        shows; returns its distances, or None (the node untouched) if that does not apply or the
+        split is degenerate. Every env starts alike, so the node's rows of the whole population's
+        rest rollout are its envs' rollouts."""
+        if not self.config.rest_first:
+            return None
+        assert self.rest_features is not None and self.rest_distances is not None  # run() made them
+        if _below_rest_shown(
+            node, self.curiosity, self.nodes, self.rest_distances, self.experiment_distances
+        ):
+            return None
+        config = self.config
+        with _SCORING:
+            outcome = self.curiosity.evaluate(self.rest_features[node.env_indices])
+            value = _plan_score(outcome, references, config, self.curiosity.min_size(len(node.env_indices)))
+        if not math.isfinite(value):
+            return None
+        plan = _rest_plan(self.population, config)[0]
+        node.record_split(plan, config.experiment.action_repeat, self.features, outcome, value, [])
+        return outcome.distances
+
+    def run_experiment(
+        self, node: ExperimentNode, references: list[np.ndarray] | None, stop: threading.Event | None = None
+    ) -> np.ndarray | None:
+        """Run the node's CEM and record its split; returns the chosen plan's distances.
+
+        If even the best plan's split is degenerate (a cluster below the minimum, or the clusters
+        nowhere told apart at the curiosity's resolution: no plan moved the blocks differently), the
+        node is left unsplit -- only its ``score`` (-inf) and ``score_history`` are set -- and None
+        is returned: a forced split would send every env down one branch and code nothing."""
+        search = NodeSearch(self, node, references, stop)
+        description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
+        result = _search(
+            search.cem,
+            search.objective,
+            search.history,
+            node.path,
+            self.saved,
+            self.progress,
+            description,
+            search.extra,
+            stop,
+        )
+        chosen = search.chosen_plan(result)
+        # Re-run the chosen plan once (deterministic) for its labels and clustering model.
+        repeat = self.config.experiment.action_repeat
+        best = self.population.rollout_features(chosen, self.features, repeat, indices=node.env_indices)
+        with _SCORING:
+            outcome = self.curiosity.evaluate(best[0])
+            score = float(search.charged(np.array([search.score(outcome)]), outcome.labels[None])[0])
+        if not math.isfinite(score):
+            node.score, node.score_history = score, result.history
+            return None
+        node.record_split(chosen, repeat, self.features, outcome, score, result.history)
+        return outcome.distances
+
+    def run_shared_experiment(
+        self, searching: list[tuple[ExperimentNode, list[np.ndarray] | None]], level: int
+    ) -> tuple[dict[str, np.ndarray | None], list[dict[str, float]]]:
+        """``shared_experiments``: one CEM for the ``searching`` nodes of a level (each with its
+        novelty references). Every node the best plan splits non-degenerately records that split;
+        returns each node's distances under that plan (None where its split is degenerate and it
+        must search on its own) and the CEM's history."""
+        population, config, curiosity, features = self.population, self.config, self.curiosity, self.features
+        members = [env for node, _ in searching for env in node.env_indices]
+        bounds = np.cumsum([0] + [len(node.env_indices) for node, _ in searching])
+        spans = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        min_sizes = [curiosity.min_size(len(node.env_indices)) for node, _ in searching]
+        weights = np.diff(bounds) / bounds[-1]
+        floor = -1.0 - config.novelty - config.balance  # below any non-degenerate split's score
+        repeat = config.experiment.action_repeat
+        key = _level_key(level)
+        cem = CEM.from_settings(
+            config.experiment,
+            population.single_action_space,
+            seed=np.random.default_rng([self.seed, level, 2**level]),
+            restarts=config.restarts,
+        )
+
+        def scored(x: np.ndarray) -> list[tuple[Any, float]]:
+            """Each node's outcome and score for one plan's features ``x`` (members, T, F)."""
+            out = []
+            for (_, references), span, min_size in zip(searching, spans, min_sizes):
+                outcome = curiosity.evaluate(x[span])
+                out.append((outcome, _plan_score(outcome, references, config, min_size)))
+            return out
+
+        def objective(plans: np.ndarray) -> np.ndarray:
+            x = population.rollout_features(plans, features, repeat, indices=members)
+            with _SCORING:
+                values = [
+                    [v if math.isfinite(v) else floor for _, v in scored(x[p])] for p in range(len(plans))
+                ]
+            return np.array(values) @ weights
+
+        history: list[dict[str, float]] = []
+        state = self.saved.running_state(key) if self.saved is not None else None
+        if state is not None:
+            cem.load_state_dict(state["cem"])
+            history = state["history"]
+        description = f"experiment level {level} ({len(searching)} nodes, {len(members)} envs)"
+        result = _search(cem, objective, history, key, self.saved, self.progress, description)
+        best = population.rollout_features(result.best_plan, features, repeat, indices=members)[0]
+        with _SCORING:
+            outcomes = scored(best)
+        distances: dict[str, np.ndarray | None] = {}
+        for (node, _), (outcome, value) in zip(searching, outcomes):
+            distances[node.path] = None
+            if math.isfinite(value):
+                node.record_split(result.best_plan, repeat, features, outcome, value, result.history)
+                distances[node.path] = outcome.distances
+        return distances, result.history
+
+
+class NodeSearch:
+    """One node's CEM search (:meth:`Discovery.run_experiment`): its planner, seeded by the node's
+    path; the objective (the plans' curiosity scores less the novelty and balance terms and, with
+    ``crossing``, the charge of splits that cross the first plans' splits); every scored split,
+    kept for ``split_choice`` ``"consensus"`` or ``"support"``; restored from a checkpoint."""
+
+    def __init__(
+        self,
+        discovery: Discovery,
+        node: ExperimentNode,
+        references: list[np.ndarray] | None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        self.discovery, self.node, self.references, self.stop = discovery, node, references, stop
+        config = self.config = discovery.config
+        self.min_size = discovery.curiosity.min_size(len(node.env_indices))
+        self.cem = CEM.from_settings(
+            config.experiment,
+            discovery.population.single_action_space,
+            seed=_node_rng(discovery.seed, node.path),
+            restarts=config.restarts,
+        )
+        # Unless split_choice="best", every scored plan with a split (its score, bits, actions, iteration).
+        self.keep_scored = config.split_choice != "best"
+        self.scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": [], "iterations": []}
+        # With the crossing charge, the splits and scores of the CEM's first plans (the voters).
+        self.voters: dict[str, list[Any]] = {"scores": [], "labels": []}
+        self.history: list[dict[str, float]] = []
+        saved = discovery.saved
+        state = saved.running_state(node.path) if saved is not None else None
+        if state is not None:  # the node that was running when the run was interrupted
+            self.cem.load_state_dict(state["cem"])
+            self.history = state["history"]
+            self.scored = state["extra"].get("scored", self.scored)
+            self.voters = state["extra"].get("voters", self.voters)
+            # Consensus checkpoints written before the iterations were kept: iteration unknown (-1).
+            self.scored.setdefault("iterations", [-1] * len(self.scored["scores"]))
+
+    def score(self, outcome: Any) -> float:
+        """A plan's score before the crossing charge (:func:`_plan_score`)."""
+        return _plan_score(outcome, self.references, self.config, self.min_size)
+
+    def charged(self, values: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """``values`` (K,) less the crossing charge of their splits ``labels`` (K, n)."""
+        if self.config.crossing == 0 or not self.voters["scores"]:
+            return values
+        charge = crossing_charge(labels, np.array(self.voters["labels"]), np.array(self.voters["scores"]))
+        return np.where(np.isfinite(values), values - self.config.crossing * charge, values)
+
+    def objective(self, plans: np.ndarray) -> np.ndarray:
+        """The CEM's objective: the (charged) scores of ``plans`` (K, horizon, action_dim)."""
+        if self.stop is not None and self.stop.is_set():
+            raise _Stopped
+        discovery, config = self.discovery, self.config
+        x = discovery.population.rollout_features(
+            plans, discovery.features, config.experiment.action_repeat, indices=self.node.env_indices
+        )
+        with _SCORING:
+            outcomes = [discovery.curiosity.evaluate(x[p]) for p in range(len(plans))]
+            values = np.array([self.score(o) for o in outcomes])
+            labels = np.array([o.labels for o in outcomes])
+            if config.crossing > 0 and not self.history and not self.voters["scores"]:
+                finite = np.isfinite(values)
+                self.voters["scores"] = values[finite].tolist()
+                self.voters["labels"] = labels[finite].tolist()
+            values = self.charged(values, labels)
+        if self.keep_scored:
+            for plan, outcome, value in zip(plans, outcomes, values):
+                if np.isfinite(value):
+                    self.scored["scores"].append(float(value))
+                    self.scored["labels"].append([int(b) for b in outcome.labels])
+                    self.scored["plans"].append(plan.tolist())
+                    self.scored["iterations"].append(len(self.history))  # the CEM appends after scoring
+        return values
+
+    def extra(self) -> dict[str, Any] | None:
+        """What the checkpoint keeps besides the planner's state: the scored splits, the voters."""
+        saving: dict[str, Any] = {"scored": self.scored} if self.keep_scored else {}
+        if self.config.crossing:
+            saving["voters"] = self.voters
+        return saving or None
+
+    def chosen_plan(self, result: CEMResult) -> np.ndarray:
+        """The CEM's best plan, or (``split_choice`` other than ``"best"``) the plan of the split
+        that the scored plans agree on."""
+        if self.keep_scored and self.scored["scores"]:
+            return np.array(self.scored["plans"][_agreed_split(self.scored, self.config)])
+        return result.best_plan
 
 
 def _check_resumable(
@@ -298,7 +536,7 @@ def _resumed(
             continue
         experiment_distances[path] = (node.env_indices, _rerun(population, node, curiosity, features))
         if node.level == tree.levels - 1:
-            frontier.extend(_children(node))
+            frontier.extend(node.children())
     return nodes, experiment_distances, frontier
 
 
@@ -306,22 +544,12 @@ def _rerun(
     population: Population, node: ExperimentNode, curiosity: CausalCuriosity, features: tuple[str, ...]
 ) -> np.ndarray:
     """A finished node's experiment run again: its distances, once its bits are reproduced."""
+    assert node.plan is not None and node.bits is not None  # a split node
     rerun = population.rollout_features(node.plan, features, node.action_repeat, indices=node.env_indices)
     outcome = curiosity.evaluate(rerun[0])
     if not np.array_equal(outcome.labels, node.bits):
         raise ValueError(f"cannot resume: node {node.path or 'root'!r} no longer reproduces its bits")
     return outcome.distances
-
-
-def _children(node: ExperimentNode) -> list[ExperimentNode]:
-    """The two (not yet searched) nodes below a split node: its envs of bit 0 and of bit 1."""
-    return [
-        ExperimentNode(
-            path=node.path + str(bit),
-            env_indices=[i for i, b in zip(node.env_indices, node.bits) if b == bit],
-        )
-        for bit in (0, 1)
-    ]
 
 
 class _Stopped(Exception):
@@ -421,32 +649,10 @@ def _below_rest_shown(
 
 def _rest_plan(population: Population, config: DiscoverySettings) -> np.ndarray:
     """(1, horizon, action_dim): the plan that holds ``population.rest_action`` throughout."""
-    horizon, act_dim = config.cem.horizon, population.single_action_space.shape[0]
+    shape = population.single_action_space.shape
+    assert shape is not None  # a Box (the Population checks it)
+    horizon, act_dim = config.experiment.horizon, shape[0]
     return np.broadcast_to(population.rest_action, (1, horizon, act_dim)).copy()
-
-
-def _split_at_rest(
-    population: Population,
-    node: ExperimentNode,
-    config: DiscoverySettings,
-    curiosity: CausalCuriosity,
-    features: tuple[str, ...],
-    references: list[np.ndarray] | None,
-    rest_features: np.ndarray,
-) -> np.ndarray | None:
-    """``rest_first``: fill in the node's plan, bits and model from the split of the rest rollout
-    (``rest_features`` (N, T, F), the whole population's; every env starts alike, so its rows are
-    the node's envs' rollouts) and return its distances; None (the node untouched) if that split
-    is degenerate."""
-    with _SCORING:
-        outcome = curiosity.evaluate(rest_features[node.env_indices])
-        value = _plan_score(outcome, references, config, curiosity.min_size(len(node.env_indices)))
-    if not math.isfinite(value):
-        return None
-    node.plan, node.features = _rest_plan(population, config)[0], features
-    node.action_repeat = config.cem.action_repeat
-    node.model, node.bits, node.score, node.score_history = outcome.model, outcome.labels, value, []
-    return outcome.distances
 
 
 def _plan_score(
@@ -468,6 +674,7 @@ def _rest_shows(
     """Whether the rest rollout shows a split node's split (dependence >= ``REST_SHOWN``), at the
     resolution of the node's experiment (see ``NOVELTY_RESOLUTION``)."""
     members, distances = experiment_distances[node.path]
+    assert node.bits is not None  # a split node
     rest = at_resolution(rest_distances[np.ix_(members, members)], distances)
     return neighbourhood_dependence(rest, node.bits, curiosity.min_size(len(members))) >= REST_SHOWN
 
@@ -485,7 +692,7 @@ def _agreed_split(scored: dict[str, list[Any]], config: DiscoverySettings) -> in
         return consensus_choice(scores, labels, config.consensus_margin)
     # The first round of every restart samples uniformly: independent experiments.
     rounds = np.array(scored["iterations"])
-    first = (rounds >= 0) & (rounds % config.cem.iterations == 0)
+    first = (rounds >= 0) & (rounds % config.experiment.iterations == 0)
     return support_choice(scores, labels, scores[first], labels[first], config.consensus_margin)
 
 
@@ -524,166 +731,3 @@ def _search(
 def _level_key(level: int) -> str:
     """The checkpoint's name for a level's shared search (no node path contains a space)."""
     return f"level {level}"
-
-
-def _run_shared_experiment(
-    population: Population,
-    searching: list[tuple[ExperimentNode, list[np.ndarray] | None]],
-    config: DiscoverySettings,
-    curiosity: CausalCuriosity,
-    features: tuple[str, ...],
-    seed: int,
-    level: int,
-    progress: bool | ProgressFactory,
-    saved: DiscoveryCheckpoint | None,
-) -> tuple[dict[str, np.ndarray | None], list[dict[str, float]]]:
-    """``shared_experiments``: one CEM for the ``searching`` nodes of a level (each with its novelty
-    references). Every node the best plan splits non-degenerately gets its plan, bits, model and
-    score; returns each node's distances under that plan (None where its split is degenerate and
-    it must search on its own) and the CEM's history."""
-    members = [env for node, _ in searching for env in node.env_indices]
-    bounds = np.cumsum([0] + [len(node.env_indices) for node, _ in searching])
-    spans = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
-    min_sizes = [curiosity.min_size(len(node.env_indices)) for node, _ in searching]
-    weights = np.diff(bounds) / bounds[-1]
-    floor = -1.0 - config.novelty - config.balance  # below any non-degenerate split's score
-    repeat = config.cem.action_repeat
-    key = _level_key(level)
-    cem = CEM.from_settings(
-        config.cem,
-        population.single_action_space,
-        seed=np.random.default_rng([seed, level, 2**level]),
-        restarts=config.restarts,
-    )
-
-    def scored(x: np.ndarray) -> list[tuple[Any, float]]:
-        """Each node's outcome and score for one plan's features ``x`` (members, T, F)."""
-        out = []
-        for (_, references), span, min_size in zip(searching, spans, min_sizes):
-            outcome = curiosity.evaluate(x[span])
-            out.append((outcome, _plan_score(outcome, references, config, min_size)))
-        return out
-
-    def objective(plans: np.ndarray) -> np.ndarray:
-        x = population.rollout_features(plans, features, repeat, indices=members)
-        with _SCORING:
-            values = [[v if math.isfinite(v) else floor for _, v in scored(x[p])] for p in range(len(plans))]
-        return np.array(values) @ weights
-
-    history: list[dict[str, float]] = []
-    state = saved.running_state(key) if saved is not None else None
-    if state is not None:
-        cem.load_state_dict(state["cem"])
-        history = state["history"]
-    description = f"experiment level {level} ({len(searching)} nodes, {len(members)} envs)"
-    result = _search(cem, objective, history, key, saved, progress, description)
-    best = population.rollout_features(result.best_plan, features, repeat, indices=members)[0]
-    with _SCORING:
-        outcomes = scored(best)
-    distances: dict[str, np.ndarray | None] = {}
-    for (node, _), (outcome, value) in zip(searching, outcomes):
-        distances[node.path] = None
-        if math.isfinite(value):
-            node.plan, node.features, node.action_repeat = result.best_plan, features, repeat
-            node.model, node.bits, node.score = outcome.model, outcome.labels, float(value)
-            node.score_history = result.history
-            distances[node.path] = outcome.distances
-    return distances, result.history
-
-
-def _run_experiment(
-    population: Population,
-    node: ExperimentNode,
-    config: DiscoverySettings,
-    curiosity: CausalCuriosity,
-    features: tuple[str, ...],
-    seed: int,
-    progress: bool | ProgressFactory,
-    references: list[np.ndarray] | None,
-    saved: DiscoveryCheckpoint | None = None,
-    stop: threading.Event | None = None,
-) -> np.ndarray | None:
-    """Run the node's CEM and fill in its plan, bits and model; returns the chosen plan's distances.
-
-    If even the best plan's split is degenerate (a cluster below the minimum, or the clusters
-    nowhere told apart at the curiosity's resolution: no plan moved the blocks differently), the
-    node is left unsplit -- only its ``score`` (-inf) and ``score_history`` are set -- and None is
-    returned: a forced split would send every env down one branch and code nothing."""
-    min_size = curiosity.min_size(len(node.env_indices))
-    repeat = config.cem.action_repeat
-    cem = CEM.from_settings(
-        config.cem, population.single_action_space, seed=_node_rng(seed, node.path), restarts=config.restarts
-    )
-
-    def score(outcome: Any) -> float:
-        return _plan_score(outcome, references, config, min_size)
-
-    # Unless split_choice="best", every scored plan with a split (its score, bits, actions, iteration).
-    keep_scored = config.split_choice != "best"
-    scored: dict[str, list[Any]] = {"scores": [], "labels": [], "plans": [], "iterations": []}
-    # With the crossing charge, the splits and scores of the CEM's first plans (the voters).
-    voters: dict[str, list[Any]] = {"scores": [], "labels": []}
-    history: list[dict[str, float]] = []
-
-    def charged(values: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """``values`` (K,) less the crossing charge of their splits ``labels`` (K, n)."""
-        if config.crossing == 0 or not voters["scores"]:
-            return values
-        charge = crossing_charge(labels, np.array(voters["labels"]), np.array(voters["scores"]))
-        return np.where(np.isfinite(values), values - config.crossing * charge, values)
-
-    def objective(plans: np.ndarray) -> np.ndarray:
-        if stop is not None and stop.is_set():
-            raise _Stopped
-        x = population.rollout_features(plans, features, repeat, indices=node.env_indices)
-        with _SCORING:
-            outcomes = [curiosity.evaluate(x[p]) for p in range(len(plans))]
-            values = np.array([score(o) for o in outcomes])
-            labels = np.array([o.labels for o in outcomes])
-            if config.crossing > 0 and not history and not voters["scores"]:
-                finite = np.isfinite(values)
-                voters["scores"] = values[finite].tolist()
-                voters["labels"] = labels[finite].tolist()
-            values = charged(values, labels)
-        if keep_scored:
-            for plan, outcome, value in zip(plans, outcomes, values):
-                if np.isfinite(value):
-                    scored["scores"].append(float(value))
-                    scored["labels"].append([int(b) for b in outcome.labels])
-                    scored["plans"].append(plan.tolist())
-                    scored["iterations"].append(len(history))  # the CEM appends after scoring
-        return values
-
-    state = saved.running_state(node.path) if saved is not None else None
-    if state is not None:  # the node that was running when the run was interrupted
-        cem.load_state_dict(state["cem"])
-        history = state["history"]
-        scored = state["extra"].get("scored", scored)
-        voters = state["extra"].get("voters", voters)
-        # Consensus checkpoints written before the iterations were kept: iteration unknown (-1).
-        scored.setdefault("iterations", [-1] * len(scored["scores"]))
-    def extra() -> dict[str, Any] | None:
-        saving = {"scored": scored} if keep_scored else {}
-        if config.crossing:
-            saving["voters"] = voters
-        return saving or None
-
-    description = f"experiment {node.path or 'root'} ({len(node.env_indices)} envs)"
-    result = _search(cem, objective, history, node.path, saved, progress, description, extra, stop)
-    # Re-run the best plan once (deterministic) for its labels and clustering model.
-    chosen = result.best_plan
-    if keep_scored and scored["scores"]:
-        chosen = np.array(scored["plans"][_agreed_split(scored, config)])
-    best = population.rollout_features(chosen, features, repeat, indices=node.env_indices)
-    with _SCORING:
-        outcome = curiosity.evaluate(best[0])
-        node.score = float(charged(np.array([score(outcome)]), outcome.labels[None])[0])
-    node.score_history = result.history
-    if not math.isfinite(node.score):
-        return None
-    node.plan = chosen
-    node.action_repeat = repeat
-    node.features = features
-    node.model = outcome.model
-    node.bits = outcome.labels
-    return outcome.distances

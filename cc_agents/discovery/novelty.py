@@ -92,7 +92,7 @@ def chance_silhouette(distances: np.ndarray, labels: np.ndarray) -> float:
     splits with as many envs on each side as ``labels`` (n,); deterministic (a fixed generator),
     and cached by the distances and the split size."""
     n, ones = len(labels), int(np.sum(labels))
-    digest = hashlib.sha1(np.ascontiguousarray(distances, dtype=np.float64)).hexdigest()
+    digest = hashlib.sha1(np.ascontiguousarray(distances, dtype=np.float64).tobytes()).hexdigest()
     key = (n, min(ones, n - ones), digest)
     if key not in _CHANCE:
         if len(_CHANCE) > 100_000:  # one entry per reference and split size; keep it bounded

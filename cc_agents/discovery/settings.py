@@ -202,15 +202,20 @@ class DiscoverySettings:
         cem = (settings.cem or population.experiment_defaults).updated(**overrides)
         return replace(settings, cem=_plain_numbers(cem))
 
+    @property
+    def experiment(self) -> CEMSettings:
+        """``cem``, which :meth:`for_population` fills in (``ValueError`` while it is None)."""
+        if self.cem is None:
+            raise ValueError("the CEM settings are not resolved; use DiscoverySettings.for_population")
+        return self.cem
+
     def to_dict(self) -> dict[str, Any]:
         """The flat JSON-ready dict a tree stores: the CEM settings, then the fields of this class.
 
         Raises ``ValueError`` if ``cem`` is None (see :meth:`for_population`).
         """
-        if self.cem is None:
-            raise ValueError("the CEM settings are not resolved; use DiscoverySettings.for_population")
         own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "cem"}
-        return {**asdict(self.cem), **own}
+        return {**asdict(self.experiment), **own}
 
 
 def _plain_numbers(cem: CEMSettings) -> CEMSettings:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from cc_agents.io import write_json_atomic
-from cc_envs.curiosity import ClusterModel
+from cc_envs.curiosity import ClusterModel, CuriosityResult
 from cc_envs.factors import FactorValue
 
 TREE_FORMAT = "causal-curiosity/experiment-tree"
@@ -73,6 +73,33 @@ class ExperimentNode:
     def is_split(self) -> bool:
         """Whether an experiment split this node."""
         return self.plan is not None
+
+    def record_split(
+        self,
+        plan: np.ndarray,
+        action_repeat: int,
+        features: tuple[str, ...],
+        outcome: CuriosityResult,
+        score: float,
+        score_history: list[dict[str, float]],
+    ) -> None:
+        """Record the experiment that split this node: its plan, how it was run and compared, and
+        what it gave (``outcome``'s clustering model and labels, the plan's score)."""
+        self.plan, self.action_repeat, self.features = plan, int(action_repeat), tuple(features)
+        self.model, self.bits = outcome.model, outcome.labels
+        self.score, self.score_history = float(score), score_history
+
+    def children(self) -> list[ExperimentNode]:
+        """The two (not yet searched) nodes below a split node: its envs of bit 0 and of bit 1."""
+        if self.bits is None:
+            raise ValueError(f"node {self.path or 'root'!r} was not split: it has no children")
+        return [
+            ExperimentNode(
+                path=self.path + str(bit),
+                env_indices=[i for i, b in zip(self.env_indices, self.bits) if b == bit],
+            )
+            for bit in (0, 1)
+        ]
 
 
 def finite_or_none(value: float) -> float | None:
@@ -143,7 +170,7 @@ class ExperimentTree:
         """(N, levels) int64: each env's bits, -1 from the level where its node was not split."""
         codes = np.full((len(self.factors), self.levels), -1, dtype=np.int64)
         for node in self.nodes.values():
-            if node.is_split and node.level < self.levels:
+            if node.bits is not None and node.level < self.levels:
                 codes[node.env_indices, node.level] = node.bits
         return codes
 
@@ -186,6 +213,7 @@ class ExperimentTree:
                 if x.shape[0] != m:
                     raise ValueError(f"node {path!r}: trajectories for {x.shape[0]} envs, expected {m}")
                 members = [i for i in range(m) if paths[i] == path]
+                assert node.model is not None  # a split node has its clustering model
                 bits, graded = node.model.grade(x[members])
                 codes[members, level] = bits
                 values[members, level] = graded

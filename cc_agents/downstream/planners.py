@@ -98,8 +98,9 @@ def discovery_timesteps(tree: ExperimentTree) -> int:
     per_plan = int(s["horizon"]) * int(s["action_repeat"])
     total = 0
     for node in tree.nodes.values():
-        searches = sum(entry["iteration"] == 0 for entry in node.score_history)
-        plans = len(node.score_history) * int(s["num_plans"]) + searches
+        history = node.score_history or []
+        searches = sum(entry["iteration"] == 0 for entry in history)
+        plans = len(history) * int(s["num_plans"]) + searches
         total += plans * len(node.env_indices) * per_plan
     rest_reference = s.get("novelty_reference") in ("rest", "rest_shown")
     if (tree.levels > 1 and float(s.get("novelty", 0)) > 0 and rest_reference) or s.get("rest_first"):
@@ -201,10 +202,12 @@ def plan_task(
     steps_before = population.simulated_steps
     best_progress = np.full(population.num_envs, -np.inf)
     scale = None
+    scorer = curiosity or CausalCuriosity()  # the additive planner's curiosity term
     if planner == "additive":
-        curiosity = curiosity or CausalCuriosity()
-        features = curiosity.features or population.default_curiosity_features
-        act_dim = population.single_action_space.shape[0]
+        features = scorer.features or population.default_curiosity_features
+        shape = population.single_action_space.shape
+        assert shape is not None  # a Box (the Population checks it)
+        act_dim = shape[0]
         rest = np.broadcast_to(population.rest_action, (1, config.horizon, act_dim))
         rest_error = abs(float(trajectory_rewards(population.rollout(rest, repeat)).sum()))
         scale = settings.additive_weight * rest_error
@@ -221,7 +224,7 @@ def plan_task(
         if planner != "additive":
             return rewards.mean(axis=1)
         x = trajectories.features(features)
-        curious = np.array([curiosity.evaluate(x[p]).score for p in range(len(plans))])
+        curious = np.array([scorer.evaluate(x[p]).score for p in range(len(plans))])
         return rewards.sum(axis=1) + scale * np.where(np.isfinite(curious), curious, FLOOR_SCORE)
 
     bar = progress_bar(progress, f"{planner} on {population.env_id}", config.iterations)
@@ -251,6 +254,7 @@ def plan_task(
             bar.set_postfix_str(f"reward {best_external:.3g}")
     finally:
         bar.close()
+    assert cem.best_plan is not None  # told at least one iteration
     return PlanningResult(
         planner=planner,
         curve=curve,

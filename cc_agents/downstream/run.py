@@ -111,98 +111,159 @@ def run_downstream(
         For an unknown task, planner or CEM setting, a tree for another planner or another scene,
         or an ``out`` folder that holds a finished run.
     """
-    env_id = task_env(task)
-    check_planner(planner)
-    out = Path(out)
-    if (out / "result.json").exists():
-        raise ValueError(f"{out} already holds a finished run; choose another out folder")
-    if tree is not None and planner != "curious":
-        raise ValueError(f"--tree is for the curious planner, not {planner!r}")
-    goal_seed = seed if goal_seed is None else int(goal_seed)
-    settings = settings or DownstreamSettings()
-    start = time.perf_counter()
-    discovery: dict[str, Any] | None = None
-    start_plan = None
-    if planner == "curious":
-        if tree is None and (out / "tree.json").is_file():  # an interrupted run's discovery
-            tree = ExperimentTree.load(out / "tree.json")
+    return DownstreamRun(
+        task,
+        planner,
+        out,
+        seed,
+        tree,
+        goal_seed,
+        settings,
+        workers,
+        video,
+        progress,
+        executor,
+        **cem_settings,
+    ).run()
+
+
+class DownstreamRun:
+    """One run of :func:`run_downstream`, its state on ``self``: :meth:`run` gets Curious's start
+    plan (:meth:`start_plan`), plans on the training masses and evaluates the final plan, the
+    discovered one and the rest on both splits (:meth:`plan_and_evaluate`), then writes the curve,
+    the videos and ``result.json``."""
+
+    def __init__(
+        self,
+        task: str,
+        planner: str,
+        out: str | Path,
+        seed: int = 0,
+        tree: str | Path | ExperimentTree | None = None,
+        goal_seed: int | None = None,
+        settings: DownstreamSettings | None = None,
+        workers: int | None = None,
+        video: bool = True,
+        progress: bool | ProgressFactory = True,
+        executor: Executor | None = None,
+        **cem_settings: Any,
+    ) -> None:
+        self.env_id = task_env(task)
+        check_planner(planner)
+        self.out = Path(out)
+        if (self.out / "result.json").exists():
+            raise ValueError(f"{self.out} already holds a finished run; choose another out folder")
+        if tree is not None and planner != "curious":
+            raise ValueError(f"--tree is for the curious planner, not {planner!r}")
+        self.task, self.planner, self.seed, self.tree = task, planner, seed, tree
+        self.goal_seed = seed if goal_seed is None else int(goal_seed)
+        self.settings = settings or DownstreamSettings()
+        self.workers, self.video, self.progress, self.executor = workers, video, progress, executor
+        self.cem_settings = cem_settings
+        self.discovery: dict[str, Any] | None = None
+
+    def run(self) -> dict[str, Any]:
+        """Every step of the run; returns ``result.json``'s content."""
+        began = time.perf_counter()
+        start_plan = self.start_plan() if self.planner == "curious" else None
+        result, evaluations = self.plan_and_evaluate(start_plan)
+        record = {
+            "task": self.task,
+            "env_id": self.env_id,
+            "planner": self.planner,
+            "seed": int(self.seed),
+            "goal_seed": self.goal_seed,
+            "settings": result.settings,
+            "curve": result.curve,
+            "timesteps": result.timesteps,
+            "discovery": self.discovery,
+            "best_plan": result.best_plan.tolist(),
+            "action_repeat": result.action_repeat,
+            "progress_train": result.progress,
+            "start_reward": result.start_reward,
+            "additive_scale": result.additive_scale,
+            **evaluations,
+            "wall_s": time.perf_counter() - began,
+        }
+        _write_curve(self.out, result.curve, f"{self.planner} on {self.env_id}, seed {self.seed}")
+        if self.video:
+            self.record_videos(result.best_plan, result.action_repeat)
+        write_json_atomic(self.out / "result.json", record)
+        return record
+
+    def start_plan(self) -> np.ndarray:
+        """Curious's discovered plan: from the given tree, an interrupted run's, or a discovery
+        seeded with the run's seed (timed apart); the tree is saved in the run."""
+        tree = self.tree
+        discovery: dict[str, Any] | None = None
+        if tree is None and (self.out / "tree.json").is_file():  # an interrupted run's discovery
+            tree = ExperimentTree.load(self.out / "tree.json")
             discovery = {"discovered": True}
         if tree is None:
             began = time.perf_counter()
-            tree = curious_tree(seed, workers=workers, progress=progress, executor=executor)
+            tree = curious_tree(
+                self.seed, workers=self.workers, progress=self.progress, executor=self.executor
+            )
             discovery = {"discovered": True, "wall_s": time.perf_counter() - began}
         elif not isinstance(tree, ExperimentTree):
             tree = ExperimentTree.load(tree)
-        start_plan = _check_tree(tree, env_id)
-        discovery = {**(discovery or {"discovered": False}), "timesteps": discovery_timesteps(tree)}
-        tree.save(out / "tree.json")
+        plan = _check_tree(tree, self.env_id)
+        self.discovery = {**(discovery or {"discovered": False}), "timesteps": discovery_timesteps(tree)}
+        tree.save(self.out / "tree.json")
+        self.tree = tree
+        return plan
 
-    populations = {
-        name: make_population(
-            env_id,
-            factors=[dict(f) for f in SPLITS[name]],
-            workers=workers,
-            executor=executor,
-            goal_seed=goal_seed,
-        )
-        for name in ("train", "unseen_mass")
-    }
-    try:
-        result = plan_task(
-            populations["train"],
-            planner,
-            seed=seed,
-            start_plan=start_plan,
-            settings=settings,
-            progress=progress,
-            **cem_settings,
-        )
-        repeat = result.action_repeat
-        final = {name: evaluate_plan(pop, result.best_plan, repeat) for name, pop in populations.items()}
-        still = np.broadcast_to(populations["train"].rest_action, result.best_plan.shape)
-        rest = {name: evaluate_plan(pop, still, repeat) for name, pop in populations.items()}
-        zero_shot = None
-        if start_plan is not None:
-            zero_shot = {name: evaluate_plan(pop, start_plan, repeat) for name, pop in populations.items()}
-    finally:
-        for pop in populations.values():
-            pop.close()
-    record = {
-        "task": task,
-        "env_id": env_id,
-        "planner": planner,
-        "seed": int(seed),
-        "goal_seed": goal_seed,
-        "settings": result.settings,
-        "curve": result.curve,
-        "timesteps": result.timesteps,
-        "discovery": discovery,
-        "best_plan": result.best_plan.tolist(),
-        "action_repeat": result.action_repeat,
-        "progress_train": result.progress,
-        "start_reward": result.start_reward,
-        "additive_scale": result.additive_scale,
-        "final": final,
-        "zero_shot": zero_shot,
-        "rest": rest,
-        "wall_s": time.perf_counter() - start,
-    }
-    _write_curve(out, result.curve, f"{planner} on {env_id}, seed {seed}")
-    if video:
+    def plan_and_evaluate(self, start_plan: np.ndarray | None) -> tuple[Any, dict[str, Any]]:
+        """The planner's result on the training masses, and the ``final`` plan's, the robot at
+        ``rest``'s and (Curious) the discovered plan's (``zero_shot``) rewards on both splits."""
+        populations = {
+            name: make_population(
+                self.env_id,
+                factors=[dict(f) for f in SPLITS[name]],
+                workers=self.workers,
+                executor=self.executor,
+                goal_seed=self.goal_seed,
+            )
+            for name in ("train", "unseen_mass")
+        }
+        try:
+            result = plan_task(
+                populations["train"],
+                self.planner,
+                seed=self.seed,
+                start_plan=start_plan,
+                settings=self.settings,
+                progress=self.progress,
+                **self.cem_settings,
+            )
+            repeat = result.action_repeat
+
+            def on_both(plan: np.ndarray) -> dict[str, Any]:
+                return {name: evaluate_plan(pop, plan, repeat) for name, pop in populations.items()}
+
+            still = np.broadcast_to(populations["train"].rest_action, result.best_plan.shape)
+            final, rest = on_both(result.best_plan), on_both(still)
+            zero_shot = None if start_plan is None else on_both(start_plan)
+            evaluations = {"final": final, "zero_shot": zero_shot, "rest": rest}
+        finally:
+            for pop in populations.values():
+                pop.close()
+        return result, evaluations
+
+    def record_videos(self, plan: np.ndarray, action_repeat: int) -> None:
+        """``final_light.gif`` and ``final_heavy.gif``: the plan on the lightest and heaviest block."""
         from cc_agents.plots import record_behaviour
 
         masses = [f["mass"] for f in SPLITS["train"]]
         for label, mass in (("light", min(masses)), ("heavy", max(masses))):
             record_behaviour(
-                env_id,
-                {"goal_seed": goal_seed},
+                self.env_id,
+                {"goal_seed": self.goal_seed},
                 {"mass": mass},
-                result.best_plan,
-                result.action_repeat,
-                out / f"final_{label}.gif",
+                plan,
+                action_repeat,
+                self.out / f"final_{label}.gif",
             )
-    write_json_atomic(out / "result.json", record)
-    return record
 
 
 def _write_curve(out: Path, curve: list[dict[str, float]], title: str) -> None:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import signal
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from typing import Any
 
@@ -121,6 +121,7 @@ def make_agent_env(
     if factor_sets is not None:
         env = FactorSchedule(env, factor_sets, schedule=schedule, seed=seed, start=start)
     if agent == "causal":
+        assert tree is not None  # checked above
         wrapper_code = "graded" if code == "shuffled" else code
         env = CausalCode(env, tree, code=wrapper_code, substitutes=substitutes)
     elif agent == "oracle":
@@ -184,7 +185,7 @@ def make_training_vec_env(
     from cc_agents.chunked_vec_env import ChunkedSubprocVecEnv
 
     sets = training_sets(setup, agent) if factor_sets is None else tuple(factor_sets)
-    fns = [
+    fns: list[Callable[[], gym.Env]] = [
         partial(
             _monitored_env,
             setup,

@@ -383,7 +383,7 @@ class TransferRun:
         assert self.config.ppo is not None and self.config.timesteps is not None  # resolved
         self.ppo: PPOSettings = self.config.ppo
         self.source = None if self.config.adapt_from is None else _adaptation_source(self.config)
-        self.coding = {
+        self.coding: dict[str, Any] = {
             "code": self.config.code,
             "substitutes": code_substitutes(self.setup, self.config.code, self.config.seed),
         }
