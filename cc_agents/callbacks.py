@@ -29,6 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from cc_agents.context import factor_key
 from cc_agents.io import write_json_atomic
+from cc_envs.checks import check_int
 
 __all__ = [
     "CuriosityLogCallback",
@@ -37,7 +38,6 @@ __all__ = [
     "ReturnProgressBar",
     "ZeroShotEvalCallback",
     "evaluation_task",
-    "factor_key",
     "run_episode",
 ]
 
@@ -172,9 +172,8 @@ class ZeroShotEvalCallback(BaseCallback):
             raise ValueError(f"executor must be a concurrent.futures.Executor, got {executor!r}")
         if not test_sets or any(not sets for sets in test_sets.values()):
             raise ValueError("test_sets must map each set name to at least one factor dict")
-        for name, value in (("eval_every_timesteps", eval_every_timesteps), ("n_episodes", n_episodes)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        eval_every_timesteps = check_int("eval_every_timesteps", eval_every_timesteps, 1)
+        n_episodes = check_int("n_episodes", n_episodes, 1)
         self.eval_env = eval_env
         self.test_sets = {name: [dict(f) for f in sets] for name, sets in test_sets.items()}
         self.eval_every_timesteps, self.n_episodes, self.seed = eval_every_timesteps, n_episodes, seed
@@ -414,9 +413,7 @@ class PeriodicCheckpoint(BaseCallback):
 
     def __init__(self, every: int, save: Any, verbose: int = 0) -> None:
         super().__init__(verbose)
-        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-            raise ValueError(f"every must be an int >= 1, got {every!r}")
-        self.every, self.save = every, save
+        self.every, self.save = check_int("every", every, 1), save
         self._last = 0
 
     def _on_training_start(self) -> None:

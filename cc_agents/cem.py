@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from cc_envs.checks import check_int
 from cc_envs.core import CEMSettings
 
 REFITS = ("uniform", "gaussian")
@@ -113,8 +114,7 @@ class CEM:
             ("iterations", iterations, 1),
             ("restarts", restarts, 1),
         ):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-                raise ValueError(f"{name} must be an int >= {least}, got {value!r}")
+            check_int(name, value, least)
         if not (0.0 < elite_fraction <= 1.0):
             raise ValueError(f"elite_fraction must be in (0, 1], got {elite_fraction!r}")
         if refit not in REFITS:

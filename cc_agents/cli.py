@@ -28,6 +28,7 @@ import gymnasium as gym
 
 import cc_envs
 import registrations
+from cc_agents.cli_flags import EXECUTOR_HELP, add_cem_flags, cem_flags, given
 from cc_agents.io import json_argument
 
 
@@ -58,11 +59,6 @@ def _factor_list(text: str) -> list[dict[str, Any]]:
     return value
 
 
-def _given(**options: Any) -> dict[str, Any]:
-    """The options the user set (argparse leaves the others None); values as argparse parsed them."""
-    return {k: v for k, v in options.items() if v is not None}
-
-
 def _is_checkpoint(path: str) -> bool:
     from cc_agents.discovery.checkpoint import CHECKPOINT_FORMAT
 
@@ -72,16 +68,13 @@ def _is_checkpoint(path: str) -> bool:
         return False
 
 
-def _discover(args: argparse.Namespace) -> int:
-    from cc_agents.discovery import ExperimentTree, discover
-    from cc_agents.report import write_outputs
-    from cc_envs import make_population
+def _curiosity_of(args: argparse.Namespace) -> Any:
+    """The ``discover`` flags' :class:`~cc_envs.curiosity.CausalCuriosity`: the preset, overridden."""
     from cc_envs.curiosity import CausalCuriosity
-    from cc_envs.executors import executor_from_address
 
-    curiosity = CausalCuriosity.preset(
+    return CausalCuriosity.preset(
         args.preset,
-        **_given(
+        **given(
             metric=args.metric,
             gamma=args.gamma,
             clustering=args.clustering,
@@ -90,7 +83,11 @@ def _discover(args: argparse.Namespace) -> int:
             features=tuple(args.features) if args.features else None,
         ),
     )
-    settings = cem_flags(args) | _given(
+
+
+def _discovery_settings_of(args: argparse.Namespace) -> dict[str, Any]:
+    """The CEM and discovery settings the ``discover`` flags set."""
+    return cem_flags(args) | given(
         novelty=args.novelty,
         novelty_measure=args.novelty_measure,
         novelty_reference=args.novelty_reference,
@@ -103,6 +100,13 @@ def _discover(args: argparse.Namespace) -> int:
         shared_experiments=args.shared_experiments,
         restarts=args.restarts,
     )
+
+
+def _resume_of(args: argparse.Namespace) -> tuple[Path, Any]:
+    """The run's checkpoint file and, for ``--resume`` of a tree, the shallower tree to deepen (None
+    otherwise); a clear error for a checkpoint of another folder or an earlier run's left behind."""
+    from cc_agents.discovery import ExperimentTree
+
     out = Path(args.out)
     checkpoint, shallower = out / "checkpoint.json", None
     if args.resume:
@@ -116,6 +120,17 @@ def _discover(args: argparse.Namespace) -> int:
             f"{out} holds the checkpoint of an earlier run: continue it with --resume {checkpoint}, "
             "or choose another --out"
         )
+    return checkpoint, shallower
+
+
+def _discover(args: argparse.Namespace) -> int:
+    from cc_agents.discovery import discover
+    from cc_agents.report import write_outputs
+    from cc_envs import make_population
+    from cc_envs.executors import executor_from_address
+
+    curiosity, settings = _curiosity_of(args), _discovery_settings_of(args)
+    checkpoint, shallower = _resume_of(args)
     start = time.perf_counter()
     executor, close_executor = executor_from_address(args.executor) if args.executor else (None, None)
     population = make_population(args.env, factors=args.factors, workers=args.workers, executor=executor)
@@ -148,7 +163,8 @@ def _discover(args: argparse.Namespace) -> int:
 
 def _infer(args: argparse.Namespace) -> int:
     from cc_agents.context import causal_base
-    from cc_agents.discovery import ExperimentTree, format_code
+    from cc_agents.discovery import ExperimentTree
+    from cc_agents.discovery.tree import format_code
     from cc_agents.inference import infer
     from cc_agents.report import format_factors
 
@@ -167,46 +183,11 @@ def _infer(args: argparse.Namespace) -> int:
     return 0
 
 
-EXECUTOR_HELP = (
-    "run rollouts on a cluster: ray://HOST:PORT, ray:auto, ray:local, dask://HOST:PORT or dask:local "
-    "(default: a process pool on this machine; docs/cluster.md)"
-)
-
-
-def add_cem_flags(parser: argparse.ArgumentParser) -> None:
-    """One flag per :class:`~cc_envs.core.CEMSettings` field (dest: the field's name, None when not
-    given): ``--horizon``, ``--action-repeat``, ``--plans``, ``--elite-fraction``, ``--iterations``,
-    ``--refit``, ``--widening``."""
-    from cc_agents.cem import REFITS
-    from cc_envs.core import CEMSettings
-
-    paper = CEMSettings()
-    cem = parser.add_argument_group(
-        "CEM", "defaults: the env's experiment_defaults, else the paper's (shown)"
-    )
-    cem.add_argument("--horizon", type=int, help=f"actions per plan ({paper.horizon})")
-    cem.add_argument("--action-repeat", type=int, help=f"env steps per action ({paper.action_repeat})")
-    cem.add_argument("--plans", dest="num_plans", type=int, help=f"plans per iteration ({paper.num_plans})")
-    cem.add_argument("--elite-fraction", type=float, help=f"fraction refit to ({paper.elite_fraction})")
-    cem.add_argument("--iterations", type=int, help=f"CEM iterations ({paper.iterations})")
-    cem.add_argument("--refit", choices=REFITS, help=f"({paper.refit})")
-    cem.add_argument(
-        "--widening",
-        type=lambda v: v if v == "paper" else float(v),
-        help=f"uniform refit widening w, or 'paper' for (n+2)/n ({paper.widening})",
-    )
-
-
-def cem_flags(args: argparse.Namespace) -> dict[str, Any]:
-    """The CEM settings the user gave with :func:`add_cem_flags`' flags."""
-    from cc_envs.core import CEMSettings
-
-    return _given(**{name: getattr(args, name) for name in CEMSettings.field_names()})
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``causal-curiosity`` command."""
-    from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
+    from cc_agents.downstream.cli import add_parser as add_downstream
+    from cc_agents.transfer.cli import add_evaluate_parser
+    from cc_agents.transfer.cli import add_parser as add_transfer
 
     parser = argparse.ArgumentParser(
         prog="causal-curiosity",
@@ -217,7 +198,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="command")
     envs = sub.add_parser("envs", help="list the environment IDs, their causal factors and grids")
     envs.set_defaults(func=_list_envs)
+    add_discover_parser(sub)
+    add_infer_parser(sub)
+    add_transfer(sub)
+    add_evaluate_parser(sub)
+    add_downstream(sub)
+    return parser
 
+
+def add_discover_parser(sub: Any) -> None:
+    """The ``discover`` sub-command: the population, the CEM, the discovery settings, the curiosity."""
     disc = sub.add_parser(
         "discover",
         help="discover experiments that split a population by its causal factors",
@@ -243,6 +233,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     disc.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     add_cem_flags(disc)
+    add_discovery_flags(disc)
+    add_curiosity_flags(disc)
+    disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
+    disc.add_argument("--quiet", action="store_true", help="no progress bars")
+    disc.set_defaults(func=_discover)
+
+
+def add_discovery_flags(disc: argparse.ArgumentParser) -> None:
+    """The flags of :class:`~cc_agents.discovery.DiscoverySettings` beyond the CEM (None when not
+    given: the settings' defaults)."""
+    from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
+
     disc.add_argument(
         "--novelty",
         type=float,
@@ -311,6 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="independent CEM searches per experiment, each from the uniform start; the best plan of all (1)",
     )
+
+
+def add_curiosity_flags(disc: argparse.ArgumentParser) -> None:
+    """The curiosity's preset and the fields it overrides (:class:`~cc_envs.curiosity.CausalCuriosity`)."""
     cur = disc.add_argument_group("curiosity")
     cur.add_argument(
         "--preset",
@@ -333,10 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="smallest feature difference told apart (default 1e-3; 0 resolves all)",
     )
-    disc.add_argument("--no-video", action="store_true", help="skip the GIFs of the behaviour")
-    disc.add_argument("--quiet", action="store_true", help="no progress bars")
-    disc.set_defaults(func=_discover)
 
+
+def add_infer_parser(sub: Any) -> None:
+    """The ``infer`` sub-command: a saved tree's codes of envs with given factors."""
     inf = sub.add_parser(
         "infer",
         help="the binary code of envs under a saved experiment tree (Algorithm 2)",
@@ -351,14 +357,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="a JSON factor dict or list of dicts, e.g. '{\"mass\": 0.25}' (default: env defaults)",
     )
     inf.set_defaults(func=_infer)
-    from cc_agents.downstream.cli import add_parser as add_downstream
-    from cc_agents.transfer.cli import add_evaluate_parser
-    from cc_agents.transfer.cli import add_parser as add_transfer
-
-    add_transfer(sub)
-    add_evaluate_parser(sub)
-    add_downstream(sub)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:

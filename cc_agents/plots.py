@@ -133,7 +133,7 @@ def plot_principal_components(
     pcs = u[:, :2] * s[:2]
     if pcs.shape[1] < 2:
         pcs = np.column_stack([pcs, np.zeros(len(pcs))])
-    from cc_agents.discovery import format_code
+    from cc_agents.discovery.tree import format_code
 
     labels = [format_code(code) for code in np.asarray(codes)]
     fig, ax = plt.subplots(figsize=(6, 4.5))

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from cc_agents.discovery import (
+from cc_agents.discovery.tree import (
     ExperimentNode,
     ExperimentTree,
     finite_or_none,

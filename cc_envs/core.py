@@ -76,6 +76,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from cc_envs.checks import check_int
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.features import DerivedFeature
 
@@ -126,9 +127,7 @@ class CEMSettings:
 
     def __post_init__(self) -> None:
         for name, least in (("horizon", 1), ("action_repeat", 1), ("num_plans", 2), ("iterations", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-                raise ValueError(f"{name} must be an int >= {least}, got {value!r}")
+            check_int(name, getattr(self, name), least)
         fraction = self.elite_fraction
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
             raise ValueError(f"elite_fraction must be a number in (0, 1], got {fraction!r}")

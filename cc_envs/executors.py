@@ -28,6 +28,8 @@ from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from typing import Any
 
+from cc_envs.checks import check_int
+
 __all__ = ["RayExecutor", "dask_executor", "executor_capacity", "executor_from_address"]
 
 
@@ -61,8 +63,7 @@ class RayExecutor(Executor):
             import ray
         except ImportError as error:  # pragma: no cover - depends on the environment
             raise ImportError('RayExecutor needs Ray: pip install "causal-curiosity[ray]"') from error
-        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-            raise ValueError(f"max_retries must be an int >= 0, got {max_retries!r}")
+        max_retries = check_int("max_retries", max_retries, 0)
         self._ray = ray
         self._owns_runtime = False
         if not ray.is_initialized():
@@ -105,9 +106,7 @@ class RayExecutor(Executor):
 def dask_executor(client: Any, retries: int = 2) -> Executor:
     """A Dask client's executor for rollouts: ``client.get_executor(pure=False, retries=retries)``
     (see the module doc)."""
-    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
-        raise ValueError(f"retries must be an int >= 0, got {retries!r}")
-    return client.get_executor(pure=False, retries=retries)
+    return client.get_executor(pure=False, retries=check_int("retries", retries, 0))
 
 
 def executor_capacity(executor: Executor | None) -> int | None:

@@ -23,6 +23,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from cc_envs.checks import check_int
 from cc_envs.core import CausalEnv, CEMSettings, FactorRelation
 from cc_envs.factors import FactorValue
 from cc_envs.features import DerivedFeature, select_features, validate_features
@@ -141,9 +142,7 @@ class Population(VectorEnv):
             from cc_envs.executors import executor_capacity
 
             workers = executor_capacity(executor) or os.cpu_count() or 1
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-            raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-        self.workers = int(min(workers, self.num_envs))
+        self.workers = min(check_int("workers", workers, 1), self.num_envs)
         self.engine = RolloutEngine(env_id, self.env_kwargs, workers=self.workers, executor=executor)
         self._vector: SyncVectorEnv | None = None
         self.closed = False
@@ -263,13 +262,7 @@ class Population(VectorEnv):
     ) -> tuple[np.ndarray, int, list[dict[str, FactorValue]]]:
         """The checked plans, action repeat and selected factor dicts of a rollout."""
         plans = self._check_plans(plans)
-        if (
-            isinstance(action_repeat, bool)
-            or not isinstance(action_repeat, (int, np.integer))
-            or action_repeat < 1
-        ):
-            raise ValueError(f"action_repeat must be an int >= 1, got {action_repeat!r}")
-        action_repeat = int(action_repeat)
+        action_repeat = check_int("action_repeat", action_repeat, 1)
         if indices is None:
             indices = list(range(self.num_envs))
         indices = [int(i) for i in indices]
@@ -338,9 +331,11 @@ def make_population(
         if num_envs is None:
             factors = base.experiment_grid()
         else:
-            if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 2:
+            try:
+                check_int("num_envs", num_envs, 2)
+            except ValueError:
                 probe.close()
-                raise ValueError(f"num_envs must be an int >= 2, got {num_envs!r}")
+                raise
             factors = base.training_space.sample(int(num_envs), np.random.default_rng(seed))
         probe.close()
     elif num_envs is not None and num_envs != len(factors):

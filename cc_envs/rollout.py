@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
+from cc_envs.checks import check_int
 from cc_envs.core import BatchedRollout, CausalEnv
 from cc_envs.factors import FactorValue
 from cc_envs.features import select_features
@@ -233,17 +234,14 @@ class RolloutEngine:
             from cc_envs.executors import executor_capacity
 
             workers = executor_capacity(executor) or os.cpu_count() or 1
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-            raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+        check_int("workers", workers, 1)
         if executor is not None and not isinstance(executor, Executor):
             raise ValueError(f"executor must be a concurrent.futures.Executor, got {executor!r}")
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs)
         self.workers = int(workers)
         self.executor = executor
-        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
-            raise ValueError(f"retries must be an int >= 0, got {retries!r}")
-        self.retries = retries
+        self.retries = check_int("retries", retries, 0)
         # The executor's tasks ask the env class themselves, where they run.
         self._batched: BatchedRollout | None = (
             None if executor is not None

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from cc_agents.cli import EXECUTOR_HELP
+from cc_agents.cli_flags import EXECUTOR_HELP
 from cc_agents.discovery import ExperimentTree
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import fmt_interval, interval

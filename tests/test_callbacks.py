@@ -15,7 +15,8 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
 import cc_envs  # noqa: F401
-from cc_agents.callbacks import CuriosityLogCallback, FactorStatsCallback, ZeroShotEvalCallback, factor_key
+from cc_agents.callbacks import CuriosityLogCallback, FactorStatsCallback, ZeroShotEvalCallback
+from cc_agents.context import factor_key
 from cc_agents.sb3_bridge import SB3VecEnv
 from cc_envs import make_population
 from cc_envs.curiosity import CuriosityReward

@@ -733,7 +733,11 @@ def test_save_atomic_puts_a_savers_file_in_place_or_leaves_the_old_one(tmp_path)
 def test_tree_json_helpers_and_codes_as_text() -> None:
     import math
 
-    from cc_agents.discovery import finite_or_none, format_code, json_ready_history
+    import cc_agents.discovery
+    from cc_agents.discovery.tree import finite_or_none, format_code, json_ready_history
+
+    with pytest.warns(DeprecationWarning, match="import it from cc_agents.discovery.tree"):
+        assert cc_agents.discovery.format_code is format_code  # the old place, for one release
 
     assert format_code(np.array([0, 1, -1])) == "01-" and format_code(np.array([], dtype=int)) == ""
     assert finite_or_none(0.25) == 0.25 and finite_or_none(-math.inf) is None

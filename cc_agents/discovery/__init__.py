@@ -25,9 +25,6 @@ from cc_agents.discovery.tree import (
     TREE_VERSION,
     ExperimentNode,
     ExperimentTree,
-    finite_or_none,
-    format_code,
-    json_ready_history,
 )
 
 __all__ = [
@@ -42,8 +39,21 @@ __all__ = [
     "ExperimentNode",
     "ExperimentTree",
     "discover",
-    "finite_or_none",
-    "format_code",
-    "json_ready_history",
     "novelty_score",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # The tree file's JSON helpers, exported here before: they live in cc_agents.discovery.tree.
+    if name in ("finite_or_none", "format_code", "json_ready_history"):
+        import warnings
+
+        from cc_agents.discovery import tree
+
+        warnings.warn(
+            f"cc_agents.discovery.{name} is deprecated: import it from cc_agents.discovery.tree",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(tree, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -37,6 +37,7 @@ from cc_agents.discovery.novelty import at_resolution, balance_charge, novelty_s
 from cc_agents.discovery.settings import REST_SHOWN, DiscoverySettings
 from cc_agents.discovery.tree import ExperimentNode, ExperimentTree
 from cc_agents.progress import ProgressFactory, progress_bar
+from cc_envs.checks import check_int
 from cc_envs.curiosity import CausalCuriosity
 from cc_envs.curiosity.curiosity import curiosity_features
 from cc_envs.curiosity.scores import neighbourhood_dependence
@@ -125,9 +126,8 @@ class Discovery:
         **settings: Any,
     ) -> None:
         self.config = DiscoverySettings.for_population(population, **settings)
-        if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
-            raise ValueError(f"levels must be an int >= 1, got {levels!r}")
-        self.population, self.levels, self.seed, self.progress = population, int(levels), seed, progress
+        self.levels = check_int("levels", levels, 1)
+        self.population, self.seed, self.progress = population, seed, progress
         self.curiosity = curiosity = curiosity or CausalCuriosity()
         self.features = validate_features(
             curiosity_features(curiosity, population.default_curiosity_features),

@@ -3,10 +3,10 @@ the novelty term's."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from cc_envs.checks import check_int, check_number
 from cc_envs.core import CEMSettings
 from cc_envs.population import Population
 
@@ -142,23 +142,13 @@ class DiscoverySettings:
     ``restarts`` times the simulation of every searched node. 1: one search (the paper's)."""
 
     def __post_init__(self) -> None:
-        restarts = self.restarts
-        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
-            raise ValueError(f"restarts must be an int >= 1, got {restarts!r}")
+        # Stored as Python ints (a tree's JSON holds them), whatever integer type was given.
+        object.__setattr__(self, "restarts", check_int("restarts", self.restarts, 1))
         if self.cem is not None and not isinstance(self.cem, CEMSettings):
             raise ValueError(f"cem must be a CEMSettings or None, got {self.cem!r}")
-        size = self.min_split_size
-        if isinstance(size, bool) or not isinstance(size, int) or size < 2:
-            raise ValueError(f"min_split_size must be an int >= 2, got {size!r}")
+        object.__setattr__(self, "min_split_size", check_int("min_split_size", self.min_split_size, 2))
         for name in ("novelty", "balance", "consensus_margin", "crossing"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not math.isfinite(value)
-                or value < 0
-            ):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            check_number(name, getattr(self, name), low=0)
         for name in ("rest_first", "shared_experiments"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

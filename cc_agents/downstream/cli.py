@@ -10,7 +10,7 @@ from cc_agents.downstream.planners import PLANNERS, TASK_ENVS, DownstreamSetting
 
 def add_parser(sub: Any) -> None:
     """Add the ``downstream`` sub-command to an argparse sub-parser group."""
-    from cc_agents.cli import EXECUTOR_HELP, add_cem_flags
+    from cc_agents.cli_flags import EXECUTOR_HELP, add_cem_flags
 
     defaults = DownstreamSettings()
     p = sub.add_parser(
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, out: str, executor: Any) -> dict[str, Any]:
-    from cc_agents.cli import cem_flags
+    from cc_agents.cli_flags import cem_flags
     from cc_agents.downstream.run import run_downstream
 
     return run_downstream(

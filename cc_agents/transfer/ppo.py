@@ -24,6 +24,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from cc_envs.checks import check_int
+
 
 @dataclass(frozen=True)
 class PPOSettings:
@@ -55,9 +57,8 @@ class PPOSettings:
 
     def __post_init__(self) -> None:
         for name in ("n_envs", "n_steps", "n_minibatches", "n_epochs"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"PPOSettings.{name} must be an int >= 1, got {value!r}")
+            # Stored as Python ints (config.json holds them), whatever integer type was given.
+            object.__setattr__(self, name, check_int(f"PPOSettings.{name}", getattr(self, name), 1))
         if (self.n_steps * self.n_envs) % self.n_minibatches:
             raise ValueError(
                 f"n_steps x n_envs ({self.n_steps * self.n_envs}) must be a multiple of "

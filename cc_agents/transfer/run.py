@@ -53,6 +53,7 @@ from cc_agents.transfer.agents import (
 )
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
 from cc_agents.transfer.setups import FactorSet, TransferSetup, get_setup
+from cc_envs.checks import check_int
 
 if TYPE_CHECKING:  # SB3 and torch load only when a run trains (the rl extra)
     from cc_agents.callbacks import FactorStatsCallback, ZeroShotEvalCallback
@@ -106,9 +107,8 @@ class TransferConfig:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"unknown schedule {self.schedule!r}; choose one of {SCHEDULES}")
         timesteps = setup.timesteps if self.timesteps is None else self.timesteps
-        for name, value in (("timesteps", timesteps), ("checkpoint_freq", self.checkpoint_freq)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        timesteps = check_int("timesteps", timesteps, 1)
+        check_int("checkpoint_freq", self.checkpoint_freq, 1)
         if self.tree is not None and self.agent != "causal":
             raise ValueError(f"--tree is for the causal agent, not {self.agent!r}")
         if self.code not in TRANSFER_CODES:

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cc_envs.checks import check_int
 from cc_envs.core import BatchedRollout, CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
 from cc_envs.factors import Factor, FactorSpace, FactorValue
 
@@ -271,8 +272,7 @@ class CausalPendulumEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not math.isfinite(g) or g < 0:
             raise ValueError(f"g must be a finite number >= 0, got {g!r}")
         for name, size in (("render_width", render_width), ("render_height", render_height)):
-            if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 16:
-                raise ValueError(f"{name} must be an int >= 16, got {size!r}")
+            check_int(name, size, 16)
         self.render_mode = render_mode
         self.render_width, self.render_height = int(render_width), int(render_height)
         self.random_start = bool(random_start)

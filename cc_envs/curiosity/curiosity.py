@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from cc_envs.checks import check_int
 from cc_envs.curiosity.clustering import (
     CLUSTERINGS,
     average_linkage,
@@ -200,8 +201,7 @@ class CausalCuriosity:
             raise ValueError(f"unknown score {self.score!r}; choose one of {SCORES}")
         if not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma) and self.gamma > 0):
             raise ValueError(f"gamma must be a positive finite number, got {self.gamma!r}")
-        if not isinstance(self.min_cluster_size, int) or self.min_cluster_size < 1:
-            raise ValueError(f"min_cluster_size must be an int >= 1, got {self.min_cluster_size!r}")
+        check_int("min_cluster_size", self.min_cluster_size, 1)
         if not (isinstance(self.resolution, (int, float)) and math.isfinite(self.resolution)) or (
             self.resolution < 0
         ):

@@ -19,6 +19,7 @@ import numpy as np
 import pybullet as pb
 from gymnasium import spaces
 
+from cc_envs.checks import check_int, check_number
 from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.features import DerivedFeature
@@ -48,6 +49,33 @@ DEFAULT_EPISODE_STEPS = 198
 PAPER_EXPERIMENT = CEMSettings(horizon=6, action_repeat=33)
 """The paper's experiment shape: 6 actions, each held 33 physics steps of 4 ms (0.8 s in all); the
 ``experiment_defaults`` of an env with ``frame_skip`` 1."""
+
+
+def _task_with_reward(task: BlockTask, reward: str | None) -> BlockTask:
+    """``task`` with the named one of its ``reward_options`` as its reward (None: its own)."""
+    if reward is None:
+        return task
+    if reward not in task.reward_options:
+        choices = sorted(task.reward_options)
+        raise ValueError(f"unknown reward {reward!r} for task {task.name!r}; choose one of {choices}")
+    return dataclasses.replace(task, reward=task.reward_options[reward])
+
+
+def _episode_length(episode_steps: int | None) -> int:
+    """The ``episode_steps`` argument resolved: the length of the ``gym.make`` call building the env
+    (:mod:`cc_envs.horizon`) when none is given, else :data:`DEFAULT_EPISODE_STEPS`; one passed
+    through ``gym.make`` is deprecated."""
+    from_make = length_from_make()
+    if episode_steps is None:
+        return DEFAULT_EPISODE_STEPS if from_make is None else from_make
+    if from_make is not None:
+        warnings.warn(
+            f"gym.make(..., episode_steps={episode_steps}) is deprecated: pass "
+            f"max_episode_steps={episode_steps}, Gymnasium's episode length, which the env follows",
+            DeprecationWarning,
+            stacklevel=4,
+        )
+    return check_int("episode_steps", episode_steps, 1)
 
 
 def _task_of(task: str | BlockTask) -> BlockTask:
@@ -168,59 +196,62 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         reward: str | None = None,
         goal_seed: int | None = None,
     ) -> None:
-        task = _task_of(task)
-        if reward is not None:
-            if reward not in task.reward_options:
-                choices = sorted(task.reward_options)
-                raise ValueError(f"unknown reward {reward!r} for task {task.name!r}; choose one of {choices}")
-            task = dataclasses.replace(task, reward=task.reward_options[reward])
+        task = _task_with_reward(_task_of(task), reward)
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; choose one of {ACTION_MODES}")
-        if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be an int >= 1, got {frame_skip!r}")
-        from_make = length_from_make()
-        if episode_steps is None:
-            episode_steps = DEFAULT_EPISODE_STEPS if from_make is None else from_make
-        elif from_make is not None:
-            warnings.warn(
-                f"gym.make(..., episode_steps={episode_steps}) is deprecated: pass "
-                f"max_episode_steps={episode_steps}, Gymnasium's episode length, which the env follows",
-                DeprecationWarning,
-                stacklevel=3,
-            )
-        if isinstance(episode_steps, bool) or not isinstance(episode_steps, (int, np.integer)):
-            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
-        if episode_steps < 1:
-            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
+        check_int("frame_skip", frame_skip, 1)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}; use None or 'rgb_array'")
         if fingertip_friction is None:
             fingertip_friction = task.fingertip_friction
-        if not (isinstance(fingertip_friction, (int, float)) and 0.0 <= fingertip_friction <= 10.0):
-            raise ValueError(f"fingertip_friction must be a number in [0, 10], got {fingertip_friction!r}")
+        check_number("fingertip_friction", fingertip_friction, 0.0, 10.0)
         if isinstance(goal_seed, bool) or not isinstance(goal_seed, (int, np.integer, type(None))):
             raise ValueError(f"goal_seed must be None or an int, got {goal_seed!r}")
         self.goal_seed = None if goal_seed is None else int(goal_seed)
         self.task: BlockTask = task
-        self._factor_relations: Mapping[str, FactorRelation] = MappingProxyType(dict(task.relations))
-        self._experiment_defaults = PAPER_EXPERIMENT
-        if frame_skip != 1:
-            repeat = max(1, round(PAPER_EXPERIMENT.action_repeat / frame_skip))
-            self._experiment_defaults = PAPER_EXPERIMENT.updated(action_repeat=repeat)
-        self._has_objective = any(f is not None for f in (task.reward, task.success, task.termination))
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
         self.frame_skip = int(frame_skip)
         self.action_mode = action_mode
         self.normalize_observations = bool(normalize_observations)
-        self.episode_steps = int(episode_steps)
+        self.episode_steps = _episode_length(episode_steps)
         self._init_arguments[1]["episode_steps"] = self.episode_steps  # a copy keeps the length
         self.render_mode = render_mode
         self.render_width, self.render_height = int(render_width), int(render_height)
         self._dt = self.frame_skip * PHYSICS_DT
         self.metadata = {**self.metadata, "render_fps": 1.0 / self._dt}
         self.num_blocks = task.num_blocks
+        self._init_task_hooks()
+        self._init_block_factors(factors, fixed_factors)
+        self._init_observation_layout()
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(NUM_JOINTS,), dtype=np.float32)
+        has_goals = task.goal_sampler is not None
+        self.scene = TriFingerScene(robot, self.fingertip_friction, task.start_xy, has_goals)
+        """The pybullet world: ``scene.client``, ``scene.robot``, ``scene.blocks`` (body ids)."""
+        self._build_world()
+        self._observation_space_for_horizon()
+        self._elapsed_steps = 0
+        self._goals: np.ndarray | None = None
+        self._last_state: SceneState | None = None
+        self._start_positions: np.ndarray | None = None
+        self._goal_path: tuple[np.ndarray, np.ndarray] | None = None
+        self._first = {"first_lifted": -1, "first_moved": -1}
 
+    def _init_task_hooks(self) -> None:
+        """The contract's hooks that follow from the task and the frame skip."""
+        task = self.task
+        self._factor_relations: Mapping[str, FactorRelation] = MappingProxyType(dict(task.relations))
+        self._experiment_defaults = PAPER_EXPERIMENT
+        if self.frame_skip != 1:
+            repeat = max(1, round(PAPER_EXPERIMENT.action_repeat / self.frame_skip))
+            self._experiment_defaults = PAPER_EXPERIMENT.updated(action_repeat=repeat)
+        self._has_objective = any(f is not None for f in (task.reward, task.success, task.termination))
+
+    def _init_block_factors(
+        self, factors: Mapping[str, FactorValue] | None, fixed_factors: Mapping[str, FactorValue] | None
+    ) -> None:
+        """The causal factors (validated, defaults filling the rest) and the fixed block properties."""
+        task = self.task
         self.factor_space: FactorSpace = task.factor_space
         """The causal factors of this task with the values the simulator accepts."""
         scene_factors = task.scene_factors
@@ -231,12 +262,16 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 f"fixed_factors {clash} are causal factors of task {task.name!r}; pass them in factors"
             )
         self._fixed: dict[str, FactorValue] = {
-            name: value for name, value in {**scene_factors.default, **fixed}.items()
+            name: value
+            for name, value in {**scene_factors.default, **fixed}.items()
             if name not in self.factor_space.names
         }
         self._init_factors(factors)
 
-        parts = observation_parts(self.num_blocks, goals=task.goal_sampler is not None)
+    def _init_observation_layout(self) -> None:
+        """The observation's parts and slices, the derived and default curiosity features."""
+        parts = observation_parts(self.num_blocks, goals=self.task.goal_sampler is not None)
+        self._observation_parts = parts
         self.observation_slices: dict[str, slice] = observation_slices(parts)
         """Name -> slice of every part of the observation vector."""
         self._derived_features: Mapping[str, DerivedFeature] = MappingProxyType(
@@ -246,19 +281,6 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             part_prefix("block", i, self.num_blocks) + "position" for i in range(self.num_blocks)
         )
         self._layout()
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(NUM_JOINTS,), dtype=np.float32)
-        has_goals = task.goal_sampler is not None
-        self.scene = TriFingerScene(robot, self.fingertip_friction, task.start_xy, has_goals)
-        """The pybullet world: ``scene.client``, ``scene.robot``, ``scene.blocks`` (body ids)."""
-        self._build_world()
-        self._observation_parts = parts
-        self._observation_space_for_horizon()
-        self._elapsed_steps = 0
-        self._goals: np.ndarray | None = None
-        self._last_state: SceneState | None = None
-        self._start_positions: np.ndarray | None = None
-        self._goal_path: tuple[np.ndarray, np.ndarray] | None = None
-        self._first = {"first_lifted": -1, "first_moved": -1}
 
     def _observation_space_for_horizon(self) -> None:
         """The observation space and the normalisation, whose time-left range is the episode's."""
@@ -282,11 +304,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         """Change the episode length of a built env: the time-left countdown, its observation bounds
         and the truncation step, from the next observation on (an env under a ``TimeLimit`` also
         needs a new limit: ``gym.make(ID, max_episode_steps=N)`` sets both at once)."""
-        if isinstance(episode_steps, bool) or not isinstance(episode_steps, (int, np.integer)):
-            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
-        if episode_steps < 1:
-            raise ValueError(f"episode_steps must be an int >= 1, got {episode_steps!r}")
-        self.episode_steps = int(episode_steps)
+        self.episode_steps = check_int("episode_steps", episode_steps, 1)
         self._init_arguments[1]["episode_steps"] = self.episode_steps  # a copy keeps the length
         self._observation_space_for_horizon()
 

@@ -1,0 +1,52 @@
+"""Flags that several ``causal-curiosity`` sub-commands share: the rollout executor and the CEM.
+
+The sub-commands' own modules (:mod:`cc_agents.cli`, :mod:`cc_agents.transfer.cli`,
+:mod:`cc_agents.downstream.cli`) import these; none of them imports another.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+EXECUTOR_HELP = (
+    "run rollouts on a cluster: ray://HOST:PORT, ray:auto, ray:local, dask://HOST:PORT or dask:local "
+    "(default: a process pool on this machine; docs/cluster.md)"
+)
+
+
+def add_cem_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`~cc_envs.core.CEMSettings` field (dest: the field's name, None when not
+    given): ``--horizon``, ``--action-repeat``, ``--plans``, ``--elite-fraction``, ``--iterations``,
+    ``--refit``, ``--widening``."""
+    from cc_agents.cem import REFITS
+    from cc_envs.core import CEMSettings
+
+    paper = CEMSettings()
+    cem = parser.add_argument_group(
+        "CEM", "defaults: the env's experiment_defaults, else the paper's (shown)"
+    )
+    cem.add_argument("--horizon", type=int, help=f"actions per plan ({paper.horizon})")
+    cem.add_argument("--action-repeat", type=int, help=f"env steps per action ({paper.action_repeat})")
+    cem.add_argument("--plans", dest="num_plans", type=int, help=f"plans per iteration ({paper.num_plans})")
+    cem.add_argument("--elite-fraction", type=float, help=f"fraction refit to ({paper.elite_fraction})")
+    cem.add_argument("--iterations", type=int, help=f"CEM iterations ({paper.iterations})")
+    cem.add_argument("--refit", choices=REFITS, help=f"({paper.refit})")
+    cem.add_argument(
+        "--widening",
+        type=lambda v: v if v == "paper" else float(v),
+        help=f"uniform refit widening w, or 'paper' for (n+2)/n ({paper.widening})",
+    )
+
+
+def cem_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The CEM settings the user gave with :func:`add_cem_flags`' flags."""
+    from cc_envs.core import CEMSettings
+
+    return given(**{name: getattr(args, name) for name in CEMSettings.field_names()})
+
+
+
+def given(**options: Any) -> dict[str, Any]:
+    """The options the user set (argparse leaves the others None); values as argparse parsed them."""
+    return {k: v for k, v in options.items() if v is not None}
