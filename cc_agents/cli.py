@@ -240,6 +240,7 @@ def add_discover_parser(sub: Any) -> None:
     disc.set_defaults(func=_discover)
 
 
+# Long by design: one add_argument per DiscoverySettings field, in the order --help shows them.
 def add_discovery_flags(disc: argparse.ArgumentParser) -> None:
     """The flags of :class:`~cc_agents.discovery.DiscoverySettings` beyond the CEM (None when not
     given: the settings' defaults)."""

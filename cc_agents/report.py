@@ -113,6 +113,45 @@ def _behaviour_members(node: ExperimentNode, factors: list[dict[str, Any]]) -> l
     return [side[0] if side else None for side in sides]
 
 
+def _node_figures(
+    tree: ExperimentTree, node: ExperimentNode, population: Population, out: Path, videos: bool
+) -> tuple[np.ndarray, list[str]]:
+    """A split node's experiment run again: its trajectory plot and (``videos``) a GIF of one env of
+    each cluster; returns the node's curiosity features (M, T, F) and the files written."""
+    from cc_agents.plots import plot_clustered_trajectories, record_behaviour
+
+    assert node.plan is not None and node.bits is not None  # a split node
+    name = node.path or "root"
+    feature = _plot_feature(population)
+    trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
+    values = trajectories.features(feature)[0, :, :, 0]
+    labels = [format_factors(f) for f in trajectories.factors]
+    plot = plot_clustered_trajectories(
+        values,
+        node.bits,
+        labels,
+        out / f"trajectories_{name}.png",
+        dt=population.dt or 1.0,
+        ylabel=feature,
+        title=f"experiment {name}: {tree.env_id}, score {node.score:.4g}",
+    )
+    files = [plot.name]
+    if videos:
+        for bit, member in enumerate(_behaviour_members(node, tree.factors)):
+            if member is None:
+                continue
+            gif = record_behaviour(
+                tree.env_id,
+                tree.env_kwargs,
+                tree.factors[member],
+                node.plan,
+                node.action_repeat,
+                out / f"behaviour_{name}_bit{bit}.gif",
+            )
+            files.append(gif.name)
+    return trajectories.features(node.features)[0], files
+
+
 def write_outputs(
     tree: ExperimentTree,
     population: Population,
@@ -124,51 +163,19 @@ def write_outputs(
 
     Returns the report dict, with the printed ``table`` added.
     """
-    from cc_agents.plots import (
-        plot_clustered_trajectories,
-        plot_principal_components,
-        plot_tree,
-        record_behaviour,
-    )
+    from cc_agents.plots import plot_principal_components, plot_tree
 
     out.mkdir(parents=True, exist_ok=True)
     tree.save(out / "tree.json")
-    feature = _plot_feature(population)
     files = ["tree.json", "report.json"]
     root_features = None
     for node in tree.nodes.values():
         if node.plan is None:  # not split
             continue
-        assert node.bits is not None  # a split node has its bits
-        name = node.path or "root"
-        trajectories = population.rollout(node.plan, node.action_repeat, indices=node.env_indices)
-        values = trajectories.features(feature)[0, :, :, 0]
+        features, written = _node_figures(tree, node, population, out, videos)
+        files += written
         if not node.path:
-            root_features = trajectories.features(node.features)[0]
-        labels = [format_factors(f) for f in trajectories.factors]
-        plot = plot_clustered_trajectories(
-            values,
-            node.bits,
-            labels,
-            out / f"trajectories_{name}.png",
-            dt=population.dt or 1.0,
-            ylabel=feature,
-            title=f"experiment {name}: {tree.env_id}, score {node.score:.4g}",
-        )
-        files.append(plot.name)
-        if videos:
-            for bit, member in enumerate(_behaviour_members(node, tree.factors)):
-                if member is None:
-                    continue
-                gif = record_behaviour(
-                    tree.env_id,
-                    tree.env_kwargs,
-                    tree.factors[member],
-                    node.plan,
-                    node.action_repeat,
-                    out / f"behaviour_{name}_bit{bit}.gif",
-                )
-                files.append(gif.name)
+            root_features = features
     nodes = node_report(tree, population.factor_relations)
     summary = tree_summary(nodes)
     if tree.root.is_split:

@@ -417,6 +417,9 @@ class Rig:
         lifted = bottom_at_hold >= LIFT_HEIGHT and bottom >= LIFT_HEIGHT and in_hand
         return LiftOutcome(lifted, max(highest, 0.0), max(bottom, 0.0))
 
+    # Long by design: one physics step's grasp, computed in order -- the load to carry, the guard's
+    # push, each squeezing finger's share and squeeze window, the one common squeeze, the torques --
+    # each stage using the ones before; pieces split out would pass most of the step's state along.
     def hold_torques(
         self,
         mass: float,

@@ -149,6 +149,18 @@ class PlanningResult:
     settings: dict[str, Any] = field(default_factory=dict)
 
 
+def _additive_scale(population: Population, config: CEMSettings, weight: float) -> float:
+    """Additive's curiosity weight in reward units: ``weight`` times the summed task error of the
+    robot left at rest (the task reward's scale on this population)."""
+    shape = population.single_action_space.shape
+    assert shape is not None  # a Box (the Population checks it)
+    rest = np.broadcast_to(population.rest_action, (1, config.horizon, shape[0]))
+    rest_error = abs(float(trajectory_rewards(population.rollout(rest, config.action_repeat)).sum()))
+    return weight * rest_error
+
+
+# Long by design: the CEM loop and its curve rows share the objective's running state (the task
+# reward of the iteration's plans, each env's best progress), which a split would pass around.
 def plan_task(
     population: Population,
     planner: str,
@@ -203,14 +215,9 @@ def plan_task(
     best_progress = np.full(population.num_envs, -np.inf)
     scale = None
     scorer = curiosity or CausalCuriosity()  # the additive planner's curiosity term
+    features = scorer.features or population.default_curiosity_features
     if planner == "additive":
-        features = scorer.features or population.default_curiosity_features
-        shape = population.single_action_space.shape
-        assert shape is not None  # a Box (the Population checks it)
-        act_dim = shape[0]
-        rest = np.broadcast_to(population.rest_action, (1, config.horizon, act_dim))
-        rest_error = abs(float(trajectory_rewards(population.rollout(rest, repeat)).sum()))
-        scale = settings.additive_weight * rest_error
+        scale = _additive_scale(population, config, settings.additive_weight)
 
     curve: list[dict[str, float]] = []
     external = np.empty(0)  # the task reward of every plan of the current iteration

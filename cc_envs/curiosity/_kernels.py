@@ -357,6 +357,8 @@ def _pack_batch(a, b, ia, ib, n_feat, scale):
     return xs, yr
 
 
+# Long by design: one compiled loop nest over the pairs and the DP cells, its four recursions inline
+# (a call per cell, or per recursion, would cost numba the inlining the hot loop depends on).
 @njit(**_OPTS)
 def _solve_batch(xs, yr, nb, mode, cost_bound):
     """Final DP value ``R[T1, T2]`` of the ``nb`` pairs packed by ``_pack_batch``; returns ``(nb,)``.
