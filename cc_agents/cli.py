@@ -244,7 +244,7 @@ def add_discover_parser(sub: Any) -> None:
 def add_discovery_flags(disc: argparse.ArgumentParser) -> None:
     """The flags of :class:`~cc_agents.discovery.DiscoverySettings` beyond the CEM (None when not
     given: the settings' defaults)."""
-    from cc_agents.discovery import NOVELTY_MEASURES, NOVELTY_REFERENCES
+    from cc_agents.discovery.settings import NOVELTY_MEASURES, NOVELTY_REFERENCES
 
     disc.add_argument(
         "--novelty",

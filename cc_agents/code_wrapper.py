@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from cc_agents.context import causal_base
-from cc_agents.discovery import ExperimentTree
-from cc_agents.inference import infer_both
+
+if TYPE_CHECKING:  # the discovery stack (numba, SciPy) loads when a wrapper is built, not before
+    from cc_agents.discovery import ExperimentTree
 
 NOT_SPLIT = -1.0
 """The binary code's value at a level below a node that was not split."""
@@ -78,6 +79,8 @@ class CausalCode(gym.ObservationWrapper):
     ) -> None:
         super().__init__(env)
         base = causal_base(env, "CausalCode")
+        from cc_agents.discovery import ExperimentTree
+
         if not isinstance(tree, ExperimentTree):
             raise ValueError(f"tree must be an ExperimentTree, got {type(tree).__name__}")
         if code not in CODES:
@@ -140,6 +143,8 @@ class CausalCode(gym.ObservationWrapper):
         if coded is None:
             twin = causal_base(self._twin, "CausalCode's twin")
             twin.set_factors(**self._coding_factors(json.loads(key)))
+            from cc_agents.inference import infer_both
+
             coded = infer_both(self._twin, self.tree)
             self.codes[key] = coded
         return coded

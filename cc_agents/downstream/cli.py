@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from cc_agents.downstream.planners import PLANNERS, TASK_ENVS, DownstreamSettings
+from cc_agents.downstream.settings import PLANNERS, TASK_ENVS, DownstreamSettings
 
 
 def add_parser(sub: Any) -> None:

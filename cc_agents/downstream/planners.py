@@ -31,45 +31,14 @@ import numpy as np
 
 from cc_agents.cem import CEM
 from cc_agents.discovery import ExperimentTree
+from cc_agents.downstream.settings import DownstreamSettings, check_planner
 from cc_agents.progress import ProgressFactory, progress_bar
 from cc_envs.core import CEMSettings
 from cc_envs.curiosity import CausalCuriosity
 from cc_envs.population import Population, Trajectories
 
-PLANNERS = ("curious", "vanilla", "additive")
-"""The planners: the discovered plan fine-tuned, CEM from scratch, CEM on reward + curiosity."""
-TASK_ENVS = {"lifting": "CausalLifting-v0", "travel": "CausalTravel-v0"}
-"""Task name -> env ID."""
-DISCOVERY_ENV = "CausalMass-v0"
-"""Where Curious's plan is discovered: the Mass scene (run with the task's fingertip friction)."""
 FLOOR_SCORE = -1.0
 """Additive: the curiosity of a degenerate split (the silhouette's floor)."""
-
-
-@dataclass(frozen=True)
-class DownstreamSettings:
-    """What the planners do beyond the CEM budget (defaults stated in the module doc)."""
-
-    curious_width: float = 0.25
-    """Curious: half-width of the first search box about the discovered plan (action units, of 2)."""
-    additive_weight: float = 1.0
-    """Additive: weight of the curiosity score, in units of the rest plan's summed task error."""
-
-    def __post_init__(self) -> None:
-        for name in ("curious_width", "additive_weight"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < np.inf:
-                raise ValueError(f"{name} must be a number > 0, got {value!r}")
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-
-def check_planner(planner: str) -> str:
-    """``planner``, or a ``ValueError`` naming the planners."""
-    if planner not in PLANNERS:
-        raise ValueError(f"unknown planner {planner!r}; choose one of {PLANNERS}")
-    return planner
 
 
 def trajectory_rewards(trajectories: Trajectories) -> np.ndarray:

@@ -27,15 +27,8 @@ from typing import Any
 import numpy as np
 
 from cc_agents.discovery import ExperimentTree, discover
-from cc_agents.downstream.planners import (
-    DISCOVERY_ENV,
-    TASK_ENVS,
-    DownstreamSettings,
-    check_planner,
-    discovery_timesteps,
-    evaluate_plan,
-    plan_task,
-)
+from cc_agents.downstream.planners import discovery_timesteps, evaluate_plan, plan_task
+from cc_agents.downstream.settings import DISCOVERY_ENV, TASK_ENVS, DownstreamSettings, check_planner
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.progress import ProgressFactory
 from cc_envs import make_population

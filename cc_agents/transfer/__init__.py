@@ -14,18 +14,45 @@
 Needs the ``rl`` extra (stable-baselines3, torch).
 """
 
-from cc_agents.transfer.agents import (
-    AGENTS,
-    TRANSFER_CODES,
-    agent_label,
-    make_agent_env,
-    make_training_vec_env,
-    parse_label,
-)
-from cc_agents.transfer.evaluate import evaluate_run
-from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
-from cc_agents.transfer.run import TransferConfig, load_model, setup_tree, train_agent
-from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from cc_agents._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from cc_agents.transfer.agents import (
+        AGENTS,
+        TRANSFER_CODES,
+        agent_label,
+        make_agent_env,
+        make_training_vec_env,
+        parse_label,
+    )
+    from cc_agents.transfer.evaluate import evaluate_run
+    from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
+    from cc_agents.transfer.run import TransferConfig, load_model, setup_tree, train_agent
+    from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
+
+_EXPORTS = {
+    "AGENTS": "cc_agents.transfer.agents",
+    "TRANSFER_CODES": "cc_agents.transfer.agents",
+    "agent_label": "cc_agents.transfer.agents",
+    "make_agent_env": "cc_agents.transfer.agents",
+    "make_training_vec_env": "cc_agents.transfer.agents",
+    "parse_label": "cc_agents.transfer.agents",
+    "evaluate_run": "cc_agents.transfer.evaluate",
+    "PPO_PRESETS": "cc_agents.transfer.ppo",
+    "PPOSettings": "cc_agents.transfer.ppo",
+    "ppo_preset": "cc_agents.transfer.ppo",
+    "TransferConfig": "cc_agents.transfer.run",
+    "load_model": "cc_agents.transfer.run",
+    "setup_tree": "cc_agents.transfer.run",
+    "train_agent": "cc_agents.transfer.run",
+    "SETUPS": "cc_agents.transfer.setups",
+    "TransferSetup": "cc_agents.transfer.setups",
+    "get_setup": "cc_agents.transfer.setups",
+}
 
 __all__ = [
     "AGENTS",
@@ -46,3 +73,5 @@ __all__ = [
     "setup_tree",
     "train_agent",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

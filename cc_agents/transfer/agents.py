@@ -25,15 +25,17 @@ import json
 import signal
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from cc_agents.code_wrapper import CODES, CausalCode
 from cc_agents.context import FactorSchedule, VisibleFactors
-from cc_agents.discovery import ExperimentTree
 from cc_agents.transfer.setups import FactorSet, TransferSetup
+
+if TYPE_CHECKING:
+    from cc_agents.discovery import ExperimentTree
 
 AGENTS = ("causal", "generalist", "specialist", "oracle")
 """The agents: causally-curious (z), Generalist, Specialist and Oracle (true factors)."""
