@@ -323,21 +323,16 @@ def make_population(
         Passed to every ``gym.make`` (e.g. ``frame_skip=1``, ``robot="pro"``).
     """
     if factors is None:
-        probe = gym.make(env_id, **env_kwargs)
-        base = probe.unwrapped
-        if not isinstance(base, CausalEnv):
-            probe.close()
-            raise ValueError(f"{env_id} is not a causal env (its env is not a cc_envs.core.CausalEnv)")
+        # The grid and the training space are data of the env's class: no probe env is built.
+        from cc_envs.core import factors_of
+
+        make_only = {"max_episode_steps", "disable_env_checker"}  # gym.make's, not the env's
+        declared = factors_of(env_id, **{k: v for k, v in env_kwargs.items() if k not in make_only})
         if num_envs is None:
-            factors = base.experiment_grid()
+            factors = [dict(f) for f in declared.experiment_grid]
         else:
-            try:
-                check_int("num_envs", num_envs, 2)
-            except ValueError:
-                probe.close()
-                raise
-            factors = base.training_space.sample(int(num_envs), np.random.default_rng(seed))
-        probe.close()
+            check_int("num_envs", num_envs, 2)
+            factors = declared.training_space.sample(int(num_envs), np.random.default_rng(seed))
     elif num_envs is not None and num_envs != len(factors):
         raise ValueError(f"num_envs={num_envs} does not match the {len(factors)} factor dicts given")
     return Population(env_id, factors, workers=workers, executor=executor, env_kwargs=env_kwargs)
