@@ -106,7 +106,8 @@ class RayExecutor(Executor):
 def dask_executor(client: Any, retries: int = 2) -> Executor:
     """A Dask client's executor for rollouts: ``client.get_executor(pure=False, retries=retries)``
     (see the module doc)."""
-    return client.get_executor(pure=False, retries=check_int("retries", retries, 0))
+    retries = check_int("retries", retries, 0)  # before the client is used
+    return client.get_executor(pure=False, retries=retries)
 
 
 def executor_capacity(executor: Executor | None) -> int | None:
