@@ -33,6 +33,7 @@ import numpy as np
 import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the IDs)
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 
 HORIZON, REPEAT = 6, 33
@@ -139,16 +140,6 @@ def run(env_id: str, repeats: int, episodes: int, seed: int) -> dict:
     }
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
@@ -156,7 +147,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10, help="198-step episodes per loop and repeat")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
     result = {**run(args.env, args.repeats, args.episodes, args.seed), "quick": args.quick}
     rates = result["median_steps_per_second"]
     print(f"{args.env}, frame_skip 1, {result['steps_per_repeat']} steps x {args.repeats} repeats (median)")

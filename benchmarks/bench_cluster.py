@@ -41,6 +41,7 @@ import time
 
 import numpy as np
 
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
@@ -52,16 +53,6 @@ ENV = "CausalShapeSizeMass-v0"
 QUICK = {"envs": 4, "plans": 2, "repeats": 1}
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--plans", type=int, default=30)
@@ -71,7 +62,7 @@ def main() -> None:
         "--envs", type=int, default=None, help="sample this many envs (default: the paper's grid)"
     )
     parser.add_argument("--out", default=None, help="also write the numbers as JSON here")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
     w = args.workers
 
     import ray

@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
@@ -55,16 +56,6 @@ def paper_code_score(x: np.ndarray) -> float:
     return float(silhouette_score(x, labels, metric="dtw"))
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
@@ -74,7 +65,7 @@ def main() -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
 
     rng = np.random.default_rng(args.seed)
     plans = rng.uniform(-1.0, 1.0, size=(args.plans, 6, 9))

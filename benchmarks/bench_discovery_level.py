@@ -25,6 +25,7 @@ from collections import defaultdict
 
 import cc_envs.curiosity.curiosity as curiosity_module
 from cc_agents import discover
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
@@ -51,16 +52,6 @@ def timed(stage: str, fn):
     return wrapper
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
@@ -74,7 +65,7 @@ def main() -> None:
     )
     parser.add_argument("--iterations", type=int, default=None, help="CEM iterations (default: the env's)")
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
     # The CEM budget the command line gives; discover takes the env's experiment defaults for the rest.
     budget = {"num_plans": args.num_plans, "iterations": args.iterations}
     budget = {k: v for k, v in budget.items() if v is not None}

@@ -33,6 +33,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
@@ -71,16 +72,6 @@ def raw_mj_step(envs: list[gym.Env], plans: np.ndarray, repeat: int) -> float:
     return time.perf_counter() - start
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalHopper-v0")
@@ -90,7 +81,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
 
     population = make_population(args.env, num_envs=args.envs, seed=args.seed, workers=args.threads)
     horizon = population.experiment_defaults.horizon

@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs import make_population
 
@@ -74,16 +75,6 @@ def raw_engine(env: gym.Env, plans: np.ndarray) -> float:
     return time.perf_counter() - start
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="CausalShapeSizeMass-v0")
@@ -95,7 +86,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None)
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
 
     plans = np.random.default_rng(args.seed).uniform(-1.0, 1.0, size=(args.plans, 6, 9))
     population = make_population(args.env, num_envs=args.envs, seed=args.seed, workers=args.workers)

@@ -45,6 +45,7 @@ import numpy as np
 import tslearn
 from tslearn.metrics import cdist_soft_dtw
 
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_envs.curiosity._kernels import _bounds, _cost_bound, exp_domain_fits
 from cc_envs.curiosity.distances import pairwise_distances
@@ -170,16 +171,6 @@ def _print_table(rows: list[dict]) -> None:
         )
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument(
@@ -192,7 +183,7 @@ def main() -> None:
     parser.add_argument("--gamma", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="write the results as JSON to this file")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
 

@@ -31,6 +31,7 @@ import gymnasium as gym
 
 import cc_envs  # noqa: F401
 from cc_agents import CausalCode, discover
+from cc_agents.cli_flags import parse_with_quick
 from cc_agents.io import write_json_atomic
 from cc_agents.transfer import get_setup, make_training_vec_env, ppo_preset
 from cc_envs import make_population
@@ -89,16 +90,6 @@ def coding_cost(repeats: int) -> float:
     return statistics.median(times)
 
 
-def _parse_args(parser: argparse.ArgumentParser) -> argparse.Namespace:
-    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {QUICK} unless given")
-    args = parser.parse_args()
-    if args.quick:
-        # Quick sizes replace only the defaults: a size given on the command line still wins.
-        parser.set_defaults(**QUICK)
-        args = parser.parse_args()
-    return args
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=6000)
@@ -106,7 +97,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write the figures as JSON")
-    args = _parse_args(parser)
+    args = parse_with_quick(parser, QUICK)
     preset = ppo_preset("trifinger", n_envs=args.envs, **(QUICK_PPO if args.quick else {}))
     kwargs = preset.sb3_kwargs()
     # The plain run collects the same rollout with one env: n_steps x n_envs steps per update.

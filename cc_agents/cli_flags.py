@@ -50,3 +50,15 @@ def cem_flags(args: argparse.Namespace) -> dict[str, Any]:
 def given(**options: Any) -> dict[str, Any]:
     """The options the user set (argparse leaves the others None); values as argparse parsed them."""
     return {k: v for k, v in options.items() if v is not None}
+
+
+def parse_with_quick(parser: argparse.ArgumentParser, quick: dict[str, Any]) -> argparse.Namespace:
+    """Parse the command line with a ``--quick`` flag: a smoke run in seconds whose sizes ``quick``
+    replace only the defaults, so that a size given on the command line still wins (the benchmarks'
+    quick mode)."""
+    parser.add_argument("--quick", action="store_true", help=f"smoke run in seconds: {quick} unless given")
+    args = parser.parse_args()
+    if args.quick:
+        parser.set_defaults(**quick)
+        args = parser.parse_args()
+    return args

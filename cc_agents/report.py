@@ -115,9 +115,9 @@ def _behaviour_members(node: ExperimentNode, factors: list[dict[str, Any]]) -> l
 
 def _node_figures(
     tree: ExperimentTree, node: ExperimentNode, population: Population, out: Path, videos: bool
-) -> tuple[np.ndarray, list[str]]:
+) -> tuple[np.ndarray | None, list[str]]:
     """A split node's experiment run again: its trajectory plot and (``videos``) a GIF of one env of
-    each cluster; returns the node's curiosity features (M, T, F) and the files written."""
+    each cluster; returns the root's curiosity features (M, T, F; None below it) and the files."""
     from cc_agents.plots import plot_clustered_trajectories, record_behaviour
 
     assert node.plan is not None and node.bits is not None  # a split node
@@ -149,7 +149,8 @@ def _node_figures(
                 out / f"behaviour_{name}_bit{bit}.gif",
             )
             files.append(gif.name)
-    return trajectories.features(node.features)[0], files
+    root_features = None if node.path else trajectories.features(node.features)[0]
+    return root_features, files
 
 
 def write_outputs(

@@ -417,9 +417,6 @@ class Rig:
         lifted = bottom_at_hold >= LIFT_HEIGHT and bottom >= LIFT_HEIGHT and in_hand
         return LiftOutcome(lifted, max(highest, 0.0), max(bottom, 0.0))
 
-    # Long by design: one physics step's grasp, computed in order -- the load to carry, the guard's
-    # push, each squeezing finger's share and squeeze window, the one common squeeze, the torques --
-    # each stage using the ones before; pieces split out would pass most of the step's state along.
     def hold_torques(
         self,
         mass: float,
@@ -474,18 +471,11 @@ class Rig:
         tuple
             The torques (9,) and the common squeeze (the next step's ``common``).
         """
-        omega = 15.0
-        accel = omega**2 * (reference - position) - 2.0 * omega * velocity
+        accel = 15.0**2 * (reference - position) - 2.0 * 15.0 * velocity  # critically damped, 15 rad/s
         carry = ramp * mass * (np.array([0.0, 0.0, _G]) + accel) / sum(squeeze)
         _, _, tips, vel, jacs, g = self.state()
-        guard_finger = squeeze.index(False) if False in squeeze else None
-        guard_dir = np.zeros(3)
-        if guard_finger is not None:
-            guard_dir = np.array([*(rotation @ -outward[guard_finger])[:2], 0.0])
-            guard_dir /= max(float(np.linalg.norm(guard_dir)), 1e-9)
-        guard = 0.5 * min(self.mu, 1.0) * common if self.shape == "cube" else 0.0
-        # Each squeezing finger: contact normal n, squeeze direction h, the share of the block's
-        # load it carries, its own tracking (both orthogonal to h: along h the squeeze decides).
+        guard, guard_dir = self._guard_push(rotation, outward, squeeze, common)
+        # The guard pushes along its face; each squeezing finger carries a share of the load.
         fingers: list[_Guarding | _Squeezing] = []
         for i in range(3):
             track = 300.0 * (targets[i] - tips[i]) - 6.0 * vel[i]
@@ -494,37 +484,70 @@ class Rig:
                 fingers.append((i, np.clip(track, -1.0, 1.0) + guard * guard_dir))
                 continue
             load = carry - 0.5 * guard * guard_dir  # and hold the block against the guard's push
-            n = self.closest_point(tips[i], position, rotation) - tips[i]
-            n /= max(float(np.linalg.norm(n)), 1e-9)
-            h = rotation @ -outward[i] if self.shape == "cube" else position - tips[i]
-            h = np.array([h[0], h[1], 0.0])
-            h /= max(float(np.linalg.norm(h)), 1e-9)
-            if not along_squeeze:
-                load -= (load @ h) * h
-            track -= (track @ h) * h
-            gi = g[3 * i : 3 * i + 3]
-
-            def carries(
-                a: float,
-                gi: np.ndarray = gi,
-                jac: np.ndarray = jacs[i],
-                load: np.ndarray = load,
-                h: np.ndarray = h,
-                n: np.ndarray = n,
-            ) -> bool:
-                return bool(np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0)
-
-            share = largest_share(carries)
-            load = share * load
-            fingers.append((i, load, track, h, n, squeeze_window(gi, jacs[i], load, h, n, self.mu)))
+            fingers.append(
+                self._squeezing(
+                    i, load, track, tips[i], position, rotation, outward[i], jacs[i], g, along_squeeze
+                )
+            )
         # One squeeze S for all squeezing fingers (the squeeze forces cancel): inside every
         # finger's window for its load if these overlap, else as close as each allows. Then each
         # finger adds as much of its own tracking as keeps S feasible.
-        held = [f for f in fingers if len(f) > 2]
-        lo = max(f[5][0] for f in held)
-        hi = min(f[5][1] for f in held)
+        windows = [f[5] for f in fingers if len(f) > 2]
+        lo, hi = max(w[0] for w in windows), min(w[1] for w in windows)
         grip = GRIP[self.shape] if grip is None else grip
         common = lo + grip * (hi - lo) if lo <= hi else 0.5 * (lo + hi)
+        return self._grasp_torques(fingers, common, jacs, g), common
+
+    def _guard_push(
+        self, rotation: np.ndarray, outward: np.ndarray, squeeze: list[bool], common: float
+    ) -> tuple[float, np.ndarray]:
+        """The guard's push (N; half the squeeze's friction, on a cube) and its horizontal direction
+        into its face (zero where every finger squeezes)."""
+        guard_finger = squeeze.index(False) if False in squeeze else None
+        guard_dir = np.zeros(3)
+        if guard_finger is not None:
+            guard_dir = np.array([*(rotation @ -outward[guard_finger])[:2], 0.0])
+            guard_dir /= max(float(np.linalg.norm(guard_dir)), 1e-9)
+        return (0.5 * min(self.mu, 1.0) * common if self.shape == "cube" else 0.0), guard_dir
+
+    def _squeezing(
+        self,
+        i: int,
+        load: np.ndarray,
+        track: np.ndarray,
+        tip: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        outward: np.ndarray,
+        jac: np.ndarray,
+        g: np.ndarray,
+        along_squeeze: bool,
+    ) -> _Squeezing:
+        """A squeezing finger's part of a grasp step (:meth:`hold_torques`): its contact normal n,
+        squeeze direction h, the largest share of ``load`` it can carry, its tracking (both
+        orthogonal to h unless ``along_squeeze``: along h the squeeze decides) and its squeeze window."""
+        n = self.closest_point(tip, position, rotation) - tip
+        n /= max(float(np.linalg.norm(n)), 1e-9)
+        h = rotation @ -outward if self.shape == "cube" else position - tip
+        h = np.array([h[0], h[1], 0.0])
+        h /= max(float(np.linalg.norm(h)), 1e-9)
+        if not along_squeeze:
+            load = load - (load @ h) * h
+        track = track - (track @ h) * h
+        gi = g[3 * i : 3 * i + 3]
+
+        def carries(a: float) -> bool:
+            return bool(np.subtract(*squeeze_window(gi, jac, a * load, h, n, self.mu)) <= 0.0)
+
+        load = largest_share(carries) * load
+        return (i, load, track, h, n, squeeze_window(gi, jac, load, h, n, self.mu))
+
+    def _grasp_torques(
+        self, fingers: list[_Guarding | _Squeezing], common: float, jacs: list[np.ndarray], g: np.ndarray
+    ) -> np.ndarray:
+        """The joint torques (9,) of a grasp step: each guard's force as it is; each squeezing
+        finger's load, the common squeeze (clipped into its window) and as much of its own
+        tracking as keeps that squeeze feasible."""
         tau = np.empty(9)
         for f in fingers:
             i = f[0]
@@ -550,7 +573,7 @@ class Rig:
 
             force = load + largest_share(fits) * track + s * h
             tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], force)
-        return tau, common
+        return tau
 
     # -- push -----------------------------------------------------------------------------------
     def push_points(self, position: np.ndarray, heading: float) -> tuple[list[int], np.ndarray]:

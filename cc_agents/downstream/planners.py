@@ -128,8 +128,100 @@ def _additive_scale(population: Population, config: CEMSettings, weight: float) 
     return weight * rest_error
 
 
-# Long by design: the CEM loop and its curve rows share the objective's running state (the task
-# reward of the iteration's plans, each env's best progress), which a split would pass around.
+class _TaskObjective:
+    """The CEM's objective on a task population: the plans' mean task reward (Additive: the summed
+    reward plus ``scale`` x the curiosity score). Keeps what the curve reports: the task reward of
+    the last call's plans (``external``) and each env's furthest progress along its goal."""
+
+    def __init__(
+        self,
+        population: Population,
+        repeat: int,
+        curiosity: CausalCuriosity,
+        scale: float | None,
+    ) -> None:
+        self.population, self.repeat, self.curiosity, self.scale = population, repeat, curiosity, scale
+        self.features = curiosity.features or population.default_curiosity_features
+        self.best_progress = np.full(population.num_envs, -np.inf)
+        self.external = np.empty(0)
+
+    def __call__(self, plans: np.ndarray) -> np.ndarray:
+        trajectories = self.population.rollout(plans, self.repeat)
+        rewards = trajectory_rewards(trajectories)
+        np.maximum(self.best_progress, goal_progress(trajectories).max(axis=0), out=self.best_progress)
+        self.external = rewards.mean(axis=1)
+        if self.scale is None:
+            return rewards.mean(axis=1)
+        x = trajectories.features(self.features)
+        curious = np.array([self.curiosity.evaluate(x[p]).score for p in range(len(plans))])
+        return rewards.sum(axis=1) + self.scale * np.where(np.isfinite(curious), curious, FLOOR_SCORE)
+
+
+def _planner_cem(
+    population: Population,
+    planner: str,
+    seed: int,
+    start_plan: np.ndarray | None,
+    settings: DownstreamSettings,
+    config: CEMSettings,
+) -> CEM:
+    """The planner's CEM after the input checks (see :func:`plan_task`): Curious's starts about the
+    discovered plan, the others' from the uniform box."""
+    check_planner(planner)
+    if "goal_position" not in population.observation_slices:
+        raise ValueError(f"{population.env_id} has no goals: plan_task needs a downstream task population")
+    if (planner == "curious") != (start_plan is not None):
+        raise ValueError("the curious planner needs start_plan (the discovered plan), the others take none")
+    cem = CEM.from_settings(config, population.single_action_space, seed=np.random.default_rng(seed))
+    if start_plan is not None:
+        cem.start_from(np.asarray(start_plan, dtype=np.float64), settings.curious_width)
+    return cem
+
+
+def _search(
+    cem: CEM,
+    objective: _TaskObjective,
+    iterations: int,
+    curious: bool,
+    steps_before: int,
+    description: str,
+    progress: bool | ProgressFactory,
+) -> tuple[list[dict[str, float]], float, float | None]:
+    """The CEM run on ``objective``: the curve (one row per iteration; timesteps counted from
+    ``steps_before``), the task reward of the best plan so far and (``curious``) of the start plan."""
+    population = objective.population
+    curve: list[dict[str, float]] = []
+    bar = progress_bar(progress, description, iterations)
+    best_external = -np.inf
+    start_reward = None
+    try:
+        for iteration in range(iterations):
+            plans = cem.ask()
+            scores = objective(plans)
+            before = cem.best_score
+            cem.tell(plans, scores)
+            top = int(np.argmax(np.where(np.isnan(scores), -np.inf, scores)))
+            external = objective.external
+            if cem.best_score > before or iteration == 0:
+                best_external = external[top]
+            if iteration == 0 and curious:
+                start_reward = float(external[0])
+            curve.append(
+                {
+                    "iteration": iteration,
+                    "timesteps": int(population.simulated_steps - steps_before),
+                    "reward_best": float(external[top]),
+                    "reward_mean": float(external.mean()),
+                    "reward_best_so_far": float(best_external),
+                }
+            )
+            bar.update(1)
+            bar.set_postfix_str(f"reward {best_external:.3g}")
+    finally:
+        bar.close()
+    return curve, float(best_external), start_reward
+
+
 def plan_task(
     population: Population,
     planner: str,
@@ -169,67 +261,20 @@ def plan_task(
         For an unknown planner or CEM setting, Curious without a plan (or a plan of another shape),
         a plan given to another planner, or a population without goals.
     """
-    check_planner(planner)
     settings = settings or DownstreamSettings()
-    if "goal_position" not in population.observation_slices:
-        raise ValueError(f"{population.env_id} has no goals: plan_task needs a downstream task population")
     config: CEMSettings = population.experiment_defaults.updated(**cem_settings)
-    if (planner == "curious") != (start_plan is not None):
-        raise ValueError("the curious planner needs start_plan (the discovered plan), the others take none")
-    cem = CEM.from_settings(config, population.single_action_space, seed=np.random.default_rng(seed))
-    if start_plan is not None:
-        cem.start_from(np.asarray(start_plan, dtype=np.float64), settings.curious_width)
+    cem = _planner_cem(population, planner, seed, start_plan, settings, config)
     repeat = config.action_repeat
     steps_before = population.simulated_steps
-    best_progress = np.full(population.num_envs, -np.inf)
     scale = None
-    scorer = curiosity or CausalCuriosity()  # the additive planner's curiosity term
-    features = scorer.features or population.default_curiosity_features
     if planner == "additive":
         scale = _additive_scale(population, config, settings.additive_weight)
-
-    curve: list[dict[str, float]] = []
-    external = np.empty(0)  # the task reward of every plan of the current iteration
-
-    def objective(plans: np.ndarray) -> np.ndarray:
-        nonlocal external
-        trajectories = population.rollout(plans, repeat)
-        rewards = trajectory_rewards(trajectories)
-        np.maximum(best_progress, goal_progress(trajectories).max(axis=0), out=best_progress)
-        external = rewards.mean(axis=1)
-        if planner != "additive":
-            return rewards.mean(axis=1)
-        x = trajectories.features(features)
-        curious = np.array([scorer.evaluate(x[p]).score for p in range(len(plans))])
-        return rewards.sum(axis=1) + scale * np.where(np.isfinite(curious), curious, FLOOR_SCORE)
-
-    bar = progress_bar(progress, f"{planner} on {population.env_id}", config.iterations)
-    best_external = -np.inf
-    start_reward = None
-    try:
-        for iteration in range(config.iterations):
-            plans = cem.ask()
-            scores = objective(plans)
-            before = cem.best_score
-            cem.tell(plans, scores)
-            top = int(np.argmax(np.where(np.isnan(scores), -np.inf, scores)))
-            if cem.best_score > before or iteration == 0:
-                best_external = external[top]
-            if iteration == 0 and start_plan is not None:
-                start_reward = float(external[0])
-            curve.append(
-                {
-                    "iteration": iteration,
-                    "timesteps": int(population.simulated_steps - steps_before),
-                    "reward_best": float(external[top]),
-                    "reward_mean": float(external.mean()),
-                    "reward_best_so_far": float(best_external),
-                }
-            )
-            bar.update(1)
-            bar.set_postfix_str(f"reward {best_external:.3g}")
-    finally:
-        bar.close()
+    objective = _TaskObjective(population, repeat, curiosity or CausalCuriosity(), scale)
+    description = f"{planner} on {population.env_id}"
+    curious = start_plan is not None
+    curve, best_external, start_reward = _search(
+        cem, objective, config.iterations, curious, steps_before, description, progress
+    )
     assert cem.best_plan is not None  # told at least one iteration
     return PlanningResult(
         planner=planner,
@@ -238,7 +283,7 @@ def plan_task(
         action_repeat=int(repeat),
         best_reward=float(best_external),
         timesteps=int(population.simulated_steps - steps_before),
-        progress=[float(v) for v in best_progress],
+        progress=[float(v) for v in objective.best_progress],
         start_reward=start_reward,
         additive_scale=scale,
         settings={**asdict(config), **settings.to_dict()},

@@ -409,14 +409,13 @@ class TransferRun:
             self.learn(callbacks)
             wall = self.state["wall_s"] + time.perf_counter() - self._start
             _save_model(self.model, self.out / "model.zip")
-            stats, zero_shot = callbacks[0], callbacks[1]
             result = _finish(
                 self.config,
                 self.setup,
                 self.out,
                 self.model,
-                stats,
-                zero_shot,
+                self._stats,
+                self._zero_shot,
                 self.eval_env,
                 self.tree,
                 wall,
