@@ -28,7 +28,14 @@ import gymnasium as gym
 
 import cc_envs
 import registrations
-from cc_agents.cli_flags import EXECUTOR_HELP, add_cem_flags, cem_flags, given
+from cc_agents.cli_flags import (
+    EXECUTOR_HELP,
+    add_cem_flags,
+    add_simulator_flag,
+    cem_flags,
+    given,
+    simulator_kwargs,
+)
 from cc_agents.io import json_argument
 
 
@@ -132,8 +139,11 @@ def _discover(args: argparse.Namespace) -> int:
     curiosity, settings = _curiosity_of(args), _discovery_settings_of(args)
     checkpoint, shallower = _resume_of(args)
     start = time.perf_counter()
+    env_kwargs = simulator_kwargs(args.simulator, env_id=args.env)
     executor, close_executor = executor_from_address(args.executor) if args.executor else (None, None)
-    population = make_population(args.env, factors=args.factors, workers=args.workers, executor=executor)
+    population = make_population(
+        args.env, factors=args.factors, workers=args.workers, executor=executor, **env_kwargs
+    )
     try:
         tree = discover(
             population,
@@ -232,6 +242,7 @@ def add_discover_parser(sub: Any) -> None:
         "shallower run with the same env, seed and settings: deepen it to --levels",
     )
     disc.add_argument("--executor", default=None, help=EXECUTOR_HELP)
+    add_simulator_flag(disc)
     add_cem_flags(disc)
     add_discovery_flags(disc)
     add_curiosity_flags(disc)

@@ -15,6 +15,39 @@ EXECUTOR_HELP = (
 )
 
 
+def add_simulator_flag(parser: argparse.ArgumentParser) -> None:
+    """``--simulator``: the TriFinger scenes' simulator (dest ``simulator``, None when not given)."""
+    from cc_envs.manipulation.scene import simulators
+
+    parser.add_argument(
+        "--simulator",
+        choices=simulators(),
+        default=None,
+        help="the TriFinger scenes' simulator (default: pybullet; mujoco: the same scenes, faster)",
+    )
+
+
+def simulator_kwargs(
+    simulator: str | None, env_kwargs: dict[str, Any] | None = None, env_id: str | None = None
+) -> dict[str, Any]:
+    """``env_kwargs`` with ``--simulator`` added, or a ``ValueError`` where they disagree (an
+    ``--env-kwargs`` naming another simulator) or the env has no simulator to choose."""
+    out = dict(env_kwargs or {})
+    if simulator is None:
+        return out
+    if "simulator" in out and out["simulator"] != simulator:
+        raise ValueError(
+            f"--simulator {simulator} and --env-kwargs simulator={out['simulator']!r} disagree: give one"
+        )
+    if env_id is not None:
+        from cc_envs.core import simulator_of
+
+        if simulator_of(env_id) is None:
+            raise ValueError(f"--simulator: {env_id} runs on one simulator only, there is none to choose")
+    out["simulator"] = simulator
+    return out
+
+
 def add_cem_flags(parser: argparse.ArgumentParser) -> None:
     """One flag per :class:`~cc_envs.core.CEMSettings` field (dest: the field's name, None when not
     given): ``--horizon``, ``--action-repeat``, ``--plans``, ``--elite-fraction``, ``--iterations``,

@@ -94,6 +94,9 @@ class CausalCode(gym.ObservationWrapper):
                 f"the tree was discovered on {tree.env_id}, another scene than this env's "
                 f"({_scene(self._twin)[0].__name__} vs {_scene(env)[0].__name__}, robot, blocks)"
             )
+        from cc_agents.inference import check_simulator
+
+        check_simulator(env, tree, "CausalCode")
         twin_factors = set(causal_base(self._twin, "CausalCode's twin").factor_space.names)
         missing = sorted(set(base.factor_space.names) - twin_factors)
         if missing:

@@ -24,12 +24,26 @@ from cc_envs.rollout import run_plans
 
 # Keyword arguments that change how an env looks, not how it behaves.
 _PRESENTATION_KWARGS = frozenset({"render_mode", "render_width", "render_height", "factors"})
+# The simulator is compared on its own (check_simulator), its default filled in.
+_COMPARED_APART = frozenset({"simulator"})
 
 
 def _effective_kwargs(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
     registered = dict(gym.spec(env_id).kwargs)
     registered.update(kwargs)
-    return {k: v for k, v in registered.items() if k not in _PRESENTATION_KWARGS}
+    return {k: v for k, v in registered.items() if k not in _PRESENTATION_KWARGS | _COMPARED_APART}
+
+
+def check_simulator(env: gym.Env, tree: ExperimentTree, user: str) -> None:
+    """Raise ``ValueError`` if ``env`` runs on another simulator than the one ``tree`` was
+    discovered on: its experiments and clusters describe that simulator's physics only."""
+    simulator = getattr(env.unwrapped, "simulator", None)
+    if simulator != tree.simulator:
+        raise ValueError(
+            f"{user}: the tree was discovered on {tree.simulator!r}, this env runs on {simulator!r}; "
+            f"a tree's experiments and clusters hold for its simulator only (discover one with "
+            f"--simulator {simulator})"
+        )
 
 
 def check_env_matches(env: gym.Env, tree: ExperimentTree) -> None:
@@ -44,6 +58,7 @@ def check_env_matches(env: gym.Env, tree: ExperimentTree) -> None:
     env_id = spec.id.split(":")[-1]
     if env_id != tree.env_id:
         raise ValueError(f"the tree was discovered on {tree.env_id}, not on {env_id}")
+    check_simulator(env, tree, "infer")
     expected = _effective_kwargs(tree.env_id, tree.env_kwargs)
     got = _effective_kwargs(env_id, spec.kwargs)
     if expected != got:

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
+# First, before any module that imports MuJoCo: MuJoCo reads MUJOCO_GL when it is imported.
+from cc_envs.headless import HEADLESS  # noqa: F401
+
+# isort: split
 import registrations
 from cc_envs.core import CausalEnv, CEMSettings
 from cc_envs.factors import Factor, FactorSpace, FactorValue

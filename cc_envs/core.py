@@ -63,6 +63,14 @@ In ``reset`` and ``step``
 
 Every experiment starts its envs from one common state: a causal env has no reset noise by
 default, so that the factors are the only difference between the envs of a population.
+
+Simulators
+----------
+An env family on more than one simulator keeps its task logic in one class above a simulator
+seam and takes a ``simulator`` argument; the TriFinger envs do (``"pybullet"``, ``"mujoco"``;
+:mod:`cc_envs.manipulation.scene`, where a new simulator registers). A class attribute
+``simulator`` holds the default, :func:`simulator_of` reads it for an ID and its kwargs, trees
+record it, and inference refuses a tree of another simulator.
 """
 
 from __future__ import annotations
@@ -195,6 +203,16 @@ def factors_of(env_id: str, **kwargs: Any) -> FactorDeclaration:
     """
     spec = gym.spec(env_id)
     return _causal_class(env_id).declare_factors(**{**spec.kwargs, **kwargs})
+
+
+def simulator_of(env_id: str, **kwargs: Any) -> str | None:
+    """The simulator an env of ``env_id`` made with ``kwargs`` runs on: the ``simulator`` argument
+    (the ID's registered kwargs with ``kwargs`` over them), else its class's default (the TriFinger
+    envs: ``"pybullet"``); None for envs with one simulator (the walkers, the pendulum)."""
+    merged = {**gym.spec(env_id).kwargs, **kwargs}
+    default = getattr(_causal_class(env_id), "simulator", None)
+    simulator = merged.get("simulator", default)
+    return None if simulator is None else str(simulator)
 
 
 def _causal_class(env_id: str) -> type[CausalEnv]:

@@ -1,7 +1,8 @@
 """The results tables of docs/results.md: discovery on an env for several seeds, every level scored.
 
 For each seed, runs ``discover`` with the defaults (the env's CEM settings, the paper's; the flags
-override the novelty and curiosity settings, ``--novelty 0`` switches the novelty term off), then
+override the novelty and curiosity settings, ``--novelty 0`` switches the novelty term off;
+``--simulator mujoco`` runs the TriFinger scenes on MuJoCo), then
 reports per level which factor each experiment isolates (alignment >= 0.9 with 25 % of the node's
 envs on each side), whether the tree is path-disentangled and level-consistent, and the wall time.
 Prints a Markdown table and, with ``--doc`` (default file: docs/results.md), replaces the block
@@ -55,6 +56,7 @@ def run(
     out: Path | None = None,
     resume: Path | None = None,
     curiosity_settings: dict | None = None,
+    simulator: str | None = None,
     **settings: float,
 ) -> list[dict]:
     """One discovery per seed; returns per-seed rows (nodes, summary, seconds, simulated steps).
@@ -62,13 +64,15 @@ def run(
     already holds for the same env, levels and settings are kept, not rerun (a campaign cut off
     resumes). With ``resume`` (the ``--out`` JSON of a shallower run saved with ``--trees``), each
     seed's saved tree is deepened instead, and its wall time is the saved run's plus the
-    deepening's. ``curiosity_settings`` are fields of the curiosity (``score``, ``resolution``)."""
+    deepening's. ``curiosity_settings`` are fields of the curiosity (``score``, ``resolution``);
+    ``simulator`` the TriFinger scenes' (None: the default, pybullet)."""
     curiosity = CausalCuriosity(**(curiosity_settings or {}))
     given = {**settings, **(curiosity_settings or {})}
     rows = []
     if out is not None and out.exists():
         saved = json.loads(out.read_text())
-        if (saved["env_id"], saved["levels"], saved.get("settings", {})) == (env_id, levels, given):
+        key = (saved["env_id"], saved["levels"], saved.get("settings", {}), saved.get("simulator"))
+        if key == (env_id, levels, given, simulator):
             rows = [row for row in saved["rows"] if row["seed"] in seeds]
     done = {row["seed"] for row in rows}
     previous = {}
@@ -76,7 +80,7 @@ def run(
         saved = json.loads(resume.read_text())
         previous = {row["seed"]: row["seconds"] for row in saved["rows"]}
         resume_trees = Path(saved["trees"])
-    population = make_population(env_id, workers=workers)
+    population = make_population(env_id, workers=workers, **({"simulator": simulator} if simulator else {}))
     try:
         for seed in seeds:
             if seed in done:
@@ -121,6 +125,8 @@ def run(
             if out is not None:  # after every seed, so that a cut-off run keeps what it measured
                 rows.sort(key=lambda row: row["seed"])
                 saved = {"env_id": env_id, "levels": levels, "settings": given, "rows": rows}
+                if simulator is not None:
+                    saved["simulator"] = simulator
                 if trees is not None:
                     saved["trees"] = str(trees.resolve())
                 write_json_atomic(out, saved)
@@ -147,8 +153,11 @@ def _choice_settings(settings: dict) -> dict:
     return stated
 
 
-def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None = None) -> str:
-    """The Markdown table of ``rows`` (``settings``: the discovery settings given, for the title)."""
+def markdown(
+    env_id: str, levels: int, rows: list[dict], settings: dict | None = None, simulator: str | None = None
+) -> str:
+    """The Markdown table of ``rows`` (``settings``: the discovery settings given, for the title;
+    ``simulator``: the TriFinger scenes', where not the default)."""
     header = [
         "seed",
         *[f"level {k}: isolated (alignment)" for k in range(levels)],
@@ -161,7 +170,8 @@ def markdown(env_id: str, levels: int, rows: list[dict], settings: dict | None =
     stated = rows[0].get("novelty_settings", settings or {}) if rows else settings or {}
     given = ", ".join(f"{k}={v}" for k, v in stated.items())
     lines = [
-        f"`{env_id}`, {levels} level(s){', ' + given if given else ''}:",
+        f"`{env_id}`{' on ' + simulator if simulator else ''}, {levels} level(s)"
+        f"{', ' + given if given else ''}:",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -234,6 +244,7 @@ def main() -> None:
     parser.add_argument("--levels", type=int, default=3)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--simulator", default=None, help="the TriFinger scenes' (default: pybullet)")
     parser.add_argument("--novelty", type=float, default=None, help="DiscoverySettings.novelty")
     parser.add_argument("--novelty-measure", default=None, help="DiscoverySettings.novelty_measure")
     parser.add_argument("--novelty-reference", default=None, help="DiscoverySettings.novelty_reference")
@@ -286,6 +297,7 @@ def main() -> None:
             saved.get("settings", {}),
             saved["rows"],
         )
+        simulator = saved.get("simulator")
     else:
         env_id, levels = args.env, args.levels
         given = {name: getattr(args, name) for name in FLAG_SETTINGS}
@@ -294,9 +306,12 @@ def main() -> None:
         out = Path(args.out) if args.out else None
         resume = Path(args.resume) if args.resume else None
         curiosity = {k: getattr(args, k) for k in ("score", "resolution") if getattr(args, k) is not None}
-        rows = run(env_id, levels, args.seeds, args.workers, trees, out, resume, curiosity, **settings)
+        simulator = args.simulator
+        rows = run(
+            env_id, levels, args.seeds, args.workers, trees, out, resume, curiosity, simulator, **settings
+        )
         settings.update(curiosity)
-    text = markdown(env_id, levels, rows, settings)
+    text = markdown(env_id, levels, rows, settings, simulator)
     print(text)
     if args.doc:
         replace_block(Path(args.doc), args.block or env_id, text)

@@ -4,7 +4,8 @@
 stood before the causal-env contract, the multi-block scene and the rollout engine were built;
 ``test_digests.py`` recomputes the digests and requires them unchanged, so that those changes
 leave every existing ID bit-identical (observations, rewards, episode ends). IDs registered later
-are recorded when they are added (``--add``: only the cases missing from the file).
+are recorded when they are added (``--add``: only the cases missing from the file), as are the
+TriFinger IDs on MuJoCo (``simulator="mujoco"``, cases ``<ID>/mujoco/...``).
 """
 
 from __future__ import annotations
@@ -81,9 +82,11 @@ def episode_digest(env_id: str, kwargs: dict, seed: int, steps: int, hold: int) 
         env.close()
 
 
-def rollout_digest(env_id: str, factors: list[dict], seed: int, horizon: int, repeat: int) -> str:
+def rollout_digest(
+    env_id: str, factors: list[dict], seed: int, horizon: int, repeat: int, **env_kwargs: object
+) -> str:
     """``Population.rollout`` of 2 random plans (drawn from ``seed``) on ``factors``, in-process."""
-    population = cc_envs.make_population(env_id, factors=factors, workers=1)
+    population = cc_envs.make_population(env_id, factors=factors, workers=1, **env_kwargs)
     try:
         space = population.single_action_space
         rng = np.random.default_rng(seed)
@@ -114,6 +117,11 @@ def compute() -> dict[str, str]:
                     {"block0_mass": 0.55, "block1_mass": 0.08},
                 ]
             out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, 6, 33)
+            # The same ID on MuJoCo: an episode per seed and the batched rollout (mujoco.rollout).
+            mujoco = {"simulator": "mujoco"}
+            for seed in SEEDS:
+                out[f"{env_id}/mujoco/episode/seed{seed}"] = episode_digest(env_id, mujoco, seed, 198, 33)
+            out[f"{env_id}/mujoco/rollout"] = rollout_digest(env_id, factors, 3, 6, 33, **mujoco)
         elif env_id in ROLLOUT_CASES:
             factors, horizon, repeat = ROLLOUT_CASES[env_id]
             out[f"{env_id}/rollout"] = rollout_digest(env_id, factors, 3, horizon, repeat)

@@ -184,6 +184,39 @@ BENCHMARKS: dict[str, Expected] = {
             for backend in ("default", "thread pool", "process pool")
         ),
     ),
+    "bench_simulators": Expected(
+        keys=frozenset({"repeats", "quick", "physics", "iteration", "vector", "ppo"}),
+        positive=(
+            "physics.ratio",
+            *(
+                f"physics.steps_per_s.{sim}.{f}"
+                for sim in ("pybullet", "mujoco")
+                for f in ("median", "spread.*")
+            ),
+            "iteration.ratio",
+            "iteration.rollout_ratio",
+            *(
+                f"iteration.simulators.{sim}.{f}"
+                for sim in ("pybullet", "mujoco")
+                for f in ("rollout_s.median", "scoring_s.median", "total_s.median", "scoring_share")
+            ),
+            "vector.ratio",
+            *(f"vector.steps_per_s.{sim}.median" for sim in ("pybullet", "mujoco")),
+            "ppo.ratio",
+            *(
+                f"ppo.simulators.{sim}.{f}"
+                for sim in ("pybullet", "mujoco")
+                for f in ("steps_per_s.median", "update_share")
+            ),
+        ),
+        counts=("repeats", "iteration.steps", "iteration.workers", "ppo.steps"),
+        printed=(
+            rf"^  mujoco / pybullet: {NUM}x$",
+            rf"^  pybullet / mujoco wall: {NUM}x \(rollouts alone {NUM}x\)$",
+            rf"^  mujoco +batched +{NUM} +{NUM} +{NUM} +{NUM}%$",
+        ),
+        slow=True,
+    ),
     "bench_softdtw": Expected(
         keys=frozenset(
             {

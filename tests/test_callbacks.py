@@ -9,7 +9,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
@@ -21,7 +20,7 @@ from cc_agents.sb3_bridge import SB3VecEnv
 from cc_envs import make_population
 from cc_envs.curiosity import CuriosityReward
 
-torch.set_num_threads(1)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _ppo(venv: object, tmp_path: Path, n_steps: int) -> PPO:

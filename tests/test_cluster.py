@@ -31,15 +31,17 @@ def _plans(act_dim: int, count: int, horizon: int) -> np.ndarray:
 
 
 CASES = {
-    "CausalMass-v0": (BLOCKS, _plans(9, 5, 3), 10),
-    "CausalHopper-v0": (WALKERS, _plans(3, 5, 10), 5),
+    "CausalMass-v0": ("CausalMass-v0", {}, BLOCKS, _plans(9, 5, 3), 10),
+    "CausalMass-v0/mujoco": ("CausalMass-v0", {"simulator": "mujoco"}, BLOCKS, _plans(9, 5, 3), 10),
+    "CausalHopper-v0": ("CausalHopper-v0", {}, WALKERS, _plans(3, 5, 10), 5),
 }
+"""Case -> (env ID, its kwargs, factors, plans, action repeat)."""
 
 
-def _local(env_id: str) -> tuple[np.ndarray, np.ndarray]:
+def _local(case: str) -> tuple[np.ndarray, np.ndarray]:
     """The local rollout's observations and its default curiosity features."""
-    factors, plans, repeat = CASES[env_id]
-    population = make_population(env_id, factors=factors, workers=1)
+    env_id, kwargs, factors, plans, repeat = CASES[case]
+    population = make_population(env_id, factors=factors, workers=1, **kwargs)
     try:
         trajectories = population.rollout(plans, repeat)
         return trajectories.observations, trajectories.features(population.default_curiosity_features)
@@ -66,14 +68,16 @@ def dask_client():
     cluster.close()
 
 
-@pytest.mark.parametrize("env_id", sorted(CASES))
-def test_rollouts_through_ray_and_dask_equal_the_local_ones(env_id: str, ray_executor, dask_client) -> None:
-    expected, expected_features = _local(env_id)
-    factors, plans, repeat = CASES[env_id]
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_rollouts_through_ray_and_dask_equal_the_local_ones(case: str, ray_executor, dask_client) -> None:
+    expected, expected_features = _local(case)
+    env_id, kwargs, factors, plans, repeat = CASES[case]
     assert executor_capacity(ray_executor) == 2 and executor_capacity(dask_executor(dask_client)) == 2
     for executor in (ray_executor, dask_executor(dask_client)):
         for workers in (1, 2, 4):
-            population = make_population(env_id, factors=factors, workers=workers, executor=executor)
+            population = make_population(
+                env_id, factors=factors, workers=workers, executor=executor, **kwargs
+            )
             try:
                 assert population.engine.backend == "executor"
                 np.testing.assert_array_equal(population.rollout(plans, repeat).observations, expected)

@@ -11,8 +11,12 @@ import pytest
 
 from cc_agents import ExperimentTree, discover, factor_alignment
 from cc_agents.cli import main
+from cc_agents.discovery.tree import TREE_VERSION
 from cc_envs import make_population
 
+# The discovery logic (checkpoints, resumes, concurrency, split choices) is the simulator's to run,
+# not to decide: these tests run it on MuJoCo's scene, five times cheaper than pybullet's.
+ON_MUJOCO = {"simulator": "mujoco"}
 SMALL = {"horizon": 3, "action_repeat": 40, "num_plans": 6, "iterations": 2}
 MASSES = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
 
@@ -72,7 +76,7 @@ def test_save_load_round_trip(small_tree: ExperimentTree, tmp_path) -> None:
     ("edit", "message"),
     [
         (lambda text: text[: len(text) // 2], "cannot read"),
-        (lambda text: text.replace('"version": 2', '"version": 99'), "version"),
+        (lambda text: text.replace(f'"version": {TREE_VERSION}', '"version": 99'), "version"),
         (lambda text: text.replace("causal-curiosity/experiment-tree", "other"), "not an experiment tree"),
         (lambda text: json.dumps({**json.loads(text), "nodes": []}), "root"),
         (lambda text: text.replace('"bits": [', '"bits": [7, '), "bits"),
@@ -386,7 +390,7 @@ def test_novelty_scores_children_against_the_root_experiment() -> None:
 
 def test_resuming_a_saved_tree_equals_discovering_from_scratch(tmp_path) -> None:
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.06, 0.09, 0.1)]
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     full = discover(pop, levels=2, seed=1, progress=False, **SMALL)
     shallow = discover(pop, levels=1, seed=1, progress=False, **SMALL)
     shallow.save(tmp_path / "tree.json")
@@ -405,7 +409,7 @@ def test_resuming_a_saved_tree_equals_discovering_from_scratch(tmp_path) -> None
     del older["settings"]["balance_minority"]
     resumed = discover(pop, levels=2, seed=1, progress=False, resume=ExperimentTree.from_dict(older), **SMALL)
     assert resumed.to_dict() == full.to_dict()
-    other = make_population("CausalSizeMass-v0", factors=factors[::-1], workers=1)
+    other = make_population("CausalSizeMass-v0", factors=factors[::-1], workers=1, **ON_MUJOCO)
     with pytest.raises(ValueError, match="factors"):
         discover(other, levels=2, seed=1, progress=False, resume=shallow, **SMALL)
     other.close()
@@ -894,7 +898,7 @@ def _stop_after(iterations: int):
 
 def test_a_checkpointed_discovery_stopped_anywhere_resumes_to_the_same_tree(tmp_path) -> None:
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     settings = {**SMALL, "iterations": 3}
     try:
         whole = discover(pop, levels=2, seed=1, progress=False, **settings).to_dict()
@@ -924,7 +928,7 @@ def test_the_nodes_of_a_level_run_at_once_and_give_the_serial_tree(tmp_path) -> 
 
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
     settings = {**SMALL, "iterations": 2}
-    serial = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    serial = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     try:
         whole = discover(serial, levels=2, seed=1, progress=False, **settings).to_dict()
     finally:
@@ -947,7 +951,7 @@ def test_the_nodes_of_a_level_run_at_once_and_give_the_serial_tree(tmp_path) -> 
         return Bar()
 
     with ThreadPoolExecutor(2) as pool:
-        pop = make_population("CausalSizeMass-v0", factors=factors, executor=pool)
+        pop = make_population("CausalSizeMass-v0", factors=factors, executor=pool, **ON_MUJOCO)
         try:
             assert discover(pop, levels=2, seed=1, progress=recording, **settings).to_dict() == whole
             # Both children of the root were searched at once: each opened before the other closed.
@@ -982,7 +986,7 @@ def test_consensus_takes_the_split_the_good_plans_agree_on_and_resumes_to_the_sa
     assert consensus_choice(scores, labels, 0.0) == 0  # no margin: the best plan
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
     settings = {**SMALL, "iterations": 2, "split_choice": "consensus", "consensus_margin": 0.2}
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     try:
         with pytest.raises(ValueError, match="consensus_margin"):
             discover(pop, consensus_margin=-1.0)
@@ -1023,7 +1027,7 @@ def test_support_takes_the_split_independent_experiments_show_and_resumes_to_the
         support_choice(scores, labels, np.array([0.5]), voters, 0.1)
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
     settings = {**SMALL, "iterations": 2, "split_choice": "support", "consensus_margin": 0.2}
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     try:
         whole = discover(pop, levels=2, seed=1, progress=False, **settings)
         root = whole.nodes[""]
@@ -1204,6 +1208,7 @@ def test_groups_beyond_chance_charges_what_the_rest_shows_only_beyond_random_spl
     q = chance_silhouette(rest, chance_five)
     assert q == chance_silhouette(rest, 1 - chance_five)  # deterministic, by split size only
     assert 0 < silhouette_score(rest, chance_five, 1) < 0.3
+
     # An experiment that splits either exactly (its own silhouette 1).
     def outcome(labels: np.ndarray) -> SimpleNamespace:
         d = (labels[:, None] != labels[None, :]).astype(float)
@@ -1234,7 +1239,7 @@ def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tre
     with pytest.raises(ValueError, match="shared_experiments"):
         DiscoverySettings(shared_experiments=1)
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     try:
         before = pop.simulated_steps
         tree = discover(pop, levels=2, seed=1, progress=False, **settings)
@@ -1291,7 +1296,7 @@ def test_restarts_search_each_experiment_again_and_keep_the_best_plan(tmp_path) 
     with pytest.raises(ValueError, match="restarts"):
         DiscoverySettings(restarts=0)
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
-    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1)
+    pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
     n = SMALL["iterations"]
     try:
         # A node's own search (the root), then a level's shared search.

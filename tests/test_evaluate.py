@@ -9,7 +9,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 import cc_envs  # noqa: F401
 from cc_agents import discover, infer
@@ -20,7 +19,7 @@ from cc_agents.transfer.evaluate import load_run, named_factor_sets
 from cc_agents.transfer.run import EVAL_SEED, summarise
 from cc_envs import make_population
 
-torch.set_num_threads(1)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TINY = {"n_envs": 1, "n_steps": 64, "n_minibatches": 2, "n_epochs": 1}
 
 

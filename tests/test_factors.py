@@ -79,10 +79,14 @@ def test_any_float_is_accepted_iff_in_range(value: float) -> None:
 
 
 def test_sample_is_seeded_in_range_and_ignores_global_state(space: FactorSpace) -> None:
-    np.random.seed(0)
-    a = space.sample(200, np.random.default_rng(7))
-    np.random.seed(1)
-    b = space.sample(200, 7)
+    saved = np.random.get_state()  # the global RNG is disturbed, then put back for other tests
+    try:
+        np.random.seed(0)
+        a = space.sample(200, np.random.default_rng(7))
+        np.random.seed(1)
+        b = space.sample(200, 7)
+    finally:
+        np.random.set_state(saved)
     assert a == b
     assert a != space.sample(200, 8)
     masses = np.array([v["mass"] for v in a])

@@ -230,7 +230,7 @@ def test_trees_of_version_one_load_and_infer_their_own_bits(path: Path) -> None:
 def test_saved_trees_name_the_graded_code_and_refuse_another(hopper_tree, tmp_path) -> None:
     path = hopper_tree.save(tmp_path / "tree.json")
     data = json.loads(path.read_text())
-    assert data["version"] == TREE_VERSION == 2 and data["graded_code"] == GRADED_CODE
+    assert data["version"] == TREE_VERSION == 3 and data["graded_code"] == GRADED_CODE
     loaded = ExperimentTree.load(path)
     np.testing.assert_array_equal(loaded.codes, hopper_tree.codes)
     data["graded_code"] = "projection/9"

@@ -212,10 +212,11 @@ def test_state_geometry_and_the_fingertip_friction(cube_rig):
     np.testing.assert_allclose(rig.closest_point(inside, position, rotation), inside)
     # The env gives the lower links the fingertip friction; a link that lost it gets it back.
     assert not ensure_fingertip_friction(rig.env, 0.5)
-    link = rig.robot.lower_links[1]
-    pb.changeDynamics(rig.robot.body, link, lateralFriction=0.2, physicsClientId=rig.client)
+    robot, client = rig.scene.robot, rig.scene.client
+    link = robot.lower_links[1]
+    pb.changeDynamics(robot.body, link, lateralFriction=0.2, physicsClientId=client)
     assert ensure_fingertip_friction(rig.env, 0.5)
-    assert pb.getDynamicsInfo(rig.robot.body, link, physicsClientId=rig.client)[1] == pytest.approx(0.5)
+    assert pb.getDynamicsInfo(robot.body, link, physicsClientId=client)[1] == pytest.approx(0.5)
     assert not ensure_fingertip_friction(rig.env, 0.5)
 
 

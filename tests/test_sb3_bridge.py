@@ -5,7 +5,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
@@ -15,7 +14,7 @@ from cc_agents.sb3_bridge import SB3VecEnv, unbatch_info
 from cc_envs import make_population
 from cc_envs.curiosity import CuriosityReward
 
-torch.set_num_threads(1)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_unbatch_info_follows_the_masks_and_nests() -> None:

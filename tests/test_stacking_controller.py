@@ -46,7 +46,7 @@ def test_the_light_block_goes_on_the_heavy_one_and_the_heavy_one_does_not_rise(r
     assert 1 <= rig.runs <= 6 and (rig.planned == 0) == (rig.runs == 1)
     rig.reset_tower(FACTORS, seed=1001)
     assert not rig.probe(1), "0.55 kg is above what the fingers lift"
-    np.testing.assert_allclose(rig.robot.read_joints()[0], rig.q0, atol=0.02)
+    np.testing.assert_allclose(rig.scene.read_joints()[0], rig.q0, atol=0.02)
     assert rig.probe(0)
 
 

@@ -70,12 +70,12 @@ def test_the_env_list_builds_no_simulator(
     import mujoco
 
     from cc_envs.classic.pendulum import CausalPendulumEnv
-    from cc_envs.manipulation.scene import TriFingerScene
+    from cc_envs.manipulation.pybullet_scene import PybulletScene
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("a simulator was built")
 
-    monkeypatch.setattr(TriFingerScene, "__init__", refuse)
+    monkeypatch.setattr(PybulletScene, "__init__", refuse)
     monkeypatch.setattr(mujoco.MjModel, "from_xml_path", refuse)
     monkeypatch.setattr(mujoco.MjModel, "from_xml_string", refuse)
     monkeypatch.setattr(dm_control.suite, "load", refuse)

@@ -14,7 +14,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from stable_baselines3 import PPO
 
 import cc_envs  # noqa: F401
@@ -37,7 +36,7 @@ from cc_agents.transfer.agents import training_sets
 from cc_agents.transfer.cli import setup_name
 from cc_envs import make_population
 
-torch.set_num_threads(1)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 REPO = Path(__file__).resolve().parents[1]
 TINY = {"n_envs": 1, "n_steps": 64, "n_minibatches": 2, "n_epochs": 1}
 

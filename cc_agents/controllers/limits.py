@@ -19,6 +19,7 @@ import pybullet as pb
 
 from cc_agents.controllers.forces import fit_torque
 from cc_agents.controllers.rig import ENV_ID, TIP_RADIUS, LiftOutcome, PushOutcome, Rig, trifinger_base
+from cc_envs.manipulation.pybullet_scene import PybulletScene
 
 Outcome = LiftOutcome | PushOutcome
 PROBES = ("lift", "push")
@@ -235,11 +236,19 @@ def measure_limits(
 
 
 # -- scene settings -----------------------------------------------------------------------------
+def pybullet_scene(env: gym.Env, user: str) -> PybulletScene:
+    """The env's pybullet scene, for the diagnostics of pybullet's own contact settings."""
+    scene = trifinger_base(env).scene
+    if not isinstance(scene, PybulletScene):
+        raise ValueError(f"{user} inspects pybullet's contact settings; this env runs on {scene.simulator!r}")
+    return scene
+
+
 def finger_dynamics(env: gym.Env) -> dict[str, tuple[float, float, float]]:
     """Lateral friction, contact stiffness and contact damping of every finger link with a collision
     shape, as the simulator has them (by joint name; -1 stiffness and damping: rigid contact)."""
-    u = trifinger_base(env)
-    robot, client = u.robot, u.client
+    scene = pybullet_scene(env, "finger_dynamics")
+    robot, client = scene.robot, scene.client
     out: dict[str, tuple[float, float, float]] = {}
     for link in range(pb.getNumJoints(robot.body, physicsClientId=client)):
         if pb.getCollisionShapeData(robot.body, link, physicsClientId=client):
@@ -277,14 +286,15 @@ def soft_contact_probe() -> dict[str, tuple[float, float]]:
         rig = Rig("cube", 0.065, 0.5)
         try:
             rig.reset(0.1)
+            scene = pybullet_scene(rig.env, "soft_contact_probe")
             if case == "soft":
-                for link in rig.robot.lower_links:
+                for link in scene.robot.lower_links:
                     pb.changeDynamics(
-                        rig.robot.body,
+                        scene.robot.body,
                         link,
                         contactStiffness=0.1,
                         contactDamping=0.05,
-                        physicsClientId=rig.client,
+                        physicsClientId=scene.client,
                     )
             top = rig.size
             above = rig.tips0.copy()
@@ -299,7 +309,8 @@ def soft_contact_probe() -> dict[str, tuple[float, float]]:
                         f = np.array([f[0], f[1], -1.5])
                     tau[3 * i : 3 * i + 3] = fit_torque(g[3 * i : 3 * i + 3], jacs[i], f)
                 rig.apply(tau)
-            contacts = pb.getContactPoints(rig.robot.body, rig.block, physicsClientId=rig.client)
+            block = scene.blocks[rig.block]
+            contacts = pb.getContactPoints(scene.robot.body, block, physicsClientId=scene.client)
             normal = sum(cp[9] for cp in contacts)
             depth = top - (rig.state().tips[0, 2] - TIP_RADIUS)
             out[case] = (float(normal), float(depth))

@@ -23,12 +23,12 @@ from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 
 import cc_envs  # noqa: F401  (registers the env IDs)
 from cc_agents.controllers.forces import allocate, fit_torque, largest_share, squeeze_window
 from cc_envs.manipulation.block_env import TriFingerBlockEnv
-from cc_envs.manipulation.robot import MAX_TORQUE, SAFETY_KD, TriFinger
+from cc_envs.manipulation.robot import MAX_TORQUE, SAFETY_KD
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR, TriFingerScene
 
 ENV_ID = "CausalShapeSizeMass-v0"
 """The env a :class:`Rig` drives."""
@@ -53,7 +53,6 @@ PUSH_DISTANCE = 0.10
 PUSH_HEADINGS = tuple(np.radians((180.0, 0.0, 90.0, 270.0)))
 """Directions of the push (rad from +x), each along a cube face normal, in the order tried."""
 
-_ZEROS = [0.0] * 9
 _G = 9.81
 
 
@@ -77,7 +76,8 @@ def smoothstep(a: float) -> float:
 def trifinger_base(env: gym.Env) -> TriFingerBlockEnv:
     """``env.unwrapped``, checked to be a TriFinger block env (else a ``ValueError``).
 
-    The controllers read its simulator (``robot``, ``client``, ``blocks``) directly.
+    The controllers read its simulator through its scene
+    (:class:`~cc_envs.manipulation.scene.TriFingerScene`).
     """
     base = env.unwrapped
     if not isinstance(base, TriFingerBlockEnv):
@@ -97,7 +97,7 @@ def ensure_fingertip_friction(env: gym.Env, fingertip_friction: float) -> bool:
     Parameters
     ----------
     env
-        A TriFinger block env (pybullet), after a reset.
+        A TriFinger block env, after a reset.
     fingertip_friction
         The lateral friction the lower links should have.
 
@@ -106,14 +106,7 @@ def ensure_fingertip_friction(env: gym.Env, fingertip_friction: float) -> bool:
     bool
         True if some link had another friction and was set.
     """
-    u = trifinger_base(env)
-    robot, client = u.robot, u.client
-    patched = False
-    for link in robot.lower_links:
-        if abs(pb.getDynamicsInfo(robot.body, link, physicsClientId=client)[1] - fingertip_friction) > 1e-9:
-            pb.changeDynamics(robot.body, link, lateralFriction=fingertip_friction, physicsClientId=client)
-            patched = True
-    return patched
+    return trifinger_base(env).scene.set_fingertip_friction(fingertip_friction)
 
 
 class FingerState(NamedTuple):
@@ -175,7 +168,9 @@ class Rig:
     friction
         Fingertip friction of the env (and the one its lower finger links are checked for).
     block_friction
-        The block's friction (Bullet multiplies the two coefficients of a contact).
+        The block's friction (a contact's coefficient is the product of the two bodies').
+    simulator
+        The env's simulator (``"pybullet"``, ``"mujoco"``).
 
     Attributes
     ----------
@@ -186,8 +181,8 @@ class Rig:
     patched
         Whether some reset had to set the fingertip friction itself (see
         :func:`ensure_fingertip_friction`).
-    robot, client, block, tips0, azimuth
-        After a reset (:meth:`bind`): the simulator's robot, client and block body, the tips' rest
+    scene, block, tips0, azimuth
+        After a reset (:meth:`bind`): the env's scene, the bound block's index, the tips' rest
         positions (3, 3) and their azimuths (3,) (rad from +x).
     """
 
@@ -195,6 +190,7 @@ class Rig:
     size: float
     friction: float
     block_friction: float = 1.0
+    simulator: str = DEFAULT_SIMULATOR
     patched: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
@@ -205,6 +201,7 @@ class Rig:
             frame_skip=1,
             max_episode_steps=10**7,
             action_mode="joint_torques",
+            simulator=self.simulator,
         )
         self.mu: float = 0.95 * self.friction * self.block_friction
 
@@ -224,33 +221,29 @@ class Rig:
             self.patched |= ensure_fingertip_friction(self.env, self.friction)
 
     def bind(self, block: int) -> None:
-        """After a reset: the simulator's robot, client and block ``block``, the tips at rest."""
-        u = trifinger_base(self.env)
-        self.robot: TriFinger = u.robot
-        self.client: int | None = u.client
-        self.block: int = u.blocks[block]
+        """After a reset: the simulator's scene and block ``block``, the tips at rest."""
+        self.scene: TriFingerScene = trifinger_base(self.env).scene
+        self.block: int = block
         self.tips0: np.ndarray = self.state().tips
         self.azimuth: np.ndarray = np.arctan2(self.tips0[:, 1], self.tips0[:, 0])
 
     def state(self) -> FingerState:
         """The robot's joints, tips, tip Jacobians and gravity torques now."""
-        r, c = self.robot, self.client
-        q, joint_velocities = r.read_joints()
-        tips = np.array(r.fingertip_positions()).reshape(3, 3)
-        jacs = []
-        for i in range(3):
-            jac, _ = pb.calculateJacobian(
-                r.body, r.tips[i], [0.0, 0.0, 0.0], q, _ZEROS, _ZEROS, physicsClientId=c
-            )
-            jacs.append(np.array(jac)[:, 3 * i : 3 * i + 3])
+        scene = self.scene
+        q, joint_velocities = scene.read_joints()
+        tips = np.array(scene.fingertip_positions(fresh=True)).reshape(3, 3)
+        jacs = scene.fingertip_jacobians(q)
         dq = np.array(joint_velocities)
         vel = np.array([jacs[i] @ dq[3 * i : 3 * i + 3] for i in range(3)])
-        return FingerState(np.array(q), dq, tips, vel, jacs, r.gravity_torques(q))
+        return FingerState(np.array(q), dq, tips, vel, jacs, scene.gravity_torques(q))
 
     def block_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The bound block's position (3,) and rotation matrix (3, 3) in the world frame."""
-        p, o = pb.getBasePositionAndOrientation(self.block, physicsClientId=self.client)
-        return np.array(p), np.array(pb.getMatrixFromQuaternion(o)).reshape(3, 3)
+        return self.scene.block_pose(self.block)
+
+    def block_velocity(self) -> np.ndarray:
+        """The bound block's linear velocity (3,) in m/s."""
+        return np.array(self.scene.block_state(self.block)[2])
 
     def bottom(self, position: np.ndarray, rotation: np.ndarray) -> float:
         """Height (m) of the block's lowest point above the table at pose ``position``, ``rotation``."""
@@ -274,7 +267,7 @@ class Rig:
         ``tau`` wherever the torque limit is not reached (the limit itself stays). Returns the
         step's ``info``.
         """
-        dq = np.asarray(self.robot.read_joints()[1])
+        dq = np.asarray(self.scene.read_joints()[1])
         return self.env.step(np.clip((np.asarray(tau) + SAFETY_KD * dq) / MAX_TORQUE, -1.0, 1.0))[4]
 
     def move(
@@ -389,7 +382,7 @@ class Rig:
         bottom = self.bottom(p0, rot0)
         for k in range(settle + rise + rest + hold):
             position, rotation = self.block_pose()
-            velocity = np.array(pb.getBaseVelocity(self.block, physicsClientId=self.client)[0])
+            velocity = self.block_velocity()
             bottom = self.bottom(position, rotation)
             highest = max(highest, bottom)
             if k == settle + rise + rest:
@@ -699,7 +692,7 @@ class Rig:
                 s = min(hi, max(along, lo, 0.0))
                 tau[3 * i : 3 * i + 3] = fit_torque(gi, jacs[i], alpha * track + s * d)
             self.apply(tau)
-            speed = np.linalg.norm(pb.getBaseVelocity(self.block, physicsClientId=self.client)[0][:2])
+            speed = np.linalg.norm(self.block_velocity()[:2])
             still = still + 1 if (lead > 0.03 and speed < 0.005) else 0
             if still > 75:
                 break  # stalled: the tips push with all they have and the block does not move

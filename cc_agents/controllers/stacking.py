@@ -29,7 +29,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 
 from cc_agents.controllers.rig import TIP_RADIUS, Rig, smoothstep, trifinger_base
 from cc_agents.discovery.tree import ExperimentTree
@@ -94,7 +93,11 @@ class TowerRig(Rig):
                 f"got a {self.shape} of {self.size} m at {self.friction}"
             )
         self.env: gym.Env = gym.make(
-            ENV_ID, frame_skip=1, max_episode_steps=10**7, action_mode="joint_torques"
+            ENV_ID,
+            frame_skip=1,
+            max_episode_steps=10**7,
+            action_mode="joint_torques",
+            simulator=self.simulator,
         )
         self.mu: float = 0.95 * self.friction * self.block_friction
         self.steps, self.planned, self.runs = 0, 0, 0
@@ -104,7 +107,7 @@ class TowerRig(Rig):
         with ``seed``; the step counters restart."""
         _, self.info = self.env.reset(seed=seed, options={"factors": factors})
         self.bind(block=0)
-        self.q0: np.ndarray = np.array(self.robot.read_joints()[0])
+        self.q0: np.ndarray = np.array(self.scene.read_joints()[0])
         self.steps = 0
         self.planned = 0
         self.runs = 0
@@ -121,18 +124,16 @@ class TowerRig(Rig):
 
     def block_positions(self) -> np.ndarray:
         """(2, 3) the centres of block 0 and block 1 now."""
-        blocks = trifinger_base(self.env).blocks
-        return np.array([pb.getBasePositionAndOrientation(b, physicsClientId=self.client)[0] for b in blocks])
+        return np.array([self.scene.block_state(i)[0] for i in range(2)])
 
     def pinches(self, lift: int) -> list[Pinch]:
         """The finger assignments of a pinch of block ``lift`` (0 or 1), best-scored first.
 
         Also binds the rig to that block (``self.block``).
         """
-        blocks = trifinger_base(self.env).blocks
-        self.block = blocks[lift]
+        self.block = lift
         p, rot = self.block_pose()
-        q = np.array(pb.getBasePositionAndOrientation(blocks[1 - lift], physicsClientId=self.client)[0])
+        q = np.array(self.scene.block_state(1 - lift)[0])
         to_other = (q[:2] - p[:2]) / np.linalg.norm(q[:2] - p[:2])
         sides = 0.2 * np.column_stack([np.cos(self.azimuth), np.sin(self.azimuth)])
         normals = [rot[:2, 0], -rot[:2, 0], rot[:2, 1], -rot[:2, 1]]
@@ -178,13 +179,13 @@ class TowerRig(Rig):
             raise ValueError(f"tries must be >= 1, got {tries}")
         *planned, last = self.pinches(lift)[:tries]
         for self.runs, pinch in enumerate(planned, start=1):
-            saved, steps = pb.saveState(physicsClientId=self.client), self.steps
+            saved, steps = self.scene.checkpoint(), self.steps
             ok, distance = self._stack_with(pinch)
             if ok:
-                pb.removeState(saved, physicsClientId=self.client)
+                self.scene.release(saved)
                 return ok, distance
-            pb.restoreState(saved, physicsClientId=self.client)
-            pb.removeState(saved, physicsClientId=self.client)
+            self.scene.rollback(saved)
+            self.scene.release(saved)
             self.planned += self.steps - steps
             self.steps = steps
         self.runs = len(planned) + 1
@@ -209,7 +210,7 @@ class TowerRig(Rig):
 
     def move_joints(self, target: np.ndarray, steps: int, kp: float = 2.0, kd: float = 0.05) -> None:
         """Move the joints to ``target`` (9,) rad along a smooth path, gravity compensated."""
-        start = np.array(self.robot.read_joints()[0])
+        start = np.array(self.scene.read_joints()[0])
         for k in range(steps):
             goal = start + (target - start) * smoothstep((k + 1) / (0.7 * steps))
             q, dq, *_, g = self.state()
@@ -248,15 +249,14 @@ class TowerRig(Rig):
         outward = world @ rot  # the block's frame, as hold_torques takes it
         grasp = self.close_on(contact, world, squeeze)
         start, _ = self.block_pose()
-        u = trifinger_base(self.env)
-        lift = u.blocks.index(self.block)
-        mass = float(u.factors[f"block{lift}_mass"])
+        lift = self.block
+        mass = float(trifinger_base(self.env).factors[f"block{lift}_mass"])
         common, marked = 0.0, None
         for k in range(SETTLE + steps):
             position, rotation = self.block_pose()
             if k == SETTLE + (steps if mark is None else mark) - 1:
                 marked = position
-            velocity = np.array(pb.getBaseVelocity(self.block, physicsClientId=self.client)[0])
+            velocity = self.block_velocity()
             offset = path(k - SETTLE, start)
             tau, common = self.hold_torques(
                 mass,

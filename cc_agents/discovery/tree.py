@@ -17,10 +17,12 @@ from cc_envs.curiosity import ClusterModel, CuriosityResult
 from cc_envs.factors import FactorValue
 
 TREE_FORMAT = "causal-curiosity/experiment-tree"
-TREE_VERSION = 2
-"""Version 2 names the graded code's definition (:data:`GRADED_CODE`); version 1 files load as
-they are (their nodes hold everything the graded code needs: the centres and the metric)."""
-READABLE_VERSIONS = (1, 2)
+TREE_VERSION = 3
+"""Version 3 records the simulator the tree was discovered on; version 2 names the graded code's
+definition (:data:`GRADED_CODE`). Version 1 and 2 files load as they are: their nodes hold
+everything the graded code needs (the centres and the metric), and their simulator is the one
+their env ran on then, its class's default (pybullet for the TriFinger envs)."""
+READABLE_VERSIONS = (1, 2, 3)
 GRADED_CODE = "rms-centre-distance/1"
 """The graded code of this version (:meth:`~cc_envs.curiosity.ClusterModel.grade`)."""
 GRADED_NOT_SPLIT = 0.0
@@ -126,6 +128,9 @@ class ExperimentTree:
     ----------
     env_id, env_kwargs, frame_skip
         The env the experiments were discovered on (``infer`` checks them).
+    simulator
+        The simulator it ran on (``infer`` and ``CausalCode`` check it); None: the one ``env_id``
+        with ``env_kwargs`` runs on (:func:`cc_envs.core.simulator_of`).
     factors
         Ground-truth factors of the population, in population order.
     levels
@@ -149,9 +154,13 @@ class ExperimentTree:
         settings: Mapping[str, Any],
         curiosity: Mapping[str, Any],
         nodes: Mapping[str, ExperimentNode],
+        simulator: str | None = None,
     ) -> None:
+        from cc_envs.core import simulator_of
+
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs)
+        self.simulator = simulator_of(env_id, **self.env_kwargs) if simulator is None else simulator
         self.frame_skip = frame_skip
         self.factors = factors
         self.levels = levels
@@ -250,6 +259,7 @@ class ExperimentTree:
             "graded_code": GRADED_CODE,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
+            "simulator": self.simulator,
             "frame_skip": self.frame_skip,
             "factors": self.factors,
             "levels": self.levels,
@@ -330,6 +340,7 @@ class ExperimentTree:
         return cls(
             env_id=str(data["env_id"]),
             env_kwargs=dict(data["env_kwargs"]),
+            simulator=data.get("simulator"),
             frame_skip=data["frame_skip"],
             factors=factors,
             levels=levels,

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from cc_agents.cli_flags import add_simulator_flag
 from cc_agents.downstream.settings import PLANNERS, TASK_ENVS, DownstreamSettings
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR
 
 
 def add_parser(sub: Any) -> None:
@@ -44,6 +46,7 @@ def add_parser(sub: Any) -> None:
         help="Additive: curiosity's weight, in units of the rest plan's summed task error (%(default)s)",
     )
     p.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
+    add_simulator_flag(p)
     p.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     add_cem_flags(p)
     p.add_argument("--no-video", action="store_true")
@@ -81,6 +84,7 @@ def _run(args: argparse.Namespace, out: str, executor: Any) -> dict[str, Any]:
         video=not args.no_video,
         progress=not args.quiet,
         executor=executor,
+        simulator=args.simulator or DEFAULT_SIMULATOR,
         **cem_flags(args),
     )
 

@@ -33,6 +33,7 @@ from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.progress import ProgressFactory
 from cc_envs import make_population
 from cc_envs.manipulation.downstream_tasks import FINGERTIP_FRICTION, SPLITS
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR, scene_class
 
 CURVE_COLUMNS = ("iteration", "timesteps", "reward_best", "reward_mean", "reward_best_so_far")
 """The columns of ``curve.csv``."""
@@ -50,11 +51,17 @@ def curious_tree(
     workers: int | None = None,
     progress: bool | ProgressFactory = True,
     executor: Executor | None = None,
+    simulator: str = DEFAULT_SIMULATOR,
 ) -> ExperimentTree:
     """Curious's pre-training: a one-level tree on the Mass grid (``CausalMass-v0`` with the tasks'
-    fingertip friction, so that the discovered plan meets the same physics), default settings."""
+    fingertip friction and ``simulator``, so that the discovered plan meets the same physics),
+    default settings."""
     population = make_population(
-        DISCOVERY_ENV, workers=workers, executor=executor, fingertip_friction=FINGERTIP_FRICTION
+        DISCOVERY_ENV,
+        workers=workers,
+        executor=executor,
+        fingertip_friction=FINGERTIP_FRICTION,
+        simulator=simulator,
     )
     try:
         return discover(population, levels=1, seed=seed, progress=progress)
@@ -62,13 +69,17 @@ def curious_tree(
         population.close()
 
 
-def _check_tree(tree: ExperimentTree, env_id: str) -> np.ndarray:
+def _check_tree(tree: ExperimentTree, env_id: str, simulator: str) -> np.ndarray:
     """The tree's root plan, if it was discovered on the task's scene with its physics."""
-    if tree.env_id != DISCOVERY_ENV or tree.env_kwargs.get("fingertip_friction") != FINGERTIP_FRICTION:
+    if (
+        tree.env_id != DISCOVERY_ENV
+        or tree.env_kwargs.get("fingertip_friction") != FINGERTIP_FRICTION
+        or tree.simulator != simulator
+    ):
         raise ValueError(
             f"Curious fine-tunes a plan discovered on {DISCOVERY_ENV} with fingertip_friction="
-            f"{FINGERTIP_FRICTION} (the physics of {env_id}); this tree comes from {tree.env_id} "
-            f"with {dict(tree.env_kwargs)}"
+            f"{FINGERTIP_FRICTION} on {simulator!r} (the physics of {env_id}); this tree comes from "
+            f"{tree.env_id} with {dict(tree.env_kwargs)} on {tree.simulator!r}"
         )
     if tree.root.plan is None:
         raise ValueError("the tree's root was not split: it has no plan to start from")
@@ -87,9 +98,13 @@ def run_downstream(
     video: bool = True,
     progress: bool | ProgressFactory = True,
     executor: Executor | None = None,
+    simulator: str = DEFAULT_SIMULATOR,
     **cem_settings: Any,
 ) -> dict[str, Any]:
     """Run ``planner`` on ``task`` with ``seed`` and write the folder ``out`` (see the module doc).
+
+    ``simulator`` is the TriFinger scenes' (``"pybullet"`` or ``"mujoco"``), for the task and for
+    Curious's discovery alike.
 
     ``goal_seed`` fixes the task's goal (default: ``seed``), the same for every planner of a seed.
     ``executor`` runs the rollouts (a :class:`~cc_envs.executors.RayExecutor`, a Dask client's
@@ -116,6 +131,7 @@ def run_downstream(
         video,
         progress,
         executor,
+        simulator=simulator,
         **cem_settings,
     ).run()
 
@@ -139,9 +155,12 @@ class DownstreamRun:
         video: bool = True,
         progress: bool | ProgressFactory = True,
         executor: Executor | None = None,
+        simulator: str = DEFAULT_SIMULATOR,
         **cem_settings: Any,
     ) -> None:
         self.env_id = task_env(task)
+        scene_class(simulator)  # a clear error for an unknown simulator, before any work
+        self.simulator = simulator
         check_planner(planner)
         self.out = Path(out)
         if (self.out / "result.json").exists():
@@ -164,6 +183,7 @@ class DownstreamRun:
             "task": self.task,
             "env_id": self.env_id,
             "planner": self.planner,
+            "simulator": self.simulator,
             "seed": int(self.seed),
             "goal_seed": self.goal_seed,
             "settings": result.settings,
@@ -195,12 +215,16 @@ class DownstreamRun:
         if tree is None:
             began = time.perf_counter()
             tree = curious_tree(
-                self.seed, workers=self.workers, progress=self.progress, executor=self.executor
+                self.seed,
+                workers=self.workers,
+                progress=self.progress,
+                executor=self.executor,
+                simulator=self.simulator,
             )
             discovery = {"discovered": True, "wall_s": time.perf_counter() - began}
         elif not isinstance(tree, ExperimentTree):
             tree = ExperimentTree.load(tree)
-        plan = _check_tree(tree, self.env_id)
+        plan = _check_tree(tree, self.env_id, self.simulator)
         self.discovery = {**(discovery or {"discovered": False}), "timesteps": discovery_timesteps(tree)}
         tree.save(self.out / "tree.json")
         self.tree = tree
@@ -216,6 +240,7 @@ class DownstreamRun:
                 workers=self.workers,
                 executor=self.executor,
                 goal_seed=self.goal_seed,
+                simulator=self.simulator,
             )
             for name in ("train", "unseen_mass")
         }
@@ -251,7 +276,7 @@ class DownstreamRun:
         for label, mass in (("light", min(masses)), ("heavy", max(masses))):
             record_behaviour(
                 self.env_id,
-                {"goal_seed": self.goal_seed},
+                {"goal_seed": self.goal_seed, "simulator": self.simulator},
                 {"mass": mass},
                 plan,
                 action_repeat,

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cc_agents.cli_flags import add_simulator_flag, simulator_kwargs
 from cc_agents.transfer.agents import AGENTS, TRANSFER_CODES, agent_label
 from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
 from cc_agents.transfer.setups import SETUPS, get_setup
@@ -81,6 +82,7 @@ def add_parser(sub: Any) -> None:
         default={},
         help='JSON gym.make kwargs over the setup\'s, e.g. \'{"reward": "shaped"}\'',
     )
+    add_simulator_flag(p)
     p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
@@ -124,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_freq=args.checkpoint_freq,
         tree=args.tree,
         video=not args.no_video,
-        env_kwargs=args.env_kwargs,
+        env_kwargs=simulator_kwargs(args.simulator, args.env_kwargs, get_setup(name).env_id),
         code=args.code,
     )
     label = agent_label(args.agent, args.code)
@@ -141,7 +143,8 @@ def run(args: argparse.Namespace) -> int:
     steps, wall = result["timesteps"], result["wall_s"]
     print(f"{label} on {result['env_id']}, seed {args.seed}: {steps} steps in {wall:.0f} s")
     trained, random = result["final_training_return"], result["random_return"]
-    print(f"training return (last 20 episodes) {trained:.1f}; random policy {random:.1f}")
+    shown = "none (no training episode finished)" if trained is None else f"{trained:.1f}"
+    print(f"training return (last 20 episodes) {shown}; random policy {random:.1f}")
     for test, row in result["zero_shot"].items():
         success = "" if row["success_rate"] is None else f", success {row['success_rate']:.2f}"
         if row.get("goal_distance") is not None:

@@ -151,13 +151,15 @@ def setup_tree(
     setup: TransferSetup, seed: int, progress: bool = True, executor: Executor | None = None
 ) -> ExperimentTree:
     """Discover the setup's tree: its experiment env over the training factors, ``setup.levels`` deep,
-    with the default curiosity and settings, its rollouts on ``executor`` where given (the same
-    tree). (With the paper's score the 10 training masses of TransferMass split non-monotonically,
-    0,0,1,1,0,0,1,1,1,1.)"""
+    with the default curiosity and settings, on the setup's simulator (``env_kwargs``), its rollouts
+    on ``executor`` where given (the same tree). (With the paper's score the 10 training masses of
+    TransferMass split non-monotonically, 0,0,1,1,0,0,1,1,1,1.)"""
     from cc_envs import make_population
 
+    # The tree is discovered on the task's simulator: its codes describe that simulator's physics.
+    simulator = {k: v for k, v in setup.env_kwargs.items() if k == "simulator"}
     population = make_population(
-        setup.experiment_env_id, factors=[dict(f) for f in setup.train], executor=executor
+        setup.experiment_env_id, factors=[dict(f) for f in setup.train], executor=executor, **simulator
     )
     try:
         return discover(

@@ -1,4 +1,5 @@
-"""pybullet TriFinger scenes with one or more blocks; tasks as specifications (see ``tasks``).
+"""TriFinger scenes with one or more blocks, on pybullet or MuJoCo (``scene``, the simulator seam);
+tasks as specifications (see ``tasks``).
 
 Each task module registers its tasks (:func:`register_task`) when imported; this package imports the
 built-in ones, so ``TriFingerBlockEnv(task="mass")`` finds them by name. The env itself imports no

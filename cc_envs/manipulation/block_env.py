@@ -1,9 +1,10 @@
-"""TriFinger + blocks environment with causal factors (pybullet).
+"""TriFinger + blocks environment with causal factors, on pybullet or MuJoCo.
 
 One class serves every TriFinger ID (CausalMass-v0, CausalSizeMass-v0, CausalShapeSizeMass-v0 and
 the tasks that follow); they share the scene and differ only in ``task``, a
 :class:`~cc_envs.manipulation.tasks.BlockTask` (blocks, causal factors, grid, goals, reward,
-success, termination).
+success, termination). The simulator is behind :class:`~cc_envs.manipulation.scene.TriFingerScene`
+(``simulator="pybullet"`` or ``"mujoco"``).
 """
 
 from __future__ import annotations
@@ -16,11 +17,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 from gymnasium import spaces
 
 from cc_envs.checks import check_int, check_number
-from cc_envs.core import CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
+from cc_envs.core import BatchedRollout, CausalEnv, CEMSettings, FactorDeclaration, FactorRelation
 from cc_envs.factors import FactorSpace, FactorValue
 from cc_envs.features import DerivedFeature
 from cc_envs.horizon import length_from_make
@@ -33,7 +33,7 @@ from cc_envs.manipulation.observation import (
     observation_slices,
 )
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, MAX_TORQUE, NUM_JOINTS, PHYSICS_DT, TriFinger
-from cc_envs.manipulation.scene import TriFingerScene
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR, TriFingerScene, scene_class
 from cc_envs.manipulation.tasks import (
     BlockTask,
     SceneState,
@@ -85,6 +85,8 @@ def _task_of(task: str | BlockTask) -> BlockTask:
     if not isinstance(task, BlockTask):
         raise ValueError(f"task must be a task name or a BlockTask, got {task!r}")
     return task
+
+
 _BLOCK_PROPERTIES = ("mass", "size", "shape", "friction")
 LIFT_MARK = 0.02
 """A block counts as lifted once its centre rose this far (m) above where the episode started it."""
@@ -137,8 +139,13 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         Values of block properties that are not causal factors of the task (e.g. ``{"friction":
         0.5}`` or, for ``task="mass"``, ``{"shape": "sphere"}``), named like factors. Validated
         against the block's validity bounds.
+    simulator
+        ``"pybullet"`` (default, the reference) or ``"mujoco"`` (the same scene in MuJoCo, faster; its
+        departures from pybullet are in ``docs/environments.md``), or any name
+        given to :func:`~cc_envs.manipulation.scene.register_simulator`.
     render_mode
-        None or ``"rgb_array"`` (pybullet's tiny renderer, fixed camera on the arena).
+        None or ``"rgb_array"`` (a fixed camera on the arena: pybullet's tiny renderer, MuJoCo's
+        renderer with ``MUJOCO_GL=egl``).
     render_width, render_height
         Frame size in pixels.
     goal_seed
@@ -178,6 +185,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 250}
+    simulator: str = DEFAULT_SIMULATOR
+    """The simulator behind the scene (the ``simulator`` argument; the class holds the default)."""
 
     def __init__(
         self,
@@ -195,8 +204,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         fingertip_friction: float | None = None,
         reward: str | None = None,
         goal_seed: int | None = None,
+        simulator: str = DEFAULT_SIMULATOR,
     ) -> None:
         task = _task_with_reward(_task_of(task), reward)
+        scene_type = scene_class(simulator)
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; choose one of {ACTION_MODES}")
         check_int("frame_skip", frame_skip, 1)
@@ -210,6 +221,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self.goal_seed = None if goal_seed is None else int(goal_seed)
         self.task: BlockTask = task
         self.robot_name = robot
+        self.simulator = simulator
         self.fingertip_friction = float(fingertip_friction)
         self.frame_skip = int(frame_skip)
         self.action_mode = action_mode
@@ -226,8 +238,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         self._init_observation_layout()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(NUM_JOINTS,), dtype=np.float32)
         has_goals = task.goal_sampler is not None
-        self.scene = TriFingerScene(robot, self.fingertip_friction, task.start_xy, has_goals)
-        """The pybullet world: ``scene.client``, ``scene.robot``, ``scene.blocks`` (body ids)."""
+        self.scene: TriFingerScene = scene_type(robot, self.fingertip_friction, task.start_xy, has_goals)
+        """The simulator world (:class:`~cc_envs.manipulation.scene.TriFingerScene`)."""
         self._build_world()
         self._observation_space_for_horizon()
         self._elapsed_steps = 0
@@ -286,7 +298,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         """The observation space and the normalisation, whose time-left range is the episode's."""
         parts = self._observation_parts
         low, high = normalization_ranges(
-            parts, (self.robot.joint_lower, self.robot.joint_upper), self.episode_steps * self.dt
+            parts, (self.scene.joint_lower, self.scene.joint_upper), self.episode_steps * self.dt
         )
         self._obs_center, self._obs_half = 0.5 * (high + low), 0.5 * (high - low)
         if self.normalize_observations:
@@ -327,18 +339,27 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def robot(self) -> TriFinger:
-        """The :class:`~cc_envs.manipulation.robot.TriFinger` of the current world (rebuilt with it)."""
-        return self.scene.robot
+        """The pybullet scene's :class:`~cc_envs.manipulation.robot.TriFinger` (rebuilt with the world)."""
+        return self._pybullet_scene("robot").robot
 
     @property
     def client(self) -> int | None:
         """The pybullet client id of this env's own simulator (None once closed)."""
-        return self.scene.client
+        return self._pybullet_scene("client").client
 
     @property
     def blocks(self) -> list[int]:
         """pybullet body ids of the blocks, in block order."""
-        return self.scene.blocks
+        return self._pybullet_scene("blocks").blocks
+
+    def _pybullet_scene(self, attribute: str) -> Any:
+        """The scene, which must be pybullet's for ``attribute``."""
+        if not hasattr(self.scene, attribute):
+            raise AttributeError(
+                f"env.{attribute} is the pybullet scene's; this env runs on {self.simulator!r} "
+                "(see env.scene)"
+            )
+        return self.scene
 
     @property
     def block_properties(self) -> dict[str, FactorValue]:
@@ -388,6 +409,12 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         return _task_of(kwargs.get("task", "mass")).declaration()
 
     @classmethod
+    def batched_rollout_for(cls, **kwargs: Any) -> BatchedRollout | None:
+        """The simulator's fast path (:meth:`TriFingerScene.batched_rollout`): MuJoCo rolls every
+        plan in every env out in one threaded ``mujoco.rollout`` call; pybullet has none."""
+        return scene_class(kwargs.get("simulator", DEFAULT_SIMULATOR)).batched_rollout()
+
+    @classmethod
     def describe(cls, **kwargs: Any) -> str:
         """The task's scene, goal, factors and grid (:func:`~cc_envs.manipulation.tasks.describe_task`)."""
         return describe_task(_task_of(kwargs.get("task", "mass")))
@@ -400,10 +427,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     def _build_world(self) -> None:
         """(Re)build the whole scene for the current factors and save its start state."""
         blocks = self._properties_per_block()
-        self.scene.build(blocks)
-        robot = self.scene.robot
-        self._act_center = (0.5 * (robot.action_high + robot.action_low)).tolist()
-        self._act_half = (0.5 * (robot.action_high - robot.action_low)).tolist()
+        scene = self.scene
+        scene.build(blocks)
+        self._act_center = (0.5 * (scene.action_high + scene.action_low)).tolist()
+        self._act_half = (0.5 * (scene.action_high - scene.action_low)).tolist()
         self._obs = np.zeros(max(part.stop for part in self.observation_slices.values()))
         s = self.observation_slices
         for i, p in enumerate(blocks):
@@ -411,11 +438,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 prefix = part_prefix(kind, i, self.num_blocks)
                 self._obs[s[prefix + "type"]] = BLOCK_SHAPES.index(p["shape"])
                 self._obs[s[prefix + "size"]] = p["size"]
-        self._restore_start()
-
-    def _restore_start(self) -> None:
         self.scene.restore_start()
-        self._q, self._dq = self.scene.robot.read_joints()
 
     def _apply_factors(self, changed: Mapping[str, FactorValue]) -> None:
         """Mass and friction change the running simulation at once; a change of shape or size
@@ -438,7 +461,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         """
         super().reset(seed=seed)
         self._reset_options(options)
-        self._restore_start()
+        self.scene.restore_start()
         self._elapsed_steps = 0
         task = self.task
         if task.start_sampler is not None:
@@ -498,19 +521,11 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if total - total != 0.0 and not np.isfinite(a).all():
             raise ValueError(f"action must be finite (no NaN or inf), got {a}")
         clipped = [1.0 if x > 1.0 else -1.0 if x < -1.0 else x for x in values]
-        robot, c = self.scene.robot, self.scene.client
         if self.action_mode == "joint_positions":
             target = [m + h * x for m, h, x in zip(self._act_center, self._act_half, clipped)]
-            for _ in range(self.frame_skip):
-                robot.apply_torques(robot.pd_torques(target, self._q, self._dq))
-                pb.stepSimulation(physicsClientId=c)
-                self._q, self._dq = robot.read_joints()
+            self.scene.step_joint_positions(target, self.frame_skip)
         else:
-            tau = [MAX_TORQUE * x for x in clipped]
-            for _ in range(self.frame_skip):
-                robot.apply_torques(robot.safe_torques(tau, self._dq))
-                pb.stepSimulation(physicsClientId=c)
-                self._q, self._dq = robot.read_joints()
+            self.scene.step_joint_torques([MAX_TORQUE * x for x in clipped], self.frame_skip)
         self._elapsed_steps += 1
         truncated = self._elapsed_steps >= self.episode_steps
         path, motion_time = self._goal_path, self.task.goal_motion_time
@@ -566,16 +581,16 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         Gravity is balanced exactly (inverse dynamics at the current joint positions), so stepping
         it from rest leaves the robot where it is: a no-op action for users and tests.
         """
-        return self._hold_action_at(self._q)
+        return self._hold_action_at(self.scene.q)
 
     def rest_action(self) -> np.ndarray:
         """The action that holds the robot still in its start pose: :meth:`hold_action` after a reset."""
         return self._hold_action_at(INITIAL_JOINT_POSITIONS.tolist())
 
     def _hold_action_at(self, q: list[float]) -> np.ndarray:
-        tau_gravity = self.scene.robot.gravity_torques(q)
+        tau_gravity = self.scene.gravity_torques(q)
         if self.action_mode == "joint_positions":
-            return self.joint_position_action(np.asarray(q) + tau_gravity / self.scene.robot.kp)
+            return self.joint_position_action(np.asarray(q) + tau_gravity / self.scene.kp)
         return np.clip(tau_gravity / MAX_TORQUE, -1.0, 1.0).astype(np.float32)
 
     def joint_position_action(self, joint_positions: np.ndarray) -> np.ndarray:
@@ -594,14 +609,49 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         o, scene = self._obs, self.scene
         steps = self._elapsed_steps
         o[self._time_index] = max(self.episode_steps - steps, 0) * self._dt
-        o[self._joint_span] = self._q + self._dq
-        o[self._tip_span] = scene.robot.fingertip_positions(forward_kinematics=steps == 0)
+        o[self._joint_span] = scene.q + scene.dq
+        o[self._tip_span] = scene.fingertip_positions(fresh=steps == 0)
         for i, span in enumerate(self._block_spans):
             position, orientation, linear, angular = scene.block_state(i)
             o[span] = position + orientation + linear + angular
         if self.normalize_observations:
             return np.clip((o - self._obs_center) / self._obs_half, -1.0, 1.0)
         return o.copy()
+
+    def _observations_from(
+        self,
+        template: np.ndarray,
+        joints: np.ndarray,
+        tips: np.ndarray,
+        blocks: np.ndarray,
+        steps: np.ndarray,
+        goal_paths: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Observations (R, T, obs_dim) of R runs of T steps with :meth:`_observation`'s arithmetic:
+        ``template`` (R, obs_dim) holds the parts that do not move (types, sizes, fixed goals),
+        ``joints`` (R, T, 18) positions then velocities, ``tips`` (R, T, 9), ``blocks`` (R, T, B, 13)
+        as :meth:`TriFingerScene.block_state` orders them, ``steps`` (T,) the elapsed steps and, for
+        goals that move, ``goal_paths`` (R, 2, B, 7) each run's start and end poses
+        (:meth:`_move_goals`)."""
+        o = np.repeat(template[:, None, :], len(steps), axis=1)
+        o[..., self._time_index] = np.maximum(self.episode_steps - steps, 0) * self._dt
+        o[..., self._joint_span] = joints
+        o[..., self._tip_span] = tips
+        for i, span in enumerate(self._block_spans):
+            o[..., span] = blocks[..., i, :]
+        motion_time = self.task.goal_motion_time
+        if goal_paths is not None and motion_time is not None:
+            fraction = np.minimum(1.0, steps * self._dt / motion_time)[None, :, None, None]
+            start, end = goal_paths[:, None, 0], goal_paths[:, None, 1]  # (R, 1, B, 7)
+            positions = start[..., :3] + fraction * (end[..., :3] - start[..., :3])
+            s = self.observation_slices
+            for i in range(self.num_blocks):
+                prefix = part_prefix("goal", i, self.num_blocks)
+                o[..., s[prefix + "position"]] = positions[:, :, i]
+                o[..., s[prefix + "orientation"]] = end[:, :, i, 3:]
+        if self.normalize_observations:
+            return np.clip((o - self._obs_center) / self._obs_half, -1.0, 1.0)
+        return o
 
     def _scene_state(self) -> SceneState:
         """The task's view of the current state, read from the (unnormalised) observation."""
@@ -625,6 +675,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
     # -- pickling and copying ------------------------------------------------------------------
     def _get_sim_state(self) -> dict[str, Any]:
         return {
+            "simulator": self.simulator,
             "bullet": self.scene.snapshot(),
             "elapsed_steps": self._elapsed_steps,
             "goals": self._goals,
@@ -635,8 +686,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         }
 
     def _set_sim_state(self, state: Mapping[str, Any]) -> None:
+        simulator = state.get("simulator", DEFAULT_SIMULATOR)
+        if simulator != self.simulator:
+            raise ValueError(f"a {simulator!r} state cannot be restored into a {self.simulator!r} env")
         self.scene.restore_snapshot(state["bullet"])
-        self._q, self._dq = self.scene.robot.read_joints()
         self._elapsed_steps = int(state["elapsed_steps"])
         if state["goals"] is not None:
             self._set_goals(np.array(state["goals"]))
@@ -650,31 +703,10 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         """An RGB frame (render_height, render_width, 3) uint8 from a fixed camera, or None."""
         if self.render_mode != "rgb_array":
             return None
-        c = self.scene.client
-        view = pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=(0.0, 0.0, 0.05),
-            distance=0.65,
-            yaw=0.0,
-            pitch=-45.0,
-            roll=0.0,
-            upAxisIndex=2,
-            physicsClientId=c,
-        )
-        aspect = self.render_width / self.render_height
-        projection = pb.computeProjectionMatrixFOV(60.0, aspect, 0.01, 5.0, physicsClientId=c)
-        _, _, rgba, _, _ = pb.getCameraImage(
-            self.render_width,
-            self.render_height,
-            view,
-            projection,
-            renderer=pb.ER_TINY_RENDERER,
-            physicsClientId=c,
-        )
-        frame = np.asarray(rgba, dtype=np.uint8).reshape(self.render_height, self.render_width, 4)
-        return frame[:, :, :3].copy()
+        return self.scene.render(self.render_width, self.render_height)
 
     def close(self) -> None:
-        """Disconnect the pybullet client (safe to call twice)."""
+        """Release the simulator (safe to call twice)."""
         scene = getattr(self, "scene", None)
         if scene is not None:
             scene.close()

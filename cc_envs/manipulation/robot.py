@@ -100,6 +100,23 @@ def urdf_path(robot: str) -> Path:
     return path
 
 
+def touching_link_pairs() -> list[tuple[str, str]]:
+    """The robot's link pairs (URDF link names) whose contacts the scenes filter: links within two
+    joints of each other on one finger, and each finger's base against the other fingers' links
+    (see :meth:`TriFinger._filter_self_collisions`)."""
+    chain = ("base", "upper", "middle", "lower", "tip")
+    fingers = [[f"finger_{part}_link_{angle}" for part in chain] for angle in _FINGER_ANGLES]
+    pairs = []
+    for finger in fingers:
+        pairs += [(finger[i], finger[j]) for i in range(5) for j in range(i + 1, min(i + 3, 5))]
+    for a, finger_a in enumerate(fingers):
+        for finger_b in fingers[a + 1 :]:
+            pairs += [(finger_a[0], link) for link in finger_b] + [
+                (link, finger_b[0]) for link in finger_a[1:]
+            ]
+    return pairs
+
+
 class TriFinger:
     """A TriFinger loaded into one pybullet client, with CausalWorld's low-level control.
 
@@ -161,17 +178,8 @@ class TriFinger:
         no forces, so they are filtered; the fingers still collide with each other (upper,
         middle, lower links and tips) and a folded finger still hits its own base.
         """
-        chain = ("base", "upper", "middle", "lower", "tip")
-        fingers = [[link_index[f"finger_{part}_link_{angle}"] for part in chain] for angle in _FINGER_ANGLES]
-        pairs = []
-        for finger in fingers:
-            pairs += [(finger[i], finger[j]) for i in range(5) for j in range(i + 1, min(i + 3, 5))]
-        for a, finger_a in enumerate(fingers):
-            for finger_b in fingers[a + 1 :]:
-                pairs += [(finger_a[0], link) for link in finger_b] + [
-                    (link, finger_b[0]) for link in finger_a[1:]
-                ]
-        for link_a, link_b in pairs:
+        for name_a, name_b in touching_link_pairs():
+            link_a, link_b = link_index[name_a], link_index[name_b]
             pb.setCollisionFilterPair(self.body, self.body, link_a, link_b, 0, physicsClientId=self.client)
 
     def _configure_dynamics(self) -> None:

@@ -1,40 +1,65 @@
-"""The TriFinger scene in one pybullet client: stage, robot, a list of blocks and their goal markers.
+"""The simulator seam of the TriFinger envs: what a scene does, and the simulators that implement it.
 
-The scene owns the simulator: it builds the world for given block properties, saves the common
-start state, restores it exactly (contacts included), places blocks and goals, and reads block
-states. It knows nothing of tasks, rewards or observations (:mod:`cc_envs.manipulation.block_env`).
+:class:`~cc_envs.manipulation.block_env.TriFingerBlockEnv` -- its tasks, observation layout,
+factors, rewards, success tests and goals -- is written once, above :class:`TriFingerScene`. A
+scene owns one simulator world: it builds the stage, the robot and the blocks for given block
+properties, applies mass and friction, steps CausalWorld's controller for a number of physics
+steps, reads the robot and block state, places blocks and goals, snapshots and restores the whole
+state, and renders. It knows nothing of tasks, rewards or observations.
+
+Two simulators implement it: ``"pybullet"`` (:class:`~cc_envs.manipulation.pybullet_scene.PybulletScene`,
+the default and the reference) and ``"mujoco"`` (:class:`~cc_envs.manipulation.mujoco_scene.MujocoScene`).
+Another one (a GPU simulator such as MJX or MuJoCo Warp) is one more subclass and one
+:func:`register_simulator` call; every env argument ``simulator=<name>`` then builds it.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import importlib
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 
-import pybullet as pb
+import numpy as np
 
+from cc_envs.core import BatchedRollout
 from cc_envs.factors import FactorValue
-from cc_envs.manipulation.arena import build_stage, create_block, create_goal_marker, set_block_dynamics
-from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, PHYSICS_DT, TriFinger
+from cc_envs.manipulation.robot import ROBOT_MODELS
 
-_PARKED_HEIGHT = 10.0
-"""z (m) where blocks wait while the start state is restored, far above everything else."""
+BlockState = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]
+"""Position (3), quaternion (x, y, z, w), linear (3) and angular (3) velocity of a block."""
 
 
-class TriFingerScene:
-    """A TriFinger robot with ``len(blocks)`` blocks (and optionally one goal marker per block).
+class TriFingerScene(ABC):
+    """One simulator world: a TriFinger robot, the stage and ``len(start_xy)`` blocks.
 
     Parameters
     ----------
     robot
         ``"edu"`` or ``"pro"``.
     fingertip_friction
-        Lateral friction of the lower finger links (see :class:`~cc_envs.manipulation.robot.TriFinger`).
+        Friction coefficient of the lower finger links (the fingertips) in pybullet's convention:
+        a contact's coefficient is the product of the two bodies' coefficients.
     start_xy
         ``(x, y)`` of each block in the start state; blocks rest on the table at z = size / 2.
     goals
         Whether each block gets a visual-only goal marker.
+
+    Attributes
+    ----------
+    q, dq
+        The joint positions (9, rad) and velocities (9, rad/s) after the last step or restore.
+    joint_lower, joint_upper
+        The joints' limits (9,) in rad.
+    action_low, action_high
+        The joint-position bounds (9,) onto which normalised actions map.
+    kp
+        The PD loop's position gains (9,).
+    geometry
+        ``((shape, size), ...)`` per block of the world as built.
     """
+
+    simulator: str = ""
+    """The name under which :func:`register_simulator` registered the class."""
 
     def __init__(
         self,
@@ -43,100 +68,156 @@ class TriFingerScene:
         start_xy: Sequence[tuple[float, float]],
         goals: bool,
     ) -> None:
+        if robot not in ROBOT_MODELS:
+            raise ValueError(f"unknown robot {robot!r}; choose one of {sorted(ROBOT_MODELS)}")
         self.robot_name = robot
         self.fingertip_friction = float(fingertip_friction)
         self.start_xy: list[tuple[float, float]] = [(float(x), float(y)) for x, y in start_xy]
         self.has_goals = bool(goals)
-        self.client = pb.connect(pb.DIRECT)
-        self.blocks: list[int] = []
-        self.goal_markers: list[int] = []
         self.geometry: tuple[tuple[FactorValue, FactorValue], ...] = ()
-        self.robot: TriFinger
+        self.q: list[float] = []
+        self.dq: list[float] = []
+        self.joint_lower = np.zeros(0)
+        self.joint_upper = np.zeros(0)
+        self.action_low = np.zeros(0)
+        self.action_high = np.zeros(0)
+        self.kp = np.zeros(0)
 
+    @abstractmethod
     def build(self, properties: Sequence[Mapping[str, FactorValue]]) -> None:
-        """(Re)build the whole world for one property dict per block and save its start state."""
-        c = self.client
-        pb.resetSimulation(physicsClientId=c)
-        pb.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
-        pb.setTimeStep(PHYSICS_DT, physicsClientId=c)
-        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
-        build_stage(c)
-        self.robot = TriFinger(c, self.robot_name, self.fingertip_friction)
-        self.blocks = [
-            create_block(c, str(p["shape"]), float(p["size"]), xy) for p, xy in zip(properties, self.start_xy)
-        ]
-        self.geometry = tuple((p["shape"], p["size"]) for p in properties)
-        self.goal_markers = (
-            [create_goal_marker(c, str(p["shape"]), float(p["size"])) for p in properties]
-            if self.has_goals
-            else []
-        )
-        self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
-        self.set_dynamics(properties)
-        self._start_state = pb.saveState(physicsClientId=c)
+        """(Re)build the world for one property dict per block (``mass``, ``size``, ``shape``,
+        ``friction``) and save its start state; :meth:`restore_start` then enters it."""
 
+    @abstractmethod
     def set_dynamics(self, properties: Sequence[Mapping[str, FactorValue]]) -> None:
-        """Set every block's mass and friction (shape and size need :meth:`build`)."""
-        for block, p in zip(self.blocks, properties):
-            set_block_dynamics(self.client, block, float(p["mass"]), float(p["friction"]))
+        """Set every block's mass and friction in the running world (shape and size need :meth:`build`)."""
 
+    @abstractmethod
     def restore_start(self) -> None:
-        """Put the world back in the saved start state, as if freshly built."""
-        c = self.client
-        # restoreState does not drop contact manifolds that the saved state lacks, so contacts left
-        # by the previous episode would warm-start the solver and make the episode depend on
-        # history (measured: block trajectories 0.5 m apart). Parking the blocks far away and the
-        # fingers in their start pose makes the broad phase drop every pair first, as in a fresh world.
-        for i, block in enumerate(self.blocks):
-            pb.resetBasePositionAndOrientation(
-                block, (0.0, 0.0, _PARKED_HEIGHT + i), (0.0, 0.0, 0.0, 1.0), physicsClientId=c
-            )
-        self.robot.reset_joints(INITIAL_JOINT_POSITIONS)
-        pb.performCollisionDetection(physicsClientId=c)
-        pb.restoreState(self._start_state, physicsClientId=c)
+        """Put the world back in the saved start state, exactly as if freshly built."""
 
+    @abstractmethod
+    def step_joint_positions(self, target: Sequence[float], steps: int) -> None:
+        """Track joint positions ``target`` (9, rad) with CausalWorld's PD loop and torque limits for
+        ``steps`` physics steps of 4 ms."""
+
+    @abstractmethod
+    def step_joint_torques(self, tau: Sequence[float], steps: int) -> None:
+        """Apply joint torques ``tau`` (9, N m) through CausalWorld's safety limits for ``steps``
+        physics steps."""
+
+    @abstractmethod
+    def fingertip_positions(self, fresh: bool) -> list[float]:
+        """World positions of the three fingertips, flattened (9, m). ``fresh=False`` may reuse
+        what the last step computed (not valid after a restore or a teleport)."""
+
+    @abstractmethod
+    def block_state(self, index: int) -> BlockState:
+        """Position, quaternion (x, y, z, w), linear and angular velocity of block ``index``."""
+
+    @abstractmethod
     def place_block(self, index: int, x: float, y: float, yaw: float, size: float) -> None:
         """Put block ``index`` at rest on the table at ``(x, y)`` with heading ``yaw`` (rad)."""
-        pb.resetBasePositionAndOrientation(
-            self.blocks[index],
-            (float(x), float(y), 0.5 * float(size)),
-            pb.getQuaternionFromEuler((0.0, 0.0, float(yaw))),
-            physicsClientId=self.client,
-        )
 
+    @abstractmethod
     def place_goal(self, index: int, position: Sequence[float], orientation: Sequence[float]) -> None:
         """Move the goal marker of block ``index`` (visual only: it collides with nothing)."""
-        pb.resetBasePositionAndOrientation(
-            self.goal_markers[index], tuple(position), tuple(orientation), physicsClientId=self.client
-        )
 
-    def block_state(self, index: int) -> tuple[tuple[float, ...], ...]:
-        """Position (3), quaternion (4), linear (3) and angular (3) velocity of block ``index``."""
-        block, c = self.blocks[index], self.client
-        position, orientation = pb.getBasePositionAndOrientation(block, physicsClientId=c)
-        linear, angular = pb.getBaseVelocity(block, physicsClientId=c)
-        return position, orientation, linear, angular
+    @abstractmethod
+    def gravity_torques(self, q: Sequence[float]) -> np.ndarray:
+        """Torques (9,) N m that balance gravity at joint positions ``q`` with zero velocity."""
 
-    # -- snapshots for pickling and copying ----------------------------------------------------
+    # -- what the scripted controllers read (cc_agents.controllers) ----------------------------
+    @abstractmethod
+    def read_joints(self) -> tuple[list[float], list[float]]:
+        """The joint positions (9, rad) and velocities (9, rad/s) now, read from the simulator."""
+
+    @abstractmethod
+    def fingertip_jacobians(self, q: Sequence[float]) -> list[np.ndarray]:
+        """Each fingertip's positional Jacobian (3, 3) with respect to its finger's three joints,
+        at joint positions ``q`` (the current ones) and zero velocity."""
+
+    @abstractmethod
+    def block_pose(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Block ``index``'s position (3,) and rotation matrix (3, 3) in the world frame."""
+
+    @abstractmethod
+    def set_fingertip_friction(self, friction: float) -> bool:
+        """Give the fingertips (the lower finger links) ``friction``; True if some link had another."""
+
+    @abstractmethod
+    def checkpoint(self) -> object:
+        """Save the simulator state in memory (cheaper than :meth:`snapshot`); :meth:`rollback` to
+        it, :meth:`release` it when done."""
+
+    @abstractmethod
+    def rollback(self, token: object) -> None:
+        """Put the simulator back in the state a :meth:`checkpoint` saved."""
+
+    @abstractmethod
+    def release(self, token: object) -> None:
+        """Free a :meth:`checkpoint`."""
+
+    @abstractmethod
     def snapshot(self) -> bytes:
-        """The complete simulator state (contact points included) as bytes (a .bullet file)."""
-        with tempfile.TemporaryDirectory(prefix="cc-scene-") as folder:
-            path = os.path.join(folder, "state.bullet")
-            pb.saveBullet(path, physicsClientId=self.client)
-            with open(path, "rb") as f:
-                return f.read()
+        """The complete simulator state as bytes, for pickling and copying."""
 
+    @abstractmethod
     def restore_snapshot(self, data: bytes) -> None:
         """Restore a :meth:`snapshot` into this scene (built with the same robot and blocks)."""
-        with tempfile.TemporaryDirectory(prefix="cc-scene-") as folder:
-            path = os.path.join(folder, "state.bullet")
-            with open(path, "wb") as f:
-                f.write(data)
-            pb.restoreState(fileName=path, physicsClientId=self.client)
 
+    @abstractmethod
+    def render(self, width: int, height: int) -> np.ndarray:
+        """An RGB frame (height, width, 3) uint8 from the fixed camera on the arena."""
+
+    @abstractmethod
     def close(self) -> None:
-        """Disconnect the pybullet client (safe to call twice)."""
-        if self.client is not None:
-            if pb.isConnected(self.client):
-                pb.disconnect(self.client)
-            self.client = None
+        """Release the simulator (safe to call twice)."""
+
+    @classmethod
+    def batched_rollout(cls) -> BatchedRollout | None:
+        """The rollout engine's fast path for envs on this simulator
+        (:meth:`cc_envs.core.CausalEnv.batched_rollout_for`), or None (the default) for stepping
+        each env."""
+        return None
+
+
+_SIMULATORS: dict[str, str] = {}
+
+
+def register_simulator(name: str, scene_class: str) -> None:
+    """Make ``simulator=name`` build ``scene_class`` (``"package.module:ClassName"``, imported when
+    first used, so that an unused simulator is never imported)."""
+    if not name or not isinstance(name, str):
+        raise ValueError(f"a simulator name must be a non-empty string, got {name!r}")
+    module, _, attribute = scene_class.partition(":")
+    if not module or not attribute:
+        raise ValueError(f"scene_class must be 'package.module:ClassName', got {scene_class!r}")
+    _SIMULATORS[name] = scene_class
+
+
+def simulators() -> tuple[str, ...]:
+    """The registered simulator names, the default first."""
+    return tuple(_SIMULATORS)
+
+
+def scene_class(simulator: str) -> type[TriFingerScene]:
+    """The scene class registered as ``simulator``.
+
+    Raises
+    ------
+    ValueError
+        If no simulator of that name is registered.
+    """
+    if simulator not in _SIMULATORS:
+        raise ValueError(f"unknown simulator {simulator!r}; choose one of {list(_SIMULATORS)}")
+    module, _, attribute = _SIMULATORS[simulator].partition(":")
+    cls = getattr(importlib.import_module(module), attribute)
+    if not (isinstance(cls, type) and issubclass(cls, TriFingerScene)):
+        raise TypeError(f"simulator {simulator!r}: {_SIMULATORS[simulator]} is not a TriFingerScene")
+    return cls
+
+
+DEFAULT_SIMULATOR = "pybullet"
+register_simulator("pybullet", "cc_envs.manipulation.pybullet_scene:PybulletScene")
+register_simulator("mujoco", "cc_envs.manipulation.mujoco_scene:MujocoScene")
