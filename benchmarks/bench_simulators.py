@@ -12,6 +12,11 @@ Sections (``--sections``, default all):
   every plan, with the scoring's share of the iteration.
 - ``vector``: ``CausalTransferMass-v0``, 8 sub-envs with the transfer wrappers (the vector env PPO
   trains on), random actions: vector env steps/s.
+- ``contacts``: where a MuJoCo physics step's time goes: CPU µs per step on the ``physics`` plans with
+  every contact of the scene, then with the finger-wall contacts, the finger-finger contacts, both,
+  or every contact the fingers make besides the block and the table (the contacts the tasks need)
+  switched off, and with no contacts at all. Not a comparison of simulators: it shows what the
+  scene's contacts cost, which bounds the ``physics`` ratio.
 - ``ppo``: PPO with the ``trifinger`` preset on that vector env (the Generalist's), end to end, one
   torch thread: env steps/s and the share of the wall time in policy updates, which caps the ratio.
 
@@ -29,6 +34,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import statistics
 import time
@@ -45,7 +51,7 @@ from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
 
 SIMULATORS = ("pybullet", "mujoco")
-SECTIONS = ("physics", "iteration", "vector", "ppo")
+SECTIONS = ("physics", "contacts", "iteration", "vector", "ppo")
 HORIZON, REPEAT = 6, 33
 # --quick: sizes that run every section in seconds (2 repeats, so that the spread has two ends).
 QUICK = {"repeats": 2, "episodes": 1, "envs": 4, "plans": 2, "vector_steps": 40, "ppo_steps": 64}
@@ -120,6 +126,79 @@ def physics(repeats: int, episodes: int) -> dict:
         f"physics steps/s, one thread, {episodes} plans of {HORIZON} x {REPEAT} steps, median of {repeats}:"
     )
     return _rates_table(title, rates, "")
+
+
+def _geom_class(model: mujoco.MjModel, geom: int) -> str:
+    body = model.body(model.geom_bodyid[geom]).name
+    if body == "world":
+        return "wall" if model.geom(geom).name.startswith("wall_") else "table"
+    if body.startswith("finger_lower_link_"):
+        return "lower"
+    if body.startswith("finger_"):
+        return "finger"  # bases, upper and middle links
+    return "block"
+
+
+def _without(model: mujoco.MjModel, dropped: set[frozenset[str]]) -> mujoco.MjModel:
+    """A copy of ``model`` whose geoms meet as the scene's do, less the ``dropped`` class pairs: each
+    class gets a bit, and a geom's affinity is the bits of the classes its class still meets."""
+    geoms = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
+    classes = {g: _geom_class(model, g) for g in geoms}
+    names = sorted(set(classes.values()))
+    bit = {name: 1 << i for i, name in enumerate(names)}
+    meets: dict[str, int] = {name: 0 for name in names}
+    for a in geoms:
+        for b in geoms:
+            pair = frozenset((classes[a], classes[b]))
+            scene = model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
+            if scene and pair not in dropped:
+                meets[classes[a]] |= bit[classes[b]]
+    out = copy.copy(model)
+    out.body_contype[:] = 0
+    out.body_conaffinity[:] = 0
+    for g in geoms:
+        out.geom_contype[g], out.geom_conaffinity[g] = bit[classes[g]], meets[classes[g]]
+        body = model.geom_bodyid[g]
+        out.body_contype[body] |= out.geom_contype[g]
+        out.body_conaffinity[body] |= out.geom_conaffinity[g]
+    return out
+
+
+def contacts(repeats: int, episodes: int) -> dict:
+    env = gym.make("CausalShapeSizeMass-v0", simulator="mujoco").unwrapped
+    scene = env.scene
+    model = scene.model
+    walls = {frozenset(("wall", "lower")), frozenset(("wall", "finger"))}
+    fingers = {frozenset(("finger", "finger")), frozenset(("finger", "lower")), frozenset(("lower",))}
+    others = walls | fingers | {frozenset(("finger", "block")), frozenset(("finger", "table"))}
+    variants = {
+        "every contact of the scene": model,
+        "without finger-wall": _without(model, walls),
+        "without finger-finger": _without(model, fingers),
+        "without both": _without(model, walls | fingers),
+        "block and table contacts only": _without(model, others),
+        "no contacts": copy.copy(model),
+    }
+    variants["no contacts"].opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    plans = [_targets(env, seed) for seed in range(episodes)]
+    data = scene.data
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(repeats + 1):  # the first round warms up
+        for name, variant in variants.items():
+            start = time.process_time()
+            for plan in plans:
+                scene.restore_start()
+                for target in plan:
+                    data.ctrl[:] = target
+                    mujoco.mj_step(variant, data, REPEAT)
+            times[name].append(1e6 * (time.process_time() - start) / (len(plans) * HORIZON * REPEAT))
+    env.close()
+    out = {name: _median_and_spread(values[1:]) for name, values in times.items()}
+    full = out["every contact of the scene"]["median"]
+    print(f"\nMuJoCo physics step, CPU µs per step by the contacts it computes, median of {repeats}:")
+    for name, row in out.items():
+        print(f"  {name:<30} {row['median']:>6.2f} µs  ({row['median'] / full:.0%})")
+    return {"us_per_step": out}
 
 
 def iteration(repeats: int, workers: int, envs: int | None, plans_count: int) -> dict:
@@ -303,6 +382,8 @@ def main() -> None:
     results: dict = {"repeats": args.repeats, "quick": args.quick}
     if "physics" in args.sections:
         results["physics"] = physics(args.repeats, args.episodes)
+    if "contacts" in args.sections:
+        results["contacts"] = contacts(args.repeats, args.episodes)
     if "iteration" in args.sections:
         results["iteration"] = iteration(args.repeats, args.workers, args.envs, args.plans)
     if "vector" in args.sections:

@@ -16,7 +16,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import cc_envs  # noqa: F401  (registers the IDs)
 import registrations
-from cc_envs.manipulation.mujoco_model import LOWER_LINK_IZZ
+from cc_envs.manipulation.mujoco_model import ARM_LINKS, LOWER_LINK_IZZ, STAGE_CLEARANCE
 from cc_envs.manipulation.mujoco_scene import MujocoScene, block_states
 from cc_envs.manipulation.robot import INITIAL_JOINT_POSITIONS, SAFETY_KD
 from cc_envs.manipulation.scene import TriFingerScene, scene_class, simulators
@@ -138,6 +138,50 @@ def test_the_model_departs_from_the_urdf_only_as_documented() -> None:
     assert frozenset(("finger_lower_link_0", "finger_lower_link_120")) not in excluded
     assert frozenset(("finger_base_link_0", "finger_tip_link_120")) in excluded
     assert frozenset(("finger_base_link_0", "finger_lower_link_0")) not in excluded
+
+
+def _stage_distance(model: mujoco.MjModel, data: mujoco.MjData, links: list[int], stage: list[int]) -> float:
+    """The least distance (m, capped at 5 cm) between any of the ``links`` geoms and the ``stage``."""
+    fromto = np.zeros(6)
+    return min(mujoco.mj_geomDistance(model, data, a, b, 0.05, fromto) for a in links for b in stage)
+
+
+def test_the_arm_links_cannot_reach_the_stage_and_the_lower_links_can() -> None:
+    """The rule behind :data:`ARM_LINKS`: over 1500 joint positions drawn within the joint ranges,
+    the upper and middle links stay more than :data:`STAGE_CLEARANCE` from the table and every wall
+    segment, while the lower links touch both (so the sample covers the reachable stage); the
+    arm links' geoms indeed skip the stage and still meet the blocks and the other fingers."""
+    env = gym.make("CausalMass-v0", simulator="mujoco").unwrapped
+    model = env.scene.model
+    data = mujoco.MjData(model)
+    colliding = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
+    body = [model.body(model.geom_bodyid[g]).name for g in colliding]
+    stage = [g for g, b in zip(colliding, body) if b == "world"]
+    arm = [g for g, b in zip(colliding, body) if b.startswith(tuple(f"finger_{k}_link_" for k in ARM_LINKS))]
+    lower = [g for g, b in zip(colliding, body) if b.startswith("finger_lower_link_")]
+    assert len(arm) == 6 and len(lower) == 3 and len(stage) == 25
+    rng = np.random.default_rng(0)
+    low, high = model.jnt_range[:9, 0], model.jnt_range[:9, 1]
+    arm_gap, table_gap, wall_gap = np.inf, np.inf, np.inf
+    for _ in range(1500):
+        data.qpos[:9] = rng.uniform(low, high)
+        mujoco.mj_kinematics(model, data)
+        arm_gap = min(arm_gap, _stage_distance(model, data, arm, stage))
+        table_gap = min(table_gap, _stage_distance(model, data, lower, stage[:1]))
+        wall_gap = min(wall_gap, _stage_distance(model, data, lower, stage[1:]))
+    assert arm_gap > STAGE_CLEARANCE, arm_gap
+    assert table_gap < 0 and wall_gap < 0  # the lower links reach into both
+    # The filter itself: no arm geom meets the stage's bits; each meets blocks and lower links.
+    def meets(a: int, b: int) -> bool:
+        return bool(
+            model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
+        )
+
+    block = model.geom("block_0").id
+    for g in arm:
+        assert not any(meets(g, s) for s in stage)
+        assert meets(g, block) and all(meets(g, k) for k in lower) and all(meets(g, k) for k in arm)
+    env.close()
 
 
 def test_contacts_slide_with_pybullets_products_of_frictions() -> None:

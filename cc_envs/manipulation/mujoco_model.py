@@ -12,6 +12,10 @@ pybullet's contacts, are listed in ``docs/environments.md``:
 - Robot-robot contacts: the pairs the pybullet scene filters (links within two joints of each other
   on one finger, a finger's base against the other fingers) are excluded; the fingers still
   collide with each other and a folded finger with its own base.
+- The upper and middle links are not tested against the stage (table and wall): at every joint
+  position within the limits they stay more than :data:`STAGE_CLEARANCE` away from it (a sampled
+  check in ``tests/test_mujoco_scene.py``), so the contacts are the same and a step costs about a
+  fifth less.
 - Control runs inside ``mj_step``: a position actuator per joint with the robot's ``kp`` and ``kd``,
   its force clamped to ±0.36 N m, and CausalWorld's safety damping as joint damping, so that
   ``mujoco.rollout`` runs the controller. CausalWorld clips the PD torque, subtracts the damping
@@ -78,8 +82,17 @@ _TABLE_RGBA = (0.31, 0.27, 0.25, 1.0)
 _WALL_RGBA = (0.95, 0.95, 0.95, 1.0)
 _BLOCK_RGBA = (0.85, 0.15, 0.15, 1.0)
 _GOAL_RGBA = (0.15, 0.75, 0.25, 0.4)
+STAGE_CLEARANCE = 0.01
+"""m: the least distance between the stage and a link of :data:`ARM_LINKS` over the joint ranges that
+the scene relies on (the sampled minimum is larger; see ``tests/test_mujoco_scene.py``)."""
+ARM_LINKS = ("upper", "middle")
+"""The finger links that cannot reach the stage: they collide with blocks and robot links only."""
+
 # Priorities decide whose friction a contact uses: blocks over the stage over the robot.
 _BLOCK_PRIORITY, _STAGE_PRIORITY = 2, 1
+# Collision bits (MuJoCo collides two geoms when one's contype meets the other's conaffinity): the
+# stage, blocks, bases and lower links carry bit 1; the arm links only bit 2, which the stage lacks.
+_STAGE_BIT, _ARM_BIT = 1, 2
 
 
 @lru_cache(maxsize=4)
@@ -156,6 +169,7 @@ def build_spec(
         if goals:
             _add_goal_marker(spec.worldbody, i, str(p["shape"]), float(p["size"]))
     _exclude_touching_links(spec)
+    _keep_arm_links_off_the_stage(spec)
     _add_actuators(spec, robot)
     _add_friction_pairs(spec, len(properties))
     for geom in spec.geoms:
@@ -216,6 +230,19 @@ def _exclude_touching_links(spec: mujoco.MjSpec) -> None:
     """The robot-robot pairs that the pybullet scene filters (:func:`touching_link_pairs`)."""
     for body1, body2 in touching_link_pairs():
         spec.add_exclude(bodyname1=body1, bodyname2=body2)
+
+
+def _keep_arm_links_off_the_stage(spec: mujoco.MjSpec) -> None:
+    """The :data:`ARM_LINKS` in their own collision bit: blocks, lower links and each other still
+    meet them; the stage does not."""
+    arm = tuple(f"finger_{link}_link_" for link in ARM_LINKS)
+    for geom in spec.geoms:
+        if not geom.contype:
+            continue
+        if geom.parent.name.startswith(arm):
+            geom.contype, geom.conaffinity = _ARM_BIT, _ARM_BIT
+        elif geom.parent.name.startswith(("finger_lower_link_", "block_")):
+            geom.conaffinity = _STAGE_BIT | _ARM_BIT
 
 
 def _add_actuators(spec: mujoco.MjSpec, robot: str) -> None:
