@@ -150,7 +150,8 @@ def _without(model: mujoco.MjModel, dropped: set[frozenset[str]]) -> mujoco.MjMo
     for a in geoms:
         for b in geoms:
             pair = frozenset((classes[a], classes[b]))
-            scene = model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
+            type_a, type_b = model.geom_contype[a], model.geom_contype[b]
+            scene = type_a & model.geom_conaffinity[b] or type_b & model.geom_conaffinity[a]
             if scene and pair not in dropped:
                 meets[classes[a]] |= bit[classes[b]]
     out = copy.copy(model)

@@ -185,9 +185,10 @@ BENCHMARKS: dict[str, Expected] = {
         ),
     ),
     "bench_simulators": Expected(
-        keys=frozenset({"repeats", "quick", "physics", "iteration", "vector", "ppo"}),
+        keys=frozenset({"repeats", "quick", "physics", "contacts", "iteration", "vector", "ppo"}),
         positive=(
             "physics.ratio",
+            "contacts.us_per_step.*.median",
             *(
                 f"physics.steps_per_s.{sim}.{f}"
                 for sim in ("pybullet", "mujoco")
@@ -214,6 +215,7 @@ BENCHMARKS: dict[str, Expected] = {
             rf"^  mujoco / pybullet: {NUM}x$",
             rf"^  pybullet / mujoco wall: {NUM}x \(rollouts alone {NUM}x\)$",
             rf"^  mujoco +batched +{NUM} +{NUM} +{NUM} +{NUM}%$",
+            rf"^  every contact of the scene +{NUM} µs  \(100%\)$",
         ),
         slow=True,
     ),

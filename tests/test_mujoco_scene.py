@@ -173,9 +173,8 @@ def test_the_arm_links_cannot_reach_the_stage_and_the_lower_links_can() -> None:
     assert table_gap < 0 and wall_gap < 0  # the lower links reach into both
     # The filter itself: no arm geom meets the stage's bits; each meets blocks and lower links.
     def meets(a: int, b: int) -> bool:
-        return bool(
-            model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
-        )
+        contype, conaffinity = model.geom_contype, model.geom_conaffinity
+        return bool(contype[a] & conaffinity[b] or contype[b] & conaffinity[a])
 
     block = model.geom("block_0").id
     for g in arm:
