@@ -321,7 +321,8 @@ def test_make_with_module_prefix_in_fresh_interpreter() -> None:
         "obs, info = env.reset(seed=0)\n"
         "print(obs.shape[0], sorted(info['factors']))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    command = [sys.executable, "-c", code]
+    out = subprocess.run(command, capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip().splitlines()[-1] == "45 ['mass', 'shape', 'size']"
 
 

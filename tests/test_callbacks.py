@@ -163,17 +163,21 @@ def _hopper(n_steps: int) -> tuple[object, PPO]:
     return venv, model
 
 
-def test_return_progress_bar_counts_steps_and_shows_the_return() -> None:
+def test_return_progress_bar_counts_steps_and_shows_the_return(capsys: pytest.CaptureFixture[str]) -> None:
     from cc_agents.callbacks import ReturnProgressBar
 
     venv, model = _hopper(64)
     bar = ReturnProgressBar(256, window=5)
+    capsys.readouterr()
     model.learn(256, callback=bar)
+    returns = venv.envs[0].get_episode_rewards()  # Monitor's own record of the episodes
     venv.close()
-    assert bar._bar.n == 256 and bar._bar.total == 256
-    # The mean of the last 5 Monitor episodes (the Hopper falls within 256 random steps).
-    assert 1 <= len(bar._returns) <= 5
-    assert f"return {np.mean(bar._returns):.1f}" in bar._bar.postfix
+    # The bar as the user last sees it: every step counted, and the mean return of the last 5
+    # Monitor episodes (the Hopper falls several times within 256 random steps).
+    final = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert len(returns) > 5
+    assert "256/256" in final
+    assert f"return {np.mean(returns[-5:]):.1f}" in final
 
 
 def test_periodic_checkpoint_saves_after_the_updates_it_covers() -> None:

@@ -33,7 +33,9 @@ def test_default_refits_converge_to_the_optimum(refit: str) -> None:
     assert width.max() < 0.05, "the sampling distribution must shrink"
     # CEM with 3 elites may settle a little off the optimum, but far nearer than its start.
     assert np.abs(result.best_plan - target).max() < 0.25
-    assert result.best_score > 10 * result.history[0]["best"]
+    # The objective is negative: the best plan ends at least four times nearer its maximum (0) than
+    # the first iteration's best (a search that stopped refitting keeps the first iteration's spread).
+    assert abs(result.best_score) < 0.25 * abs(result.history[0]["best"])
     scores = [h["best_so_far"] for h in result.history]
     assert scores == sorted(scores) and len(scores) == 30
 

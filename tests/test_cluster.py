@@ -288,7 +288,7 @@ def _checkpointed(path: Path, finished: int) -> bool:
 @pytest.mark.slow
 def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_path: Path) -> None:
     whole = tmp_path / "whole"
-    subprocess.run(_discover_cli(whole), check=True, cwd=REPO, capture_output=True)
+    subprocess.run(_discover_cli(whole), check=True, cwd=REPO, capture_output=True, timeout=600)
     expected = json.loads((whole / "tree.json").read_text())
     rng = np.random.default_rng(0)
     # With 2 workers (a process pool) the two nodes of level 1 run at once: both can be cut mid-search.
@@ -319,11 +319,12 @@ def test_discovery_killed_at_any_point_resumes_to_the_uninterrupted_tree(tmp_pat
             cwd=REPO,
             capture_output=True,
             text=True,
+            timeout=600,
         )
         assert resumed.returncode == 0, resumed.stderr
         assert json.loads((out / "tree.json").read_text()) == expected
     # A folder with a checkpoint is not silently restarted.
-    again = subprocess.run(_discover_cli(whole), cwd=REPO, capture_output=True, text=True)
+    again = subprocess.run(_discover_cli(whole), cwd=REPO, capture_output=True, text=True, timeout=600)
     assert again.returncode == 2 and "--resume" in again.stderr
 
 

@@ -53,10 +53,13 @@ def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree)
     for factors in (light, heavy, light):
         obs, _ = env.reset(seed=0, options={"factors": factors})
         got.append(obs[56:])
+    # The tree splits light from heavy at its root: the code changes with the factors and back.
+    assert got[0][0] != got[1][0]
     np.testing.assert_array_equal(got[0], got[2])
-    np.testing.assert_array_equal(
-        got[1], infer(gym.make("CausalMass-v0", factors=heavy), mass_tree).astype(float)
-    )
+    # Both masses are training factors: each gets the code the discovery gave it.
+    codes = {f["mass"]: code for f, code in zip(mass_tree.factors, mass_tree.codes)}
+    np.testing.assert_array_equal(got[0], codes[0.1].astype(float))
+    np.testing.assert_array_equal(got[1], codes[0.5].astype(float))
 
 
 def test_trees_that_cannot_code_the_env_are_clear_errors(mass_tree: ExperimentTree) -> None:

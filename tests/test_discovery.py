@@ -370,10 +370,9 @@ def test_novelty_scores_children_against_the_root_experiment() -> None:
     assert tree.settings["novelty"] == 1.0
     curiosity = CausalCuriosity()
     root = tree.root
-    for bit in (0, 1):
-        child = tree.nodes[str(bit)]
-        if not child.is_split:
-            continue
+    split_children = [tree.nodes[str(bit)] for bit in (0, 1) if tree.nodes[str(bit)].is_split]
+    assert split_children, "the test needs a child split to check its novelty score"
+    for child in split_children:
         # The stored score is the novelty score recomputed from the two experiments' rollouts.
         parent = pop.rollout(root.plan, root.action_repeat, indices=child.env_indices)
         own = pop.rollout(child.plan, child.action_repeat, indices=child.env_indices)
@@ -808,6 +807,7 @@ def test_balance_charge_spares_splits_up_to_the_minority() -> None:
 
 def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_prefers_even_splits() -> None:
     from cc_agents.discovery import novelty_score
+    from cc_agents.discovery.novelty import balance_charge
     from cc_envs.curiosity import CausalCuriosity
     from cc_envs.curiosity.scores import neighbourhood_dependence
 
@@ -826,9 +826,8 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
             own = pop.rollout(node.plan, node.action_repeat, indices=node.env_indices)
             return curiosity.evaluate(own.features(node.features)[0])
 
-        def penalty(labels):
-            p = labels.mean()
-            return 0.5 * (1 - 4 * p * (1 - p))
+        def penalty(labels):  # balance 0.5, every uneven split charged (closed forms: the test above)
+            return 0.5 * balance_charge(labels)
 
         root = tree.nodes[""]
         root_outcome = outcome_of(root)
@@ -836,9 +835,9 @@ def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_pre
         resolution = 1e-5 * root_outcome.distances[np.triu_indices(8, 1)].mean()
         at_rest = np.where(rest <= resolution, 0.0, rest)
         shown.append(neighbourhood_dependence(at_rest, root.bits, curiosity.min_size(8)) >= 0.5)
-        for child in (tree.nodes[b] for b in "01"):
-            if not child.is_split:
-                continue
+        children = [tree.nodes[b] for b in "01" if tree.nodes[b].is_split]
+        assert children, "the test needs a child split to check its score"
+        for child in children:
             outcome = outcome_of(child)
             size = curiosity.min_size(len(child.env_indices))
             references = [rest[np.ix_(child.env_indices, child.env_indices)]] if shown[-1] else []

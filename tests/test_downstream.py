@@ -164,6 +164,41 @@ def test_planners_count_their_steps_and_repeat_for_any_number_of_workers(planner
     assert (one.additive_scale is not None) == (planner == "additive")
 
 
+def test_additive_ranks_plans_by_the_summed_reward_plus_the_weighted_curiosity() -> None:
+    """One iteration of 8 plans on 4 envs: Vanilla keeps the plan of the best mean task reward,
+    Additive the plan of the best summed reward + ``additive_scale`` x curiosity score, with the
+    scale ``additive_weight`` times the summed task error of the robot at rest."""
+    from cc_agents.cem import CEM
+    from cc_envs.curiosity import CausalCuriosity
+
+    factors = [{"mass": m} for m in (0.1, 0.2, 0.4, 0.5)]
+    population = make_population("CausalTravel-v0", factors=factors, workers=1, goal_seed=0)
+    try:
+        shape = {"num_plans": 8, "iterations": 1}
+        weight = 20.0  # large enough that the curiosity term decides the ranking (checked below)
+        settings = DownstreamSettings(additive_weight=weight)
+        vanilla = plan_task(population, "vanilla", seed=4, progress=False, **shape)
+        additive = plan_task(population, "additive", seed=4, settings=settings, progress=False, **shape)
+        config = population.experiment_defaults.updated(**shape)
+        plans = CEM.from_settings(config, population.single_action_space, seed=np.random.default_rng(4)).ask()
+        trajectories = population.rollout(plans, config.action_repeat)
+        rewards = trajectory_rewards(trajectories)
+        curiosity = CausalCuriosity()
+        x = trajectories.features(population.default_curiosity_features)
+        scores = np.array([curiosity.evaluate(x[p]).score for p in range(len(plans))])
+        scores = np.where(np.isfinite(scores), scores, -1.0)
+        rest = np.broadcast_to(population.rest_action, (1, config.horizon, 9))
+        rest_error = abs(float(trajectory_rewards(population.rollout(rest, config.action_repeat)).sum()))
+    finally:
+        population.close()
+    assert additive.additive_scale == pytest.approx(weight * rest_error, rel=1e-12)
+    by_reward = int(np.argmax(rewards.mean(axis=1)))
+    by_additive = int(np.argmax(rewards.sum(axis=1) + additive.additive_scale * scores))
+    assert by_reward != by_additive, "the test needs the curiosity term to change the ranking"
+    np.testing.assert_array_equal(vanilla.best_plan, plans[by_reward])
+    np.testing.assert_array_equal(additive.best_plan, plans[by_additive])
+
+
 def test_planners_refuse_bad_input() -> None:
     population = make_population("CausalLifting-v0", factors=PAIR, workers=1)
     try:

@@ -59,6 +59,7 @@ def test_wheel_installs_and_runs_discovery(tmp_path):
         [*pip, "wheel", str(src), "--no-deps", "--no-build-isolation", "--no-index", "-w", str(wheels)],
         check=True,
         cwd=tmp_path,
+        timeout=600,
     )
     (wheel,) = wheels.glob("causal_curiosity-*.whl")
 
@@ -82,7 +83,7 @@ def test_wheel_installs_and_runs_discovery(tmp_path):
     # Install it as a user would (no -e) into a folder of its own.
     site = tmp_path / "site"
     install = [*pip, "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)]
-    subprocess.run(install, check=True)
+    subprocess.run(install, check=True, timeout=600)
 
     # Run the CLI from the installed copy, outside the repo; report where the packages came from.
     out = tmp_path / "out"

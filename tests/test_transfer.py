@@ -312,8 +312,14 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     (out / "vecnormalize.pkl").rename(out / "reward_norm.pkl")
     # Resuming with other settings is refused; with the same ones it finishes the budget.
     other = [c if c != "3000" else "4000" for c in command]
-    assert subprocess.run(other + ["--resume"], cwd=REPO, env=env, capture_output=True).returncode == 2
-    done = subprocess.run(command + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True)
+    refused = subprocess.run(
+        other + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert refused.returncode == 2 and "holds a run with other settings" in refused.stderr, refused.stderr
+    assert "'timesteps': 3000" in refused.stderr  # the saved settings, named
+    done = subprocess.run(
+        command + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600
+    )
     assert done.returncode == 0, done.stderr
     result = json.loads((out / "result.json").read_text())
     assert 3000 <= result["timesteps"] < 3000 + 64
@@ -355,7 +361,7 @@ def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> No
         str(tmp_path / "records"),
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    first = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
+    first = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     records = json.loads((tmp_path / "records" / "transfer_hopper.json").read_text())["runs"]
     keys = [
@@ -371,7 +377,7 @@ def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> No
     with open(Path(adapted["run_dir"]) / "curve.csv") as f:
         factors = {row["factors"] for row in csv.DictReader(f)}
     assert factors <= {f"mass_scale={f['mass_scale']}" for f in get_setup("hopper").specialist_train}
-    again = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
+    again = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout == ""
     table = subprocess.run(
         [
