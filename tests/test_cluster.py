@@ -281,6 +281,67 @@ def test_a_dask_worker_killed_mid_rollout_is_rescheduled_and_changes_nothing() -
             _kill_during_rollout(executor, workers)
 
 
+def _hopper_rollout(executor) -> np.ndarray:
+    env_id, kwargs, factors, plans, repeat = CASES["CausalHopper-v0"]
+    population = make_population(env_id, factors=factors, workers=2, executor=executor, **kwargs)
+    try:
+        return population.rollout(plans, repeat).observations
+    finally:
+        population.close()
+
+
+def test_executor_addresses_reach_their_clusters(ray_executor) -> None:
+    """``dask://HOST:PORT`` and ``tcp://HOST:PORT`` name a Dask scheduler, ``dask:local`` starts a
+    cluster of its own, ``ray:local`` uses the Ray runtime already running (and leaves it up)."""
+    import ray
+    from distributed import LocalCluster
+
+    expected, _ = _local("CausalHopper-v0")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        tcp = cluster.scheduler_address
+        assert tcp.startswith("tcp://")
+        for address in (tcp.replace("tcp://", "dask://", 1), tcp):
+            executor, close = executor_from_address(address)
+            try:
+                assert executor_capacity(executor) == 1  # that cluster's one worker
+                np.testing.assert_array_equal(_hopper_rollout(executor), expected)
+            finally:
+                close()
+        assert len(cluster.scheduler_info["workers"]) == 1  # closing the client leaves the cluster up
+    executor, close = executor_from_address("dask:local")
+    try:
+        assert executor_capacity(executor) == os.cpu_count()  # a single-threaded worker per core
+        np.testing.assert_array_equal(_hopper_rollout(executor), expected)
+    finally:
+        close()
+    executor, close = executor_from_address("ray:local")
+    try:
+        assert executor_capacity(executor) == 2  # the fixture's runtime of 2 CPUs
+        np.testing.assert_array_equal(_hopper_rollout(executor), expected)
+    finally:
+        close()
+    assert ray.is_initialized()  # not this executor's to shut down
+
+
+def test_the_executor_flag_runs_a_command_on_a_cluster(tmp_path: Path) -> None:
+    """``causal-curiosity discover --executor dask://...`` writes the tree the local run writes."""
+    from distributed import LocalCluster
+
+    from cc_agents.cli import main
+
+    def discover_cli(out: Path, *extra: str) -> dict:
+        argv = ["discover", "--env", "CausalHopper-v0", "--levels", "2", "--plans", "4", "--iterations", "2"]
+        argv += ["--horizon", "2", "--action-repeat", "40", "--seed", "4", "--no-video", "--quiet"]
+        argv += ["--factors", json.dumps(DISCOVERY_CASES["CausalHopper-v0"]), "--out", str(out), *extra]
+        assert main(argv) == 0
+        return json.loads((out / "tree.json").read_text())
+
+    expected = discover_cli(tmp_path / "local")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        address = cluster.scheduler_address.replace("tcp://", "dask://", 1)
+        assert discover_cli(tmp_path / "dask", "--executor", address) == expected
+
+
 def test_executor_addresses_are_checked() -> None:
     with pytest.raises(ValueError, match="unknown executor"):
         executor_from_address("spark://x")
