@@ -446,3 +446,92 @@ def test_binned_curve_averages_the_episodes_of_each_span() -> None:
     # Episodes ending at 5 and 10 fall in (0, 10], 20 in (10, 20], 95 and 100 in (90, 100].
     assert curve == {"steps": [10.0, 20.0, 100.0], "returns": [2.0, 5.0, 8.0]}
     assert binned_curve([], 100) == {"steps": [], "returns": []}
+
+
+@pytest.mark.parametrize(
+    ("flag", "message"),
+    [
+        ("gamma", "--ppo takes NAME=VALUE with NAME one of"),
+        ("gama=0.9", "--ppo takes NAME=VALUE with NAME one of"),
+        ("n_steps=many", "--ppo n_steps: invalid literal for int"),
+        ("normalize_reward=maybe", "--ppo normalize_reward takes true or false, got 'maybe'"),
+        ("net_arch=64,x", "--ppo net_arch: invalid literal for int"),
+        ("gamma=1.5", "gamma must lie in (0, 1], got 1.5"),
+        ("n_minibatches=7", "n_minibatches"),
+    ],
+)
+def test_bad_ppo_values_are_clear_errors_before_any_training(
+    flag: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cc_agents.cli import main
+
+    out = tmp_path / "run"
+    argv = ["transfer", "--env", "hopper", "--agent", "generalist", "--timesteps", "64", "--out", str(out)]
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--ppo", flag])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())  # nothing trained, nothing written
+
+
+def test_the_causal_agent_without_a_tree_discovers_one_with_its_seed_and_trains_on_sub_processes(
+    tmp_path: Path,
+) -> None:
+    """``transfer --agent causal`` without ``--tree``, 2 sub-envs in worker processes: the run saves
+    the tree the setup's discovery gives for its seed, and codes every factor set by it."""
+    from cc_agents.cli import main
+    from cc_agents.transfer.run import setup_tree
+
+    out = tmp_path / "run"
+    tiny = ["--ppo", "n_envs=2", "--ppo", "n_steps=32", "--ppo", "n_minibatches=2", "--ppo", "n_epochs=1"]
+    argv = ["transfer", "--env", "hopper", "--agent", "causal", "--seed", "3", "--timesteps", "64"]
+    argv += [*tiny, "--eval-episodes", "1", "--no-video", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    saved = ExperimentTree.load(out / "tree.json")
+    assert saved.to_dict() == setup_tree(get_setup("hopper"), 3, progress=False).to_dict()
+    result = json.loads((out / "result.json").read_text())
+    assert result["timesteps"] >= 64
+    setup = get_setup("hopper")
+    every = {"train": setup.train, **setup.test}
+    assert set(result["codes"]) == set(every)
+    for name, sets in every.items():
+        assert set(result["codes"][name]) == {factor_key(f) for f in sets}
+        for factors in sets:
+            env = gym.make("CausalHopper-v0", factors=dict(factors))
+            try:
+                assert result["codes"][name][factor_key(factors)] == infer(env, saved).tolist()
+            finally:
+                env.close()
+
+
+def test_sub_envs_start_their_schedules_apart_and_autoreset_in_worker_processes() -> None:
+    """3 Oracle sub-envs over the Hopper's 9 training masses in 2 worker processes: sub-env i starts
+    at set 3i and takes the next set at each episode end, whose info holds the terminal observation."""
+    from cc_agents.transfer.agents import make_training_vec_env
+
+    setup = get_setup("hopper")
+    sets = list(setup.train)
+    oracle = make_agent_env(setup, "oracle")
+    entries = [oracle.reset(seed=0, options={"factors": dict(f)})[0][-1] for f in sets]  # the true factor
+    oracle.close()
+    assert len(set(entries)) == len(sets)
+    venv = make_training_vec_env(setup, "oracle", None, 3, 0, workers=2)
+
+    def shown(obs: np.ndarray) -> list[int]:  # which training set each sub-env's Oracle entry names
+        return [int(np.argmin(np.abs(np.asarray(entries) - v))) for v in obs[:, -1]]
+
+    try:
+        obs = venv.reset()
+        seen = [[i] for i in shown(obs)]
+        assert seen == [[0], [3], [6]]
+        rng = np.random.default_rng(0)
+        while min(len(s) for s in seen) < 3:
+            obs, _, dones, infos = venv.step(rng.uniform(-1, 1, (3, 3)).astype(np.float32))
+            for i in np.flatnonzero(dones):
+                assert infos[i]["terminal_observation"].shape == obs[i].shape
+                assert "episode" in infos[i]  # Monitor's record of the finished episode
+                seen[i].append(shown(obs)[i])
+    finally:
+        venv.close()
+    for i, visited in enumerate(seen):
+        assert visited[:3] == [(3 * i + k) % len(sets) for k in range(3)]
