@@ -243,6 +243,7 @@ def _kill_a_pool_worker(retries: int) -> np.ndarray:
         engine.close()
 
 
+@pytest.mark.slow
 def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> None:
     np.testing.assert_array_equal(_kill_a_pool_worker(retries=1), _local_long())
     # Without retries the rollout stops with an error naming the task, and never hangs.
@@ -250,6 +251,7 @@ def test_a_pool_worker_killed_mid_rollout_is_retried_and_changes_nothing() -> No
         _kill_a_pool_worker(retries=0)
 
 
+@pytest.mark.slow
 def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_executor) -> None:
     import psutil
 
@@ -267,6 +269,7 @@ def test_a_ray_worker_killed_mid_rollout_is_retried_and_changes_nothing(ray_exec
     _kill_during_rollout(ray_executor, ray_workers)
 
 
+@pytest.mark.slow
 def test_a_dask_worker_killed_mid_rollout_is_rescheduled_and_changes_nothing() -> None:
     from distributed import Client, LocalCluster
 

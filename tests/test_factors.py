@@ -78,15 +78,17 @@ def test_any_float_is_accepted_iff_in_range(value: float) -> None:
             factor.validate(value)
 
 
-def test_sample_is_seeded_in_range_and_ignores_global_state(space: FactorSpace) -> None:
-    saved = np.random.get_state()  # the global RNG is disturbed, then put back for other tests
-    try:
-        np.random.seed(0)
-        a = space.sample(200, np.random.default_rng(7))
-        np.random.seed(1)
-        b = space.sample(200, 7)
-    finally:
-        np.random.set_state(saved)
+def test_sample_is_seeded_in_range_and_ignores_global_state(
+    space: FactorSpace, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def global_rng(*args: object, **kwargs: object) -> None:
+        raise AssertionError("sampling used NumPy's global RNG")
+
+    names = ("random", "rand", "randn", "randint", "uniform", "normal", "choice", "shuffle", "permutation")
+    for name in names:
+        monkeypatch.setattr(np.random, name, global_rng)
+    a = space.sample(200, np.random.default_rng(7))
+    b = space.sample(200, 7)
     assert a == b
     assert a != space.sample(200, 8)
     masses = np.array([v["mass"] for v in a])

@@ -249,6 +249,7 @@ def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Pat
         )
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> None:
     out = tmp_path / "run"
     command = [
@@ -328,6 +329,7 @@ def test_ctrl_c_leaves_a_checkpoint_that_resume_continues(tmp_path: Path) -> Non
     assert running & {p.name for p in out.iterdir()} == set()
 
 
+@pytest.mark.slow
 def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> None:
     """Three agents x two seeds and the adaptations on the Hopper (tiny budget): one record per run,
     a rerun does nothing new, and the table's paired differences are the records'."""

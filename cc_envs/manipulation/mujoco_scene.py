@@ -79,6 +79,7 @@ class MujocoScene(TriFingerScene):
         self.model: mujoco.MjModel
         self.data: mujoco.MjData
         self._renderer: mujoco.Renderer | None = None
+        self._render_data: mujoco.MjData | None = None
         self._torque_mode = False
         self._block_frictions: list[float] = []
 
@@ -87,6 +88,7 @@ class MujocoScene(TriFingerScene):
         model = spec.compile()
         self.model, self.data = model, mujoco.MjData(model)
         self._scratch = mujoco.MjData(model)  # gravity_torques' inverse dynamics, at zero velocity
+        self._render_data = None
         self._close_renderer()
         self._torque_mode = False
         self.geometry = tuple((p["shape"], p["size"]) for p in properties)
@@ -301,7 +303,15 @@ class MujocoScene(TriFingerScene):
             _CAMERA["azimuth"],
             _CAMERA["elevation"],
         )
-        renderer.update_scene(self.data, camera)
+        # The frame of the current positions and goal markers, from a copy: mj_step leaves the derived
+        # quantities of the step's start in ``data``, which the observations read.
+        view = self._render_data
+        if view is None:
+            view = self._render_data = mujoco.MjData(model)
+        data = self.data
+        view.qpos[:], view.mocap_pos[:], view.mocap_quat[:] = data.qpos, data.mocap_pos, data.mocap_quat
+        mujoco.mj_kinematics(model, view)
+        renderer.update_scene(view, camera)
         return renderer.render().copy()
 
     def _close_renderer(self) -> None:
