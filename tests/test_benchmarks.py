@@ -20,6 +20,9 @@ from typing import Any
 
 import pytest
 
+# Runs every benchmark's quick mode in a sub-process: slow.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 # A quick mode runs in seconds to tens of seconds; this only stops a hung one (a worker that never
 # answers) from hanging the suite.

@@ -63,6 +63,7 @@ def test_a_three_level_tree_with_a_preset_and_features_deepens_and_codes_default
     assert "mass=" in line and "size=" in line
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_only_into_its_own_folder(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

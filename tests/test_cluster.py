@@ -20,6 +20,9 @@ from cc_envs import make_population
 from cc_envs.executors import RayExecutor, dask_executor, executor_capacity, executor_from_address
 from cc_envs.rollout import RolloutEngine
 
+# Real Ray and Dask clusters, killed workers and CLI runs on them: slow (the quick loop skips it).
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 BLOCKS = [{"mass": m} for m in (0.1, 0.2, 0.3, 0.4, 0.5)]
 WALKERS = [{"mass_scale": s} for s in (0.5, 0.8, 1.1, 1.4)]

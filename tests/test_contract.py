@@ -42,6 +42,7 @@ def _simulator(env: gym.Env) -> object:
     return base.client if hasattr(base, "scene") else base.data
 
 
+@pytest.mark.slow
 def test_digests_of_todays_ids_are_unchanged() -> None:
     """Observations, rewards and episode ends of every ID, for fixed plans and seeds, are
     bit-identical to those recorded before the contract, the multi-block scene and the engine

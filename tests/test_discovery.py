@@ -415,6 +415,7 @@ def test_resuming_a_saved_tree_equals_discovering_from_scratch(tmp_path) -> None
     pop.close()
 
 
+@pytest.mark.slow
 def test_cli_resume_deepens_a_saved_tree(tmp_path, capsys) -> None:
     factors = json.dumps([{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.1)])
     common = ["discover", "--env", "CausalSizeMass-v0", "--factors", factors, "--seed", "2", "--quiet"]
@@ -483,6 +484,7 @@ def test_neighbour_novelty_discounts_a_split_the_ancestor_determines_without_clu
     pop.close()
 
 
+@pytest.mark.slow
 def test_rest_novelty_compares_children_with_the_population_left_still() -> None:
     import gymnasium as gym
 
@@ -805,6 +807,7 @@ def test_balance_charge_spares_splits_up_to_the_minority() -> None:
     pop.close()
 
 
+@pytest.mark.slow
 def test_rest_shown_charges_the_rest_only_below_a_split_it_shows_and_balance_prefers_even_splits() -> None:
     from cc_agents.discovery import novelty_score
     from cc_agents.discovery.novelty import balance_charge
@@ -895,6 +898,7 @@ def _stop_after(iterations: int):
     return lambda description, total: Bar()
 
 
+@pytest.mark.slow
 def test_a_checkpointed_discovery_stopped_anywhere_resumes_to_the_same_tree(tmp_path) -> None:
     factors = [{"mass": m, "size": s} for m in (0.1, 0.5) for s in (0.05, 0.08)] * 2
     pop = make_population("CausalSizeMass-v0", factors=factors, workers=1, **ON_MUJOCO)
@@ -1094,6 +1098,7 @@ def test_crossing_charges_a_split_along_a_combination_of_factors_not_one_along_a
         crossing_charge(even, others, np.ones(3))
 
 
+@pytest.mark.slow
 def test_the_crossing_charge_is_checkpointed_and_resumes_to_the_same_tree(tmp_path) -> None:
     from cc_agents.discovery.consensus import crossing_charge
 
@@ -1145,6 +1150,7 @@ def test_the_crossing_charge_is_checkpointed_and_resumes_to_the_same_tree(tmp_pa
         pop.close()
 
 
+@pytest.mark.slow
 def test_rest_first_splits_by_what_the_rest_shows_without_a_search_then_searches_below(tmp_path) -> None:
     import gymnasium as gym
 
@@ -1227,6 +1233,7 @@ def test_groups_beyond_chance_charges_what_the_rest_shows_only_beyond_random_spl
         novelty_score(outcome(by_size), [rest], 1.0, 4, "by_chance")
 
 
+@pytest.mark.slow
 def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tree(tmp_path) -> None:
     from cc_agents.discovery import DiscoverySettings
     from cc_agents.downstream.planners import discovery_timesteps
@@ -1288,6 +1295,7 @@ def test_shared_experiments_split_a_level_by_one_plan_and_resume_to_the_same_tre
         pop.close()
 
 
+@pytest.mark.slow
 def test_restarts_search_each_experiment_again_and_keep_the_best_plan(tmp_path) -> None:
     from cc_agents.discovery import DiscoverySettings
     from cc_agents.downstream.planners import discovery_timesteps

@@ -293,6 +293,7 @@ def test_wide_and_log_domains_beyond_the_exp_budget_match_path_sums():
     _assert_rel(pairwise_distances(big, "softdtw", 0.1), _ref_soft(big, big, 0.1), 1e-8)
 
 
+@pytest.mark.slow
 def test_exp_wide_and_log_domains_agree():
     # The same batch through the three recursions: random walks of block-like scale (metres), gamma 0.5.
     rng = np.random.default_rng(21)

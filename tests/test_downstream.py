@@ -131,7 +131,14 @@ def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted()
         mass.close()
 
 
-@pytest.mark.parametrize("planner", ["curious", "vanilla", "additive"])
+@pytest.mark.parametrize(
+    "planner",
+    [
+        pytest.param("curious", marks=pytest.mark.slow),
+        "vanilla",
+        pytest.param("additive", marks=pytest.mark.slow),
+    ],
+)
 def test_planners_count_their_steps_and_repeat_for_any_number_of_workers(planner: str) -> None:
     start = np.random.default_rng(5).uniform(-0.5, 0.5, (6, 9)) if planner == "curious" else None
     results = []
@@ -224,6 +231,7 @@ def test_planners_refuse_bad_input() -> None:
         run_downstream("pushing", "vanilla", "/nonexistent")
 
 
+@pytest.mark.slow
 def test_the_cli_writes_the_curve_result_and_videos(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "run"
     code = cli_main(

@@ -19,7 +19,8 @@ from cc_agents.transfer.evaluate import load_run, named_factor_sets
 from cc_agents.transfer.run import EVAL_SEED, summarise
 from cc_envs import make_population
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+# Trains PPO runs to evaluate: slow.
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("one_torch_thread")]
 TINY = {"n_envs": 1, "n_steps": 64, "n_minibatches": 2, "n_epochs": 1}
 
 

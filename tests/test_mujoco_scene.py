@@ -333,6 +333,7 @@ def mujoco_mass_tree():
         population.close()
 
 
+@pytest.mark.slow
 def test_mass_splits_light_from_heavy_on_mujoco(mujoco_mass_tree) -> None:
     tree = mujoco_mass_tree
     masses = [f["mass"] for f in tree.factors]
@@ -344,6 +345,7 @@ def test_mass_splits_light_from_heavy_on_mujoco(mujoco_mass_tree) -> None:
     assert np.all(np.diff(bits[order] == heavy) >= 0)
 
 
+@pytest.mark.slow
 def test_a_tree_records_its_simulator_and_refuses_the_other(mujoco_mass_tree, tmp_path) -> None:
     from cc_agents import CausalCode, ExperimentTree
     from cc_agents.inference import infer
@@ -455,6 +457,7 @@ def test_the_rollout_is_the_same_on_an_executor_of_threads_or_processes() -> Non
             population.close()
 
 
+@pytest.mark.slow
 def test_a_causal_transfer_run_on_mujoco(tmp_path, capsys) -> None:
     """``transfer --simulator mujoco`` with a MuJoCo tree: the task on MuJoCo, coded by the tree, PPO
     on it; a run shorter than an episode says so instead of a training return."""

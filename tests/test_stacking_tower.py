@@ -137,6 +137,7 @@ def test_discovery_experiments_share_one_start() -> None:
         gym.make(ENV_ID, factors={"block0_mass": 5.0})
 
 
+@pytest.mark.slow
 def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> None:
     from cc_agents import discover, factor_alignment, infer
     from cc_agents.report import node_report

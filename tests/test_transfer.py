@@ -106,6 +106,7 @@ def test_setups_and_agents_see_the_right_inputs(hopper_tree: Path) -> None:
         env.close()
 
 
+@pytest.mark.slow
 def test_a_tower_run_codes_the_heavier_block_and_keeps_the_first_block_lifted(tmp_path: Path) -> None:
     from cc_envs.manipulation.stacking_task import heavier_block
 
@@ -189,6 +190,7 @@ def test_bad_input_gives_clear_errors(tmp_path: Path) -> None:
         make_agent_env(get_setup("hopper"), "generalist", factor_sets=[{"mass_scale": 3.0}])
 
 
+@pytest.mark.slow
 def test_a_causal_run_writes_its_model_curve_and_zero_shot_results(tmp_path: Path, hopper_tree: Path) -> None:
     config = TransferConfig(
         "hopper",
@@ -419,6 +421,7 @@ def test_importing_the_packages_and_the_cli_loads_neither_sb3_nor_torch() -> Non
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.slow
 def test_env_kwargs_reach_every_env_of_a_run(tmp_path: Path) -> None:
     """CausalWorld's shaped reward on TransferMass: training, evaluation and the random baseline all
     use it (the dense reward is about -1000 x 0.1 m per step, the shaped one near 0 for random play)."""
@@ -476,6 +479,7 @@ def test_bad_ppo_values_are_clear_errors_before_any_training(
     assert not out.exists() or not any(out.iterdir())  # nothing trained, nothing written
 
 
+@pytest.mark.slow
 def test_the_causal_agent_without_a_tree_discovers_one_with_its_seed_and_trains_on_sub_processes(
     tmp_path: Path,
 ) -> None:
@@ -506,6 +510,7 @@ def test_the_causal_agent_without_a_tree_discovers_one_with_its_seed_and_trains_
                 env.close()
 
 
+@pytest.mark.slow
 def test_sub_envs_start_their_schedules_apart_and_autoreset_in_worker_processes() -> None:
     """3 Oracle sub-envs over the Hopper's 9 training masses in 2 worker processes: sub-env i starts
     at set 3i and takes the next set at each episode end, whose info holds the terminal observation."""

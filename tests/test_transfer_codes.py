@@ -13,6 +13,9 @@ import pytest
 from cc_agents.transfer import TRANSFER_CODES, TransferConfig, agent_label, get_setup, parse_label
 from cc_agents.transfer.agents import code_substitutes
 
+# PPO campaigns of the graded and shuffled codes: slow.
+pytestmark = pytest.mark.slow
+
 # The verdict and the shares are still computed in the campaign script (it imports only the
 # package): load it from its file, without putting experiments/ on the path.
 _spec = importlib.util.spec_from_file_location(
