@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,9 +24,23 @@ from cc_envs.curiosity import CuriosityReward
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
+_LOGGERS: list = []
+"""The CSV loggers the tests open, closed after each test (an open progress.csv is a ResourceWarning
+wherever the garbage collector finds it)."""
+
+
+@pytest.fixture(autouse=True)
+def _close_loggers() -> Iterator[None]:
+    yield
+    while _LOGGERS:
+        _LOGGERS.pop().close()
+
+
 def _ppo(venv: object, tmp_path: Path, n_steps: int) -> PPO:
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=n_steps, n_epochs=1, seed=0, device="cpu")
-    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
+    logger = configure(str(tmp_path / "log"), ["csv"])
+    _LOGGERS.append(logger)
+    model.set_logger(logger)
     return model
 
 
@@ -39,6 +54,7 @@ def _population() -> VecMonitor:
     return VecMonitor(SB3VecEnv(population))
 
 
+@pytest.mark.slow
 def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     eval_env = gym.make("CausalTransferMass-v0")
     test_sets = {"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}

@@ -70,6 +70,7 @@ def test_it_rejects_what_it_cannot_run() -> None:
         ChunkedSubprocVecEnv([])
 
 
+@pytest.mark.slow
 def test_set_attr_reaches_only_the_named_sub_envs() -> None:
     venv = ChunkedSubprocVecEnv(_fns(), workers=2)
     try:

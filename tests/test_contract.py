@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import gc
 import logging
 import pickle
 import warnings
@@ -59,6 +60,7 @@ def test_make_and_reset_warn_nothing(
 ) -> None:
     """No Python warning, log record or line on stderr (MuJoCo prints its compiler's warnings
     there unless dm_control routes them to its logger) at ``gym.make`` and the first reset."""
+    gc.collect()  # what earlier tests left behind is finalised here, not inside the check
     capfd.readouterr()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

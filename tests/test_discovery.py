@@ -89,6 +89,7 @@ def test_corrupt_tree_files_raise_clear_errors(small_tree: ExperimentTree, tmp_p
         ExperimentTree.load(path)
 
 
+@pytest.mark.slow
 def test_same_seed_same_tree_for_one_and_two_workers() -> None:
     trees = []
     for workers in (1, 2):
@@ -359,6 +360,7 @@ def test_novelty_score_discounts_splits_the_ancestors_already_show() -> None:
     assert novelty_score(outcome, both, 0.5, 2, "silhouette") == pytest.approx(own - 0.5 * seen)
 
 
+@pytest.mark.slow
 def test_novelty_scores_children_against_the_root_experiment() -> None:
     from cc_agents.discovery import novelty_score
     from cc_envs.curiosity import CausalCuriosity
@@ -975,6 +977,7 @@ def test_the_nodes_of_a_level_run_at_once_and_give_the_serial_tree(tmp_path) -> 
             pop.close()
 
 
+@pytest.mark.slow
 def test_consensus_takes_the_split_the_good_plans_agree_on_and_resumes_to_the_same_tree(tmp_path) -> None:
     from cc_agents.discovery.consensus import adjusted_rand, consensus_choice
 

@@ -171,6 +171,7 @@ def test_planners_count_their_steps_and_repeat_for_any_number_of_workers(planner
     assert (one.additive_scale is not None) == (planner == "additive")
 
 
+@pytest.mark.slow
 def test_additive_ranks_plans_by_the_summed_reward_plus_the_weighted_curiosity() -> None:
     """One iteration of 8 plans on 4 envs: Vanilla keeps the plan of the best mean task reward,
     Additive the plan of the best summed reward + ``additive_scale`` x curiosity score, with the

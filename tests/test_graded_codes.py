@@ -203,6 +203,7 @@ def _assign_bits_directly(tree: ExperimentTree, features: dict[str, np.ndarray])
     return codes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", sorted(TREES.glob("*.json")), ids=lambda p: p.stem)
 def test_trees_of_version_one_load_and_infer_their_own_bits(path: Path) -> None:
     assert json.loads(path.read_text())["version"] == 1

@@ -86,6 +86,7 @@ def test_episode_ends_follow_sb3_with_same_step_autoreset_and_unequal_episodes()
         SB3VecEnv(gym.make("CausalTransferMass-v0"))  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_ppo_trains_on_a_population_and_under_the_curiosity_reward() -> None:
     population = make_population("CausalTransferMass-v0", factors=[{"mass": 0.1}, {"mass": 0.5}], workers=1)
     venv = VecMonitor(SB3VecEnv(population))

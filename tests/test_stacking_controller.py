@@ -28,6 +28,7 @@ def rig():
 FACTORS = {"block0_mass": 0.08, "block1_mass": 0.55}
 
 
+@pytest.mark.slow
 def test_the_light_block_goes_on_the_heavy_one_and_the_heavy_one_does_not_rise(rig):
     rig.reset_tower(FACTORS, seed=1001)
     assert rig.outcome()[0] is False and rig.outcome()[1] > st.TOP_TOLERANCE  # apart at the start
