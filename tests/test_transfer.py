@@ -542,3 +542,38 @@ def test_sub_envs_start_their_schedules_apart_and_autoreset_in_worker_processes(
         venv.close()
     for i, visited in enumerate(seen):
         assert visited[:3] == [(3 * i + k) % len(sets) for k in range(3)]
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_a_terminal_stops_a_run_with_worker_processes_cleanly(tmp_path: Path) -> None:
+    """Ctrl-C reaches the whole process group (the run and its 2 sub-env workers): the run saves
+    its checkpoint and exits 130, the workers exit with it, and no worker prints a traceback."""
+    import psutil
+
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "cc_agents.cli", "transfer", "--env", "CausalHopper-v0"]
+    command += ["--agent", "generalist", "--timesteps", "20000", "--checkpoint-freq", "64"]
+    command += ["--eval-episodes", "1", "--no-video", "--quiet", "--out", str(out)]
+    command += ["--ppo", "n_envs=2", "--ppo", "n_steps=32", "--ppo", "n_minibatches=2", "--ppo", "n_epochs=1"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+    def own_group() -> None:  # a terminal's foreground job: its own group, Python's Ctrl-C handler
+        os.setpgrp()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    process = subprocess.Popen(
+        command, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True, preexec_fn=own_group
+    )
+    deadline = time.monotonic() + 180
+    while not (out / "checkpoint.zip").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    workers = [p.pid for p in psutil.Process(process.pid).children(recursive=True)]
+    assert len(workers) >= 2, "the sub-envs run in worker processes"
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "--resume" in stderr and "Traceback" not in stderr, stderr
+    assert 0 < PPO.load(out / "checkpoint.zip", device="cpu").num_timesteps < 20000
+    time.sleep(1.0)
+    alive = [pid for pid in workers if psutil.pid_exists(pid) and psutil.Process(pid).status() != "zombie"]
+    assert alive == [], "worker processes outlived the run"
