@@ -39,6 +39,13 @@ def test_a_three_level_tree_with_a_preset_and_features_deepens_and_codes_default
     assert tree.curiosity["score"] == "paper" and tree.curiosity["resolution"] == 0.0
     assert tree.curiosity["features"] == ["block_position:z"]
     assert tree.levels == 3 and tree.codes.shape == (8, 3)
+    # The third level was searched: its four nodes each hold one factor set twice (two identical
+    # envs, which no experiment tells apart), so they stay unsplit and code -1 there.
+    third = [node for path, node in tree.nodes.items() if len(path) == 2]
+    assert len(third) == 4 and not any(node.is_split for node in third)
+    for node in third:
+        assert len(node.env_indices) == 2 and FACTORS[node.env_indices[0]] == FACTORS[node.env_indices[1]]
+    assert set(tree.codes[:, 2]) == {-1}
     # The printed table: each env's factors and its code in the tree, in population order.
     lines = table.splitlines()
     assert lines[0].split() == ["env", "factors", "code"]

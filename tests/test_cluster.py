@@ -183,7 +183,8 @@ def _kill_a_worker_during(run, workers) -> np.ndarray:
     deadline = time.monotonic() + 120
     while victim is None and thread.is_alive() and time.monotonic() < deadline:
         for pid in workers():
-            now, before = _cpu_seconds(pid), baseline.setdefault(pid, _cpu_seconds(pid))
+            now = _cpu_seconds(pid)
+            before = baseline.setdefault(pid, now)
             if now is not None and before is not None and now - before >= 0.2:
                 victim = pid
                 break

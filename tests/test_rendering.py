@@ -59,9 +59,9 @@ def test_the_tower_scene_shows_two_blocks(simulator: str) -> None:
     try:
         env.reset(seed=0)
         red = _red(env.render())
-        _, blobs = ndimage.label(red)
-        sizes = np.bincount(ndimage.label(red)[0].ravel())[1:]
-        assert blobs >= 2 and (sizes > 10).sum() >= 2, "two blocks in view"
+        labels, _ = ndimage.label(red)
+        sizes = np.bincount(labels.ravel())[1:]
+        assert (sizes > 10).sum() >= 2, "two blocks in view"
     finally:
         env.close()
 

@@ -14,8 +14,8 @@ pybullet's contacts, are listed in ``docs/environments.md``:
   collide with each other and a folded finger with its own base.
 - The upper and middle links are not tested against the stage (table and wall): at every joint
   position within the limits they stay more than :data:`STAGE_CLEARANCE` away from it (a sampled
-  check in ``tests/test_mujoco_scene.py``), so the contacts are the same and a step costs about a
-  fifth less.
+  check in ``tests/test_mujoco_scene.py``), so the contacts are the same and a step costs less
+  (``benchmarks/bench_simulators.py``).
 - Control runs inside ``mj_step``: a position actuator per joint with the robot's ``kp`` and ``kd``,
   its force clamped to ±0.36 N m, and CausalWorld's safety damping as joint damping, so that
   ``mujoco.rollout`` runs the controller. CausalWorld clips the PD torque, subtracts the damping

@@ -303,8 +303,8 @@ class MujocoScene(TriFingerScene):
             _CAMERA["azimuth"],
             _CAMERA["elevation"],
         )
-        # The frame of the current positions and goal markers, from a copy: mj_step leaves the derived
-        # quantities of the step's start in ``data``, which the observations read.
+        # The frame of the current positions and goal markers (mj_step leaves the derived quantities
+        # of the step's start in ``data``), computed on a copy so that a frame changes nothing else.
         view = self._render_data
         if view is None:
             view = self._render_data = mujoco.MjData(model)
