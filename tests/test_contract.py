@@ -16,7 +16,7 @@ import pytest
 import cc_envs
 import registrations
 from cc_envs.core import CausalEnv, CEMSettings
-from tests.digests import accepted, compute
+from tests.digests import GRID, Record, Trace, compute, current_build, judge
 
 ALL_IDS = list(registrations.ENV_TABLE)
 COPIES = {"pickle": lambda env: pickle.loads(pickle.dumps(env)), "deepcopy": copy.deepcopy}
@@ -45,13 +45,51 @@ def _simulator(env: gym.Env) -> object:
 
 @pytest.mark.slow
 def test_digests_of_todays_ids_are_unchanged() -> None:
-    """Observations, rewards and episode ends of every ID, for fixed plans and seeds, are
-    bit-identical to those recorded before the contract, the multi-block scene and the engine
-    (or to another engine build's digests of that same code, ``digests_alternatives.json``)."""
-    known = accepted()
-    got = compute()
-    assert set(got) == set(known)
-    assert {k for k in got if got[k] not in known[k]} == set()
+    """Observations, rewards and episode ends of every ID, for fixed plans and seeds, pass the
+    digest rule (``tests/digests.py``): bit-identical to those recorded on the recording build;
+    on another build, rounding-sized where they first differ."""
+    record = Record.load()
+    assert record.failures(compute(), current_build()) == {}
+
+
+def test_the_recorded_digests_and_references_match() -> None:
+    """Every recorded case has its per-step reference (steps x 3 hashes) and the build it was recorded on."""
+    record = Record.load()
+    assert set(record.digests) == set(record.references) and len(record.digests) >= len(ALL_IDS)
+    assert all(r.dtype == np.uint32 and r.ndim == 2 and r.shape[1] == 3 for r in record.references.values())
+    assert set(record.build) == {"versions", "simd", "machine"}
+
+
+def _trace(rng: np.random.Generator, steps: int = 40) -> Trace:
+    obs = rng.uniform(-20, 20, size=(steps + 1, 2, 7))  # episode-like: a reset row, then the steps
+    return Trace((obs, rng.normal(size=steps), np.zeros((steps, 2), bool)), (0, 0, 0))
+
+
+def test_the_digest_rule_accepts_rounding_and_rejects_changes_on_another_build() -> None:
+    """Where two builds first differ, rounding (1e-12 relative) passes and a change does not; on
+    the recording build any difference fails; a flipped episode end fails at its step."""
+    ref = _trace(np.random.default_rng(0))
+    digest, hashes = ref.digest, ref.step_hashes()
+    assert judge(ref, digest, hashes, same_build=True) is None
+
+    def changed(t: int, scale: float, rounding: bool) -> Trace:
+        obs = ref.arrays[0].copy()
+        grow = np.geomspace(1.0, 1e3, len(obs) - t)[:, None, None]  # what follows may diverge
+        obs[t:] += (scale * np.abs(obs[t:]) if rounding else scale) * grow
+        return Trace((obs, *ref.arrays[1:]), ref.time_axes)
+
+    rounded = changed(17, 1e-12, rounding=True)
+    assert rounded.digest != digest
+    assert judge(rounded, digest, hashes, same_build=False) is None
+    assert judge(rounded, digest, hashes, same_build=True) == "digest differs on the recording build"
+    moved = changed(17, 10 * GRID, rounding=False)
+    assert "first differ (step 17)" in judge(moved, digest, hashes, same_build=False)
+    ends = ref.arrays[2].copy()
+    ends[30, 0] = True
+    flipped = Trace((*ref.arrays[:2], ends), ref.time_axes)
+    assert "first differ (step 30)" in judge(flipped, digest, hashes, same_build=False)
+    shorter = _trace(np.random.default_rng(0), steps=39)
+    assert judge(shorter, digest, hashes, same_build=False) == "40 steps, the reference has 41"
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
