@@ -88,24 +88,29 @@ class CausalCode(gym.ObservationWrapper):
         self.tree = tree
         self.code = code
         self.substitutes = {k: dict(v) for k, v in (substitutes or {}).items()}
-        self._twin = gym.make(tree.env_id, **tree.env_kwargs)
-        if _scene(self._twin) != _scene(env):
-            raise ValueError(
-                f"the tree was discovered on {tree.env_id}, another scene than this env's "
-                f"({_scene(self._twin)[0].__name__} vs {_scene(env)[0].__name__}, robot, blocks)"
-            )
-        from cc_agents.inference import check_simulator
-
-        check_simulator(env, tree, "CausalCode")
-        twin_factors = set(causal_base(self._twin, "CausalCode's twin").factor_space.names)
-        missing = sorted(set(base.factor_space.names) - twin_factors)
-        if missing:
-            raise ValueError(
-                f"the tree cannot code factor(s) {missing}: {tree.env_id} varies only {sorted(twin_factors)}"
-            )
         space = env.observation_space
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise ValueError(f"CausalCode needs a flat Box observation space, got {space}")
+        self._twin = gym.make(tree.env_id, **tree.env_kwargs)
+        try:
+            if _scene(self._twin) != _scene(env):
+                raise ValueError(
+                    f"the tree was discovered on {tree.env_id}, another scene than this env's "
+                    f"({_scene(self._twin)[0].__name__} vs {_scene(env)[0].__name__}, robot, blocks)"
+                )
+            from cc_agents.inference import check_simulator
+
+            check_simulator(env, tree, "CausalCode")
+            twin_factors = set(causal_base(self._twin, "CausalCode's twin").factor_space.names)
+            missing = sorted(set(base.factor_space.names) - twin_factors)
+            if missing:
+                raise ValueError(
+                    f"the tree cannot code factor(s) {missing}: {tree.env_id} varies only "
+                    f"{sorted(twin_factors)}"
+                )
+        except BaseException:
+            self._twin.close()  # a refused tree leaves no simulator behind
+            raise
         levels = tree.levels
         low, high = [space.low], [space.high]
         if code in ("binary", "both"):

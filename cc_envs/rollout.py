@@ -103,6 +103,11 @@ class EnvCache:
             env.close()
         self._envs.clear()
 
+    def __del__(self) -> None:
+        # A worker thread's cache goes when its thread ends (a caller's thread pool shut down):
+        # its simulators go with it instead of staying connected until the process exits.
+        self.close()
+
 
 _POOL_LOCK = threading.Lock()
 """Guards the engines' own process pools: rollouts may be run from several threads at once."""

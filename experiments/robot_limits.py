@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from cc_agents.controllers.limits import (
@@ -51,6 +52,7 @@ from cc_agents.controllers.limits import (
 from cc_agents.controllers.rig import LiftOutcome, PushOutcome
 from cc_agents.io import write_atomic
 
+SIMULATORS = ("pybullet", "mujoco")
 FRICTIONS = (0.1, 0.5, 1.0)
 SIZES = (0.01, 0.03, 0.05, 0.065, 0.08, 0.10)
 SHAPES = ("cube", "sphere")
@@ -61,12 +63,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one size, two frictions, one fine step")
     parser.add_argument("--out", default="docs/robot_limits.md", help="markdown file to write")
+    parser.add_argument(
+        "--simulators",
+        nargs="+",
+        choices=SIMULATORS,
+        default=list(SIMULATORS),
+        help="the scenes to probe; the first is the report's main column (default: both)",
+    )
     args = parser.parse_args(argv)
     sizes = QUICK["sizes"] if args.quick else SIZES
     shapes = QUICK["shapes"] if args.quick else SHAPES
     frictions = QUICK["frictions"] if args.quick else FRICTIONS
     fine = QUICK["fine"] if args.quick else FINE_STEPS
     t_start = time.perf_counter()
+
+    simulator = args.simulators[0]
 
     def log(
         kind: str, shape: str, size: float, f: float, m: float, outcome: LiftOutcome | PushOutcome
@@ -77,20 +88,27 @@ def main(argv: list[str] | None = None) -> int:
             else f"moved {100 * outcome.distance:.1f} cm"
         )
         print(
-            f"[{time.perf_counter() - t_start:7.1f} s] {kind} {shape} {size:g} m, fingertip friction "
-            f"{f:g}: {m:g} kg {'OK  ' if succeeded(outcome) else 'fail'} ({detail})",
+            f"[{time.perf_counter() - t_start:7.1f} s] {simulator} {kind} {shape} {size:g} m, "
+            f"fingertip friction {f:g}: {m:g} kg {'OK  ' if succeeded(outcome) else 'fail'} ({detail})",
             flush=True,
         )
 
-    measured = measure_limits(shapes, sizes, frictions, fine=fine, log=log)
+    runs: dict[str, Limits] = {}
+    for simulator in dict.fromkeys(args.simulators):
+        runs[simulator] = measure_limits(shapes, sizes, frictions, fine=fine, log=log, simulator=simulator)
+    measured = runs[args.simulators[0]]
     soft = soft_contact_probe()
     default_friction, scene = default_scene()
     wall = time.perf_counter() - t_start
     command = "python experiments/robot_limits.py" + (" --quick" if args.quick else "")
+    if list(dict.fromkeys(args.simulators)) != list(SIMULATORS):
+        command += " --simulators " + " ".join(args.simulators)
     if args.out != "docs/robot_limits.md":
         command += f" --out {args.out}"
     text = render(
         measured=measured,
+        others={k: v for k, v in runs.items() if k != args.simulators[0]},
+        main_simulator=args.simulators[0],
         scene=scene,
         soft=soft,
         default_friction=default_friction,
@@ -98,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         command=command,
     )
     write_atomic(Path(args.out), text)
-    print(f"wrote {args.out} ({measured.trials} trials, {wall:.0f} s)")
+    trials = sum(r.trials for r in runs.values())
+    print(f"wrote {args.out} ({trials} trials, {wall:.0f} s)")
     return 0
 
 
@@ -124,6 +143,8 @@ def _where(configs: list[tuple[str, float]]) -> str:
 def render(
     *,
     measured: Limits,
+    others: dict[str, Limits] | None = None,
+    main_simulator: str = "pybullet",
     scene: dict[str, tuple[float, float, float]],
     soft: dict[str, tuple[float, float]],
     default_friction: float,
@@ -135,8 +156,16 @@ def render(
     ``measured``: :func:`~cc_agents.controllers.measure_limits`; ``scene``, ``default_friction``:
     :func:`~cc_agents.controllers.default_scene`; ``soft``:
     :func:`~cc_agents.controllers.soft_contact_probe`; ``wall``: seconds it all took; ``command``:
-    the command line that generated the report.
+    the command line that generated the report. ``others``: the same probes on other simulators
+    (name -> limits), shown beside ``measured`` (on ``main_simulator``) in every results cell.
     """
+    others = others or {}
+    sims = [main_simulator, *others]
+    runs = {main_simulator: measured, **others}
+
+    def cells(value: Callable[[Limits], str]) -> str:
+        return " / ".join(value(runs[sim]) for sim in sims)
+
     limits, irregular, reference = measured.heaviest, measured.irregular, measured.reference
     shapes, sizes, frictions = measured.shapes, measured.sizes, measured.frictions
     patched, trials = measured.patched, measured.trials
@@ -147,7 +176,9 @@ def render(
         "Scripted probes of the TriFinger (Edu) in the block envs (`CausalShapeSizeMass-v0`): for each block",
         f"shape, size and fingertip friction ({fr}), the heaviest block the robot lifts and the heaviest",
         "it pushes, and for reference masses how high it lifts and how far it pushes. Generated by",
-        f"`{command}` ({trials} trials, {wall / 60:.1f} min on one core; deterministic).",
+        f"`{command}` ({trials + sum(o.trials for o in others.values())} trials, {wall / 60:.1f} min on"
+        " one core; deterministic)."
+        + (f" Every results cell gives {' / '.join(sims)}: the same probes on each scene." if others else ""),
         "",
         "## Scene and settings",
         "",
@@ -232,15 +263,17 @@ def render(
         rows = [
             [shape, f"{size:g}"]
             + [
-                _fmt_mass(limits[(kind, shape, size, f)])
-                + (" *" if (kind, shape, size, f) in irregular else "")
+                cells(
+                    lambda r, key=(kind, shape, size, f): _fmt_mass(r.heaviest[key])
+                    + (" *" if key in r.irregular else "")
+                )
                 for f in frictions
             ]
             for shape in shapes
             for size in sizes
         ]
         out += [f"### {title}", ""] + _table(rows, head) + [""]
-    if irregular:
+    if irregular or any(o.irregular for o in others.values()):
         out += [
             "\\* not monotone: a lighter mass failed (see the reference masses below). The number is",
             "the heaviest mass that succeeded of all masses tried.",
@@ -252,7 +285,11 @@ def render(
     ):
         cols = [(f, m) for f in frictions for m in REFERENCE_MASSES]
         rows = [
-            [shape, f"{size:g}"] + [_cm(getattr(reference[(kind, shape, size, f, m)], attr)) for f, m in cols]
+            [shape, f"{size:g}"]
+            + [
+                cells(lambda r, key=(kind, shape, size, f, m), a=attr: _cm(getattr(r.reference[key], a)))
+                for f, m in cols
+            ]
             for shape in shapes
             for size in sizes
         ]
@@ -261,6 +298,8 @@ def render(
             + _table(rows, ["shape", "size (m)"] + [f"f {f:g}, {m:g} kg" for f, m in cols])
             + [""]
         )
+    for sim, other in others.items():
+        out += _comparison(measured, other, main_simulator, sim)
     out += [
         "## What limits the robot",
         "",
@@ -355,6 +394,33 @@ def render(
         "",
     ]
     return "\n".join(out)
+
+
+def _comparison(main: Limits, other: Limits, main_name: str, other_name: str) -> list[str]:
+    """Where ``other``'s limits fall short of, equal or exceed ``main``'s, configuration by configuration."""
+    out = [f"### {other_name} against {main_name}", ""]
+    for kind, verb in (("lift", "lifts"), ("push", "pushes")):
+        keys = [(kind, s, z, f) for s in main.shapes for z in main.sizes for f in main.frictions]
+
+        def kg(m: float | None) -> float:
+            return -1.0 if m is None else m
+
+        less = [k for k in keys if kg(other.heaviest[k]) < kg(main.heaviest[k])]
+        more = [k for k in keys if kg(other.heaviest[k]) > kg(main.heaviest[k])]
+        same = len(keys) - len(less) - len(more)
+        line = (
+            f"- {other_name} {verb} as heavy a block as {main_name} in {same} of {len(keys)} configurations, "
+            f"heavier in {len(more)}, lighter in {len(less)}"
+        )
+        if less:
+            line += ": " + "; ".join(
+                f"{s} {z:g} m at {f:g} "
+                f"({_fmt_mass(other.heaviest[k])} against {_fmt_mass(main.heaviest[k])} kg)"
+                for k in less
+                for _, s, z, f in [k]
+            )
+        out.append(line + ".")
+    return out + [""]
 
 
 if __name__ == "__main__":

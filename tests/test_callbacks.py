@@ -102,12 +102,12 @@ def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
     assert old.eval_every_timesteps == 300  # the old keyword, same meaning: timesteps
 
 
-def test_zero_shot_eval_keeps_the_info_keys_asked_for(tmp_path: Path) -> None:
+def test_zero_shot_eval_keeps_the_info_keys_asked_for(tmp_path: Path, closing) -> None:
     pairs = [{"block0_mass": 0.06, "block1_mass": 0.5}, {"block0_mass": 0.6, "block1_mass": 0.1}]
-    population = make_population("CausalStackingTower-v0", factors=pairs, workers=1)
+    population = closing(make_population("CausalStackingTower-v0", factors=pairs, workers=1))
     venv = VecMonitor(SB3VecEnv(population))
     model = _ppo(venv, tmp_path, 50)
-    eval_env = gym.make("CausalStackingTower-v0", max_episode_steps=40)
+    eval_env = closing(gym.make("CausalStackingTower-v0", max_episode_steps=40))
     keys = ("first_lifted", "first_moved", "not_reported")
     callback = ZeroShotEvalCallback(eval_env, {"unseen_pairs": pairs}, n_episodes=2, seed=5, info_keys=keys)
     model.learn(50, callback=callback)

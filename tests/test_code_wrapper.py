@@ -26,14 +26,14 @@ def mass_tree() -> ExperimentTree:
     return tree
 
 
-def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: ExperimentTree) -> None:
-    env = CausalCode(gym.make("CausalTransferMass-v0"), mass_tree)
+def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: ExperimentTree, closing) -> None:
+    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
     assert env.observation_space.shape == (56 + mass_tree.levels,)
-    bare = gym.make("CausalTransferMass-v0")
+    bare = closing(gym.make("CausalTransferMass-v0"))
     for factors in [*SPLITS["transfer_mass"]["train"][:3], *SPLITS["transfer_mass"]["unseen_mass"]]:
         obs, _ = env.reset(seed=2, options={"factors": factors})
         plain, _ = bare.reset(seed=2, options={"factors": factors})
-        twin = gym.make("CausalMass-v0", factors=factors)
+        twin = closing(gym.make("CausalMass-v0", factors=factors))
         expected = infer(twin, mass_tree)
         # The env's own observation is unchanged; only the code follows, and it is infer's.
         np.testing.assert_array_equal(obs[:56], plain)
@@ -46,8 +46,8 @@ def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: Expe
     assert len(env.codes) == 5
 
 
-def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree) -> None:
-    env = CausalCode(gym.make("CausalTransferMass-v0"), mass_tree)
+def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree, closing) -> None:
+    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
     light, heavy = {"mass": 0.1}, {"mass": 0.5}
     got = []
     for factors in (light, heavy, light):
@@ -62,20 +62,20 @@ def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree)
     np.testing.assert_array_equal(got[1], codes[0.5].astype(float))
 
 
-def test_trees_that_cannot_code_the_env_are_clear_errors(mass_tree: ExperimentTree) -> None:
+def test_trees_that_cannot_code_the_env_are_clear_errors(mass_tree: ExperimentTree, closing) -> None:
     with pytest.raises(ValueError, match=r"cannot code factor\(s\) \['size'\]"):
-        CausalCode(gym.make("CausalTransferSizeMass-v0"), mass_tree)
-    population = make_population(
-        "CausalHopper-v0", factors=[{"mass_scale": 0.6}, {"mass_scale": 1.4}], workers=1
+        closing(CausalCode(closing(gym.make("CausalTransferSizeMass-v0")), mass_tree))
+    population = closing(
+        make_population("CausalHopper-v0", factors=[{"mass_scale": 0.6}, {"mass_scale": 1.4}], workers=1)
     )
     try:
         hopper_tree = discover(population, levels=1, seed=0, progress=False, **SMALL)
     finally:
         population.close()
     with pytest.raises(ValueError, match="another scene"):
-        CausalCode(gym.make("CausalTransferMass-v0"), hopper_tree)
+        closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), hopper_tree))
     with pytest.raises(ValueError, match="ExperimentTree"):
-        CausalCode(gym.make("CausalTransferMass-v0"), "tree.json")  # type: ignore[arg-type]
-    env = CausalCode(gym.make("CausalTransferMass-v0"), mass_tree)
+        closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), "tree.json"))  # type: ignore[arg-type]
+    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
     with pytest.raises(ValueError, match="mass"):
         env.code_of({"mass": 5.0})

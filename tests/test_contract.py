@@ -123,10 +123,10 @@ def _episode_length(env: gym.Env, limit: int) -> int:
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
-def test_max_episode_steps_sets_the_episode_length(env_id: str) -> None:
+def test_max_episode_steps_sets_the_episode_length(env_id: str, closing) -> None:
     """``gym.make(ID, max_episode_steps=N)`` gives N-step episodes; a TriFinger env's time-left
     observation and its bounds follow N, and a copy keeps it."""
-    env = gym.make(env_id, max_episode_steps=300)
+    env = closing(gym.make(env_id, max_episode_steps=300))
     env.action_space.seed(0)
     assert _episode_length(env, 400) == 300
     base = env.unwrapped
@@ -142,7 +142,7 @@ def test_max_episode_steps_sets_the_episode_length(env_id: str) -> None:
         assert obs[t] == pytest.approx(base.dt)
         obs, *_ = env.step(env.action_space.sample())
         assert obs[t] == 0.0
-        assert pickle.loads(pickle.dumps(env)).unwrapped.episode_steps == 300
+        assert closing(pickle.loads(pickle.dumps(env))).unwrapped.episode_steps == 300
     env.close()
 
 

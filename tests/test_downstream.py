@@ -37,15 +37,15 @@ def _goal(env: gym.Env, obs: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("env_id", sorted(IDS))
-def test_the_tasks_pass_the_checkers_and_their_goal_moves_then_stops(env_id: str) -> None:
-    env = gym.make(f"cc_envs:{env_id}")
+def test_the_tasks_pass_the_checkers_and_their_goal_moves_then_stops(env_id: str, closing) -> None:
+    env = closing(gym.make(f"cc_envs:{env_id}"))
     base = env.unwrapped
     assert env.observation_space.shape == (56,)
     assert (base.frame_skip, base.episode_steps) == (1, 198)
     assert base.fingertip_friction == dt.FINGERTIP_FRICTION
     assert [f["mass"] for f in base.experiment_grid()] == [0.1, 0.2, 0.3, 0.4, 0.5]
     check_env(base, skip_render_check=True)
-    sb3_check_env(gym.make(env_id), warn=False)
+    sb3_check_env(closing(gym.make(env_id)), warn=False)
     obs, info = env.reset(seed=0)
     start = obs[base.observation_slices["block_position"]]
     np.testing.assert_allclose(_goal(env, obs), start)
@@ -75,14 +75,14 @@ def test_the_tasks_pass_the_checkers_and_their_goal_moves_then_stops(env_id: str
     assert not any(successes)
 
 
-def test_the_goal_comes_from_the_seed_or_from_goal_seed() -> None:
-    env = gym.make("CausalTravel-v0")
+def test_the_goal_comes_from_the_seed_or_from_goal_seed(closing) -> None:
+    env = closing(gym.make("CausalTravel-v0"))
     moved = []
     for seed in (1, 2):
         env.reset(seed=seed)
         moved.append(_goal(env, env.step(env.unwrapped.rest_action())[0]))
     assert not np.allclose(*moved)
-    fixed = gym.make("CausalTravel-v0", goal_seed=7, factors={"mass": 0.4})
+    fixed = closing(gym.make("CausalTravel-v0", goal_seed=7, factors={"mass": 0.4}))
     ends = []
     for seed in (1, 2, None):
         fixed.reset(seed=seed)
@@ -92,29 +92,29 @@ def test_the_goal_comes_from_the_seed_or_from_goal_seed() -> None:
     np.testing.assert_array_equal(ends[0], ends[1])
     np.testing.assert_array_equal(ends[0], ends[2])
     with pytest.raises(ValueError, match="goal_seed"):
-        gym.make("CausalTravel-v0", goal_seed=1.5)
+        closing(gym.make("CausalTravel-v0", goal_seed=1.5))
 
 
-def test_a_pickled_env_carries_its_moving_goal_on() -> None:
-    env = gym.make("CausalLifting-v0", goal_seed=3).unwrapped
+def test_a_pickled_env_carries_its_moving_goal_on(closing) -> None:
+    env = closing(gym.make("CausalLifting-v0", goal_seed=3)).unwrapped
     env.reset(seed=0)
     rest = env.rest_action()
     for _ in range(40):
         env.step(rest)
-    copy = pickle.loads(pickle.dumps(env))
+    copy = closing(pickle.loads(pickle.dumps(env)))
     for _ in range(60):
         a, b = env.step(rest), copy.step(rest)
     np.testing.assert_array_equal(a[0], b[0])
     assert a[1] == b[1]
 
 
-def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted() -> None:
-    population = make_population("CausalLifting-v0", factors=PAIR, workers=1, goal_seed=2)
+def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted(closing) -> None:
+    population = closing(make_population("CausalLifting-v0", factors=PAIR, workers=1, goal_seed=2))
     try:
         plan = np.random.default_rng(0).uniform(-1, 1, (6, 9))
         rewards = trajectory_rewards(population.rollout(plan, 33))
         for i, factors in enumerate(PAIR):
-            env = gym.make("CausalLifting-v0", factors=factors, goal_seed=2)
+            env = closing(gym.make("CausalLifting-v0", factors=factors, goal_seed=2))
             env.reset(seed=0)
             total = sum(env.step(a)[1] for a in np.repeat(plan, 33, axis=0))
             assert rewards[0, i] == pytest.approx(total)
@@ -123,7 +123,7 @@ def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted()
         assert evaluation["factors"] == PAIR
     finally:
         population.close()
-    mass = make_population("CausalMass-v0", factors=PAIR + [{"mass": 0.3}, {"mass": 0.4}], workers=1)
+    mass = closing(make_population("CausalMass-v0", factors=PAIR + [{"mass": 0.3}, {"mass": 0.4}], workers=1))
     try:
         tree = discover(mass, levels=1, seed=0, progress=False, **TINY)
         assert discovery_timesteps(tree) == mass.simulated_steps

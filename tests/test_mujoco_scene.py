@@ -65,12 +65,12 @@ def test_checkers_pass_and_a_copy_mid_episode_continues_bit_identically(env_id: 
     env.close()
 
 
-def test_a_fresh_copy_and_a_fresh_env_run_the_same_episode() -> None:
-    actions = _actions(gym.make("CausalMass-v0"), 2, 40)
+def test_a_fresh_copy_and_a_fresh_env_run_the_same_episode(closing) -> None:
+    actions = _actions(closing(gym.make("CausalMass-v0")), 2, 40)
     runs = []
     for make in (
-        lambda: gym.make("CausalTransferMass-v0", simulator="mujoco"),
-        lambda: pickle.loads(pickle.dumps(gym.make("CausalTransferMass-v0", simulator="mujoco"))),
+        lambda: closing(gym.make("CausalTransferMass-v0", simulator="mujoco")),
+        lambda: pickle.loads(pickle.dumps(closing(gym.make("CausalTransferMass-v0", simulator="mujoco")))),
     ):
         env = make()
         obs = [env.reset(seed=5)[0]] + [env.step(a)[0] for a in actions]
@@ -79,24 +79,24 @@ def test_a_fresh_copy_and_a_fresh_env_run_the_same_episode() -> None:
     assert np.array_equal(runs[0], runs[1])
 
 
-def test_the_simulator_argument_is_checked_and_named() -> None:
+def test_the_simulator_argument_is_checked_and_named(closing) -> None:
     assert simulators()[:2] == ("pybullet", "mujoco")
     assert issubclass(scene_class("mujoco"), TriFingerScene)
     with pytest.raises(ValueError, match=r"unknown simulator 'bullet'.*pybullet.*mujoco"):
-        gym.make("CausalMass-v0", simulator="bullet")
-    env = gym.make("CausalMass-v0", simulator="mujoco").unwrapped
+        closing(gym.make("CausalMass-v0", simulator="bullet"))
+    env = closing(gym.make("CausalMass-v0", simulator="mujoco")).unwrapped
     with pytest.raises(AttributeError, match="pybullet scene's; this env runs on 'mujoco'"):
         _ = env.client
-    state = gym.make("CausalMass-v0").unwrapped._get_sim_state()
+    state = closing(gym.make("CausalMass-v0")).unwrapped._get_sim_state()
     with pytest.raises(ValueError, match="'pybullet' state cannot be restored into a 'mujoco' env"):
         env._set_sim_state(state)
 
 
-def test_kinematics_are_the_pybullet_scenes() -> None:
+def test_kinematics_are_the_pybullet_scenes(closing) -> None:
     """The fingertips of both scenes at the start pose and at random joint positions (same URDF,
     same base height) agree to 1e-9 m."""
-    pb_env = gym.make("CausalMass-v0").unwrapped
-    mj_env = gym.make("CausalMass-v0", simulator="mujoco").unwrapped
+    pb_env = closing(gym.make("CausalMass-v0")).unwrapped
+    mj_env = closing(gym.make("CausalMass-v0", simulator="mujoco")).unwrapped
     pb_env.reset()
     mj_env.reset()
     s = mj_env.observation_slices["fingertip_positions"]

@@ -27,13 +27,15 @@ def test_unbatch_info_follows_the_masks_and_nests() -> None:
     assert unbatch_info(info, 3) == [{"a": 1, "final_info": {"b": 0.5}}, {}, {"a": 3}]
 
 
-def test_episode_ends_follow_sb3_with_next_step_autoreset() -> None:
-    population = make_population("CausalTransferMass-v0", factors=[{"mass": 0.1}, {"mass": 0.5}], workers=1)
+def test_episode_ends_follow_sb3_with_next_step_autoreset(closing) -> None:
+    population = closing(
+        make_population("CausalTransferMass-v0", factors=[{"mass": 0.1}, {"mass": 0.5}], workers=1)
+    )
     venv = SB3VecEnv(population)
     venv.seed(3)
     obs = venv.reset()
     assert obs.shape == (2, 56) and [i["factors"]["mass"] for i in venv.reset_infos] == [0.1, 0.5]
-    twin = gym.make("CausalTransferMass-v0", factors={"mass": 0.5})
+    twin = closing(gym.make("CausalTransferMass-v0", factors={"mass": 0.5}))
     twin_obs, _ = twin.reset(seed=4)
     np.testing.assert_array_equal(obs[1], twin_obs)
     action = np.zeros((2, 9), dtype=np.float32)
@@ -56,10 +58,10 @@ def test_episode_ends_follow_sb3_with_next_step_autoreset() -> None:
     venv.close()
 
 
-def test_episode_ends_follow_sb3_with_same_step_autoreset_and_unequal_episodes() -> None:
+def test_episode_ends_follow_sb3_with_same_step_autoreset_and_unequal_episodes(closing) -> None:
     # Time limits put around made envs: gym.make(ID, max_episode_steps=n) would give each env its own
     # time-left range, and vector envs need one observation space.
-    fns = [lambda n=n: gym.wrappers.TimeLimit(gym.make("CausalTransferMass-v0"), n) for n in (3, 5)]
+    fns = [lambda n=n: gym.wrappers.TimeLimit(closing(gym.make("CausalTransferMass-v0")), n) for n in (3, 5)]
     venv = SB3VecEnv(SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP))
     venv.reset()
     ends = []
@@ -83,7 +85,7 @@ def test_episode_ends_follow_sb3_with_same_step_autoreset_and_unequal_episodes()
         for _ in range(3):
             unequal.step(np.zeros((2, 9), dtype=np.float32))
     with pytest.raises(ValueError, match="VectorEnv"):
-        SB3VecEnv(gym.make("CausalTransferMass-v0"))  # type: ignore[arg-type]
+        SB3VecEnv(closing(gym.make("CausalTransferMass-v0")))  # type: ignore[arg-type]
 
 
 @pytest.mark.slow

@@ -20,8 +20,8 @@ def _part(env: gym.Env, obs: np.ndarray, name: str) -> np.ndarray:
     return obs[env.unwrapped.observation_slices[name]]
 
 
-def test_the_tower_passes_the_checkers_with_two_blocks_and_two_goals() -> None:
-    env = gym.make(ENV_ID)
+def test_the_tower_passes_the_checkers_with_two_blocks_and_two_goals(closing) -> None:
+    env = closing(gym.make(ENV_ID))
     base = env.unwrapped
     assert env.observation_space.shape == (84,)  # 27 robot + 2 x 17 blocks + 2 x 11 goals + 1 time
     assert base.frame_skip == st.FRAME_SKIP and base.episode_steps == st.EPISODE_STEPS
@@ -29,7 +29,7 @@ def test_the_tower_passes_the_checkers_with_two_blocks_and_two_goals() -> None:
     assert base.fingertip_friction == st.FINGERTIP_FRICTION
     # Experiments last about the paper's 0.8 s: 6 actions x 3 env steps of 40 ms.
     assert (base.experiment_defaults.horizon, base.experiment_defaults.action_repeat) == (6, 3)
-    assert gym.make("CausalMass-v0").unwrapped.experiment_defaults.action_repeat == 33
+    assert closing(gym.make("CausalMass-v0")).unwrapped.experiment_defaults.action_repeat == 33
     assert base.factor_space.names == ("block0_mass", "block1_mass")
     # An env made without factors is a buildable tower: block 0 light, block 1 heavy.
     assert base.factors == {"block0_mass": 0.08, "block1_mass": 0.55}
@@ -39,12 +39,12 @@ def test_the_tower_passes_the_checkers_with_two_blocks_and_two_goals() -> None:
         np.testing.assert_array_equal(_part(env, obs, f"block0_{part}"), _part(env, obs, f"block1_{part}"))
     np.testing.assert_allclose(_part(env, obs, "block0_size"), st.CUBE_SIZE)
     check_env(base, skip_render_check=True)
-    sb3_check_env(gym.make(ENV_ID), warn=False)
-    assert gym.make("cc_envs:CausalStackingTower-v0").unwrapped.task.name == "stacking_tower"
+    sb3_check_env(closing(gym.make(ENV_ID)), warn=False)
+    assert closing(gym.make("cc_envs:CausalStackingTower-v0")).unwrapped.task.name == "stacking_tower"
 
 
-def test_grid_pairs_a_light_and_a_heavy_block_in_both_orders() -> None:
-    grid = gym.make(ENV_ID).unwrapped.experiment_grid()
+def test_grid_pairs_a_light_and_a_heavy_block_in_both_orders(closing) -> None:
+    grid = closing(gym.make(ENV_ID)).unwrapped.experiment_grid()
     assert grid == list(st.SPLITS["train"]) and len(grid) == 18
     for split in st.SPLITS.values():
         for pair in split:
@@ -57,12 +57,12 @@ def test_grid_pairs_a_light_and_a_heavy_block_in_both_orders() -> None:
     assert st.heavier_block({"block0_mass": 0.5, "block1_mass": 0.1}) == 0
     pair = {"block0_mass": 0.08, "block1_mass": 0.55}
     assert (st.heavy_mass(pair), st.light_mass(pair), st.heavier_block(pair)) == (0.55, 0.08, 1)
-    assert gym.make(ENV_ID).unwrapped.factor_relations == st.RELATIONS
-    assert gym.make("CausalMass-v0").unwrapped.factor_relations == {}
+    assert closing(gym.make(ENV_ID)).unwrapped.factor_relations == st.RELATIONS
+    assert closing(gym.make("CausalMass-v0")).unwrapped.factor_relations == {}
 
 
-def test_starts_and_goals_come_from_the_seeded_rng_and_sit_on_either_block() -> None:
-    env = gym.make(ENV_ID)
+def test_starts_and_goals_come_from_the_seeded_rng_and_sit_on_either_block(closing) -> None:
+    env = closing(gym.make(ENV_ID))
     starts = []
     for seed in range(20):
         obs, info = env.reset(seed=seed)
@@ -166,12 +166,12 @@ def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> 
         assert code.tolist() == [side[st.heavier_block(pair)]]
 
 
-def test_info_says_which_block_was_moved_and_lifted_first() -> None:
+def test_info_says_which_block_was_moved_and_lifted_first(closing) -> None:
     import pybullet as pb
 
     from cc_envs.manipulation.block_env import LIFT_MARK, MOVE_MARK
 
-    env = gym.make(ENV_ID)
+    env = closing(gym.make(ENV_ID))
     base = env.unwrapped
     _, info = env.reset(seed=3)
     assert (info["first_lifted"], info["first_moved"]) == (-1, -1)
@@ -197,5 +197,5 @@ def test_info_says_which_block_was_moved_and_lifted_first() -> None:
     _, info = env.reset(seed=4)
     assert (info["first_lifted"], info["first_moved"]) == (-1, -1)
     # A single-block task says nothing of the kind.
-    _, info = gym.make("CausalTransferMass-v0").reset(seed=0)
+    _, info = closing(gym.make("CausalTransferMass-v0")).reset(seed=0)
     assert "first_lifted" not in info

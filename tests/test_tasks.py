@@ -247,7 +247,7 @@ def _push_distance(fingertip_friction: float) -> float:
     return float(np.linalg.norm(obs[env.observation_slices["block_position"]][:2]))
 
 
-def test_fingertip_friction_is_a_scene_setting() -> None:
+def test_fingertip_friction_is_a_scene_setting(closing) -> None:
     env = TriFingerBlockEnv(fingertip_friction=0.8)
     robot = env.robot
     info = {link: pb.getDynamicsInfo(robot.body, link, physicsClientId=env.client) for link in robot.joints}
@@ -257,7 +257,7 @@ def test_fingertip_friction_is_a_scene_setting() -> None:
     # The fingers keep the URDF's rigid contacts (contact stiffness and damping unset: -1).
     assert all(i[9] == -1.0 and i[8] == -1.0 for i in info.values())
     env.close()
-    assert TriFingerBlockEnv().fingertip_friction == 0.5
+    assert closing(TriFingerBlockEnv()).fingertip_friction == 0.5
     # The setting reaches the physics: the same sweep moves the block differently.
     assert abs(_push_distance(0.1) - _push_distance(1.0)) > 1e-3
     with pytest.raises(ValueError, match="fingertip_friction"):

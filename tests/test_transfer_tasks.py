@@ -21,18 +21,18 @@ def _parts(env: gym.Env, obs: np.ndarray, name: str) -> np.ndarray:
 
 
 @pytest.mark.parametrize("env_id", sorted(IDS))
-def test_transfer_ids_pass_the_checkers_with_a_56d_observation(env_id: str) -> None:
-    env = gym.make(env_id)
+def test_transfer_ids_pass_the_checkers_with_a_56d_observation(env_id: str, closing) -> None:
+    env = closing(gym.make(env_id))
     assert env.observation_space.shape == (56,)
     assert env.unwrapped.frame_skip == tt.FRAME_SKIP and env.unwrapped.episode_steps == tt.EPISODE_STEPS
     assert registrations.ENV_TABLE[env_id]["max_episode_steps"] == tt.EPISODE_STEPS
     check_env(env.unwrapped, skip_render_check=True)
-    sb3_check_env(gym.make(env_id), warn=False)
+    sb3_check_env(closing(gym.make(env_id)), warn=False)
 
 
 @pytest.mark.parametrize("env_id", sorted(IDS))
-def test_goals_and_starts_come_from_the_seeded_rng(env_id: str) -> None:
-    env = gym.make(env_id)
+def test_goals_and_starts_come_from_the_seeded_rng(env_id: str, closing) -> None:
+    env = closing(gym.make(env_id))
     first, _ = env.reset(seed=3)
     again, _ = env.reset(seed=3)
     other, _ = env.reset(seed=4)
@@ -51,9 +51,9 @@ def test_goals_and_starts_come_from_the_seeded_rng(env_id: str) -> None:
     assert np.ptp(goals) > np.pi  # yaws spread over the circle
 
 
-def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causalworlds() -> None:
-    dense = gym.make("CausalTransferMass-v0")
-    shaped = gym.make("CausalTransferMass-v0", reward="shaped")
+def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causalworlds(closing) -> None:
+    dense = closing(gym.make("CausalTransferMass-v0"))
+    shaped = closing(gym.make("CausalTransferMass-v0", reward="shaped"))
     rng = np.random.default_rng(0)
     obs_d, info = dense.reset(seed=5)
     obs_s, _ = shaped.reset(seed=5)
@@ -81,10 +81,10 @@ def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causal
         (t0, g0), (t1, g1) = tip_and_goal(before), tip_and_goal(obs_s)
         assert r_shaped == pytest.approx(750.0 * (t0 - t1) + 250.0 * (g0 - g1))
     with pytest.raises(ValueError, match="unknown reward 'sparse'.*dense.*shaped"):
-        gym.make("CausalTransferMass-v0", reward="sparse")
+        closing(gym.make("CausalTransferMass-v0", reward="sparse"))
     with pytest.raises(ValueError, match="unknown reward"):
-        gym.make("CausalMass-v0", reward="dense")
-    _, info = gym.make("CausalMass-v0").reset(seed=0)
+        closing(gym.make("CausalMass-v0", reward="dense"))
+    _, info = closing(gym.make("CausalMass-v0")).reset(seed=0)
     assert "goal_distance" not in info  # no goals, no goal distance
 
 
@@ -105,7 +105,7 @@ def _state(position: np.ndarray, yaw: float, goal_yaw: float) -> SceneState:
     )
 
 
-def test_success_needs_position_and_yaw_modulo_a_quarter_turn() -> None:
+def test_success_needs_position_and_yaw_modulo_a_quarter_turn(closing) -> None:
     at = np.array([0.0, 0.0, 0.0325])
     assert tt.cube_at_goal(_state(at + [0.015, 0.0, 0.0], 0.3, 0.3))
     assert not tt.cube_at_goal(_state(at + [0.025, 0.0, 0.0], 0.3, 0.3))
@@ -114,14 +114,14 @@ def test_success_needs_position_and_yaw_modulo_a_quarter_turn() -> None:
     assert tt.cube_at_goal(_state(at, -2.9, -2.9 + 1.5 * np.pi + np.deg2rad(15)))
     assert not tt.cube_at_goal(_state(at, 0.3 + np.pi / 4, 0.3))
     assert not tt.cube_at_goal(_state(at, 0.3, 0.3 + np.deg2rad(25)))
-    env = gym.make("CausalTransferMass-v0")
+    env = closing(gym.make("CausalTransferMass-v0"))
     _, info = env.reset(seed=0)
     assert info["is_success"] is False
 
 
 @pytest.mark.parametrize("env_id", sorted(IDS))
-def test_splits_train_on_the_grid_and_test_outside_it(env_id: str) -> None:
-    env = gym.make(env_id).unwrapped
+def test_splits_train_on_the_grid_and_test_outside_it(env_id: str, closing) -> None:
+    env = closing(gym.make(env_id)).unwrapped
     split = SPLITS[IDS[env_id]]
     assert list(split["train"]) == env.experiment_grid()
     space, training = env.factor_space, env.training_space
@@ -157,15 +157,15 @@ def test_experiments_on_a_transfer_population_share_one_start_and_repeat() -> No
     np.testing.assert_allclose(start, np.broadcast_to(start[0, 0], start.shape), atol=2e-3)
 
 
-def test_experiments_in_a_users_env_leave_its_rng_as_it_was() -> None:
+def test_experiments_in_a_users_env_leave_its_rng_as_it_was(closing) -> None:
     from cc_envs.rollout import run_plans
 
-    env = gym.make("CausalTransferMass-v0")
+    env = closing(gym.make("CausalTransferMass-v0"))
     env.reset(seed=5)
     state = env.unwrapped.np_random.bit_generator.state
     run_plans(env, np.zeros((2, 2, 9)), 2)
     assert env.unwrapped.np_random.bit_generator.state == state and env.unwrapped.np_random_seed == 5
     obs, _ = env.reset()
-    twin = gym.make("CausalTransferMass-v0")
+    twin = closing(gym.make("CausalTransferMass-v0"))
     twin.reset(seed=5)
     np.testing.assert_array_equal(obs, twin.reset()[0])  # the episode after the experiments is unchanged

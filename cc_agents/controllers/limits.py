@@ -20,6 +20,7 @@ import pybullet as pb
 from cc_agents.controllers.forces import fit_torque
 from cc_agents.controllers.rig import ENV_ID, TIP_RADIUS, LiftOutcome, PushOutcome, Rig, trifinger_base
 from cc_envs.manipulation.pybullet_scene import PybulletScene
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR
 
 Outcome = LiftOutcome | PushOutcome
 PROBES = ("lift", "push")
@@ -168,6 +169,7 @@ def measure_limits(
     fine: int = FINE_STEPS,
     reference_masses: Sequence[float] = REFERENCE_MASSES,
     log: TrialLog | None = None,
+    simulator: str = DEFAULT_SIMULATOR,
 ) -> Limits:
     """Search the heaviest block lifted and pushed for every shape x size x fingertip friction.
 
@@ -186,6 +188,8 @@ def measure_limits(
         Masses (kg) every configuration is tried at.
     log
         ``log(probe, shape, size, friction, mass, outcome)`` after every trial, in the order run.
+    simulator
+        The scene's simulator (``"pybullet"``, ``"mujoco"``): the same probes on either.
 
     Returns
     -------
@@ -199,7 +203,7 @@ def measure_limits(
     for shape in shapes:
         for size in sizes:
             for f in frictions:
-                rig = Rig(shape, size, f)
+                rig = Rig(shape, size, f, simulator=simulator)
                 try:
                     probes: tuple[Callable[[float], Outcome], ...] = (rig.lift, rig.push)
                     for probe, trial in zip(PROBES, probes):
