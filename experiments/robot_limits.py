@@ -398,7 +398,12 @@ def render(
 
 def _comparison(main: Limits, other: Limits, main_name: str, other_name: str) -> list[str]:
     """Where ``other``'s limits fall short of, equal or exceed ``main``'s, configuration by configuration."""
-    out = [f"### {other_name} against {main_name}", ""]
+    out = [
+        f"### {other_name} against {main_name}",
+        "",
+        "Where they differ and what it is not (friction creep) is in `docs/environments.md`.",
+        "",
+    ]
     for kind, verb in (("lift", "lifts"), ("push", "pushes")):
         keys = [(kind, s, z, f) for s in main.shapes for z in main.sizes for f in main.frictions]
 

@@ -251,23 +251,30 @@ def test_move_brings_the_tips_to_their_targets(cube_rig):
 
 
 def test_measure_limits_on_one_block():
-    trials = []
-    limits = measure_limits(
-        ("cube",),
-        (0.065,),
-        (0.5,),
-        ladder=(0.1, 2.0),
-        fine=0,
-        reference_masses=(0.1, 2.0),
-        log=lambda *trial: trials.append(trial[:5]),
-    )
-    assert [t[0] for t in trials] == ["lift", "lift", "push", "push"]
-    assert [t[4] for t in trials] == [0.1, 2.0, 0.1, 2.0]
-    assert limits.trials == 4 and limits.irregular == set() and not limits.patched
-    assert limits.heaviest == {("lift", "cube", 0.065, 0.5): 0.1, ("push", "cube", 0.065, 0.5): 0.1}
-    assert limits.reference[("lift", "cube", 0.065, 0.5, 0.1)].lifted
-    assert not limits.reference[("push", "cube", 0.065, 0.5, 2.0)].pushed
-    assert limits.best("push", 0.5) == (0.1, [("cube", 0.065)])
+    """The same search on either simulator: the same verdicts, from different physics."""
+    runs = {}
+    for simulator in ("pybullet", "mujoco"):
+        trials = []
+        limits = measure_limits(
+            ("cube",),
+            (0.065,),
+            (0.5,),
+            ladder=(0.1, 2.0),
+            fine=0,
+            reference_masses=(0.1, 2.0),
+            log=lambda *trial, trials=trials: trials.append(trial[:5]),
+            simulator=simulator,
+        )
+        assert [t[0] for t in trials] == ["lift", "lift", "push", "push"]
+        assert [t[4] for t in trials] == [0.1, 2.0, 0.1, 2.0]
+        assert limits.trials == 4 and limits.irregular == set() and not limits.patched
+        assert limits.heaviest == {("lift", "cube", 0.065, 0.5): 0.1, ("push", "cube", 0.065, 0.5): 0.1}
+        assert limits.reference[("lift", "cube", 0.065, 0.5, 0.1)].lifted
+        assert not limits.reference[("push", "cube", 0.065, 0.5, 2.0)].pushed
+        assert limits.best("push", 0.5) == (0.1, [("cube", 0.065)])
+        runs[simulator] = limits
+    lifted = [runs[s].reference[("lift", "cube", 0.065, 0.5, 0.1)].highest for s in runs]
+    assert lifted[0] != lifted[1], "the probes ran on one simulator twice"
 
 
 def test_the_scene_as_the_report_states_it(cube_rig):

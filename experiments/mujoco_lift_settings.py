@@ -1,0 +1,67 @@
+"""Why the scripted lift holds less on MuJoCo: the lifts that pybullet makes and MuJoCo misses,
+rerun on MuJoCo with contact settings that would stop friction from creeping.
+
+MuJoCo's contacts are soft: a friction constraint is a stiff spring-damper, so a fingertip under a
+steady tangential load can slip slowly where a rigid contact holds. If that were why MuJoCo lifts
+lighter blocks than pybullet (``docs/robot_limits.md``), the noslip solver (``noslip_iterations``)
+or a harder friction impedance (``impratio``) would bring the missed lifts back. The cases are
+configurations (shape, size, fingertip friction, mass) that ``experiments/robot_limits.py`` found
+lifted on pybullet and not on MuJoCo: slipping while lifting and dropping during the hold.
+
+Run::
+
+    python experiments/mujoco_lift_settings.py
+
+Deterministic; about a minute on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from cc_agents.controllers.rig import Rig, trifinger_base
+
+CASES = (
+    ("cube", 0.065, 1.0, 0.245),
+    ("cube", 0.08, 0.5, 0.119),
+    ("cube", 0.05, 1.0, 0.245),
+    ("sphere", 0.05, 0.5, 0.387),
+    ("sphere", 0.08, 1.0, 0.5),
+    ("sphere", 0.065, 0.1, 0.05),
+)
+"""(shape, size m, fingertip friction, mass kg): lifted on pybullet, missed on MuJoCo."""
+SETTINGS = {
+    "as built": {},
+    "noslip_iterations 10": {"noslip_iterations": 10},
+    "impratio 100": {"impratio": 100.0},
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args(argv)
+    print("| MuJoCo option | " + " | ".join(f"{s} {z:g} m, f {f:g}, {m:g} kg" for s, z, f, m in CASES) + " |")
+    print("|---" * (len(CASES) + 1) + "|")
+    for name, options in SETTINGS.items():
+        cells = []
+        for shape, size, friction, mass in CASES:
+            for simulator in ("pybullet", "mujoco") if name == "as built" else ("mujoco",):
+                rig = Rig(shape, size, friction, simulator=simulator)
+                try:
+                    if simulator == "mujoco":
+                        opt = trifinger_base(rig.env).scene.model.opt
+                        for key, value in options.items():
+                            setattr(opt, key, value)
+                    outcome = rig.lift(mass)
+                finally:
+                    rig.close()
+                verdict = "lifted" if outcome.lifted else "missed"
+                cell = f"{verdict} ({100 * outcome.highest:.1f} / {100 * outcome.after_hold:.1f} cm)"
+                cells.append(cell if simulator == "mujoco" else f"pybullet: {cell}; ")
+        merged = [a + b for a, b in zip(cells[::2], cells[1::2])] if name == "as built" else cells
+        print(f"| {name} | " + " | ".join(merged) + " |", flush=True)
+    print("\ncells: outcome (highest / after the 1 s hold: block bottom above the table)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
