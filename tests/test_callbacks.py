@@ -55,8 +55,8 @@ def _population() -> VecMonitor:
 
 
 @pytest.mark.slow
-def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path) -> None:
-    eval_env = gym.make("CausalTransferMass-v0")
+def test_zero_shot_eval_logs_and_saves_each_test_set(tmp_path: Path, closing) -> None:
+    eval_env = closing(gym.make("CausalTransferMass-v0"))
     test_sets = {"unseen_mass": [{"mass": 0.7}, {"mass": 0.75}]}
     callback = ZeroShotEvalCallback(
         eval_env, test_sets, eval_every_timesteps=300, n_episodes=1, seed=9, log_path=tmp_path

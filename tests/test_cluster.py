@@ -123,25 +123,31 @@ def test_a_tree_through_ray_and_dask_is_the_local_tree(env_id: str, ray_executor
         population.close()
 
 
-def test_a_zero_shot_evaluation_through_ray_and_dask_equals_the_local_one(ray_executor, dask_client) -> None:
+def test_a_zero_shot_evaluation_through_ray_and_dask_equals_the_local_one(
+    ray_executor, dask_client, closing
+) -> None:
     from stable_baselines3 import PPO
 
     from cc_agents.callbacks import ZeroShotEvalCallback
     from cc_agents.transfer import get_setup, make_agent_env
 
-    population = make_population("CausalMass-v0", factors=BLOCKS, workers=1)
+    population = closing(make_population("CausalMass-v0", factors=BLOCKS, workers=1))
     try:
         tree = discover(population, levels=1, seed=0, progress=False, **SMALL)
     finally:
         population.close()
     setup = get_setup("transfer_mass")
-    env = make_agent_env(setup, "causal", tree)
+    env = closing(make_agent_env(setup, "causal", tree))
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, seed=0, device="cpu")
     model.learn(64)
     evaluations = []
     for executor in (None, ray_executor, dask_executor(dask_client)):
         callback = ZeroShotEvalCallback(
-            make_agent_env(setup, "causal", tree), setup.test, n_episodes=2, seed=5, executor=executor
+            closing(make_agent_env(setup, "causal", tree)),
+            setup.test,
+            n_episodes=2,
+            seed=5,
+            executor=executor,
         )
         callback.init_callback(model)
         evaluations.append(callback.evaluate()["sets"])

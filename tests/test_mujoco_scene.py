@@ -346,19 +346,19 @@ def test_mass_splits_light_from_heavy_on_mujoco(mujoco_mass_tree) -> None:
 
 
 @pytest.mark.slow
-def test_a_tree_records_its_simulator_and_refuses_the_other(mujoco_mass_tree, tmp_path) -> None:
+def test_a_tree_records_its_simulator_and_refuses_the_other(mujoco_mass_tree, tmp_path, closing) -> None:
     from cc_agents import CausalCode, ExperimentTree
     from cc_agents.inference import infer
 
     tree = ExperimentTree.load(mujoco_mass_tree.save(tmp_path / "tree.json"))
     assert tree.simulator == "mujoco" and tree.to_dict()["simulator"] == "mujoco"
-    same = gym.make("CausalMass-v0", simulator="mujoco", factors={"mass": 0.45})
+    same = closing(gym.make("CausalMass-v0", simulator="mujoco", factors={"mass": 0.45}))
     assert infer(same, tree).tolist() == [tree.codes[4, 0]]
-    other = gym.make("CausalMass-v0", factors={"mass": 0.45})
+    other = closing(gym.make("CausalMass-v0", factors={"mass": 0.45}))
     with pytest.raises(ValueError, match="discovered on 'mujoco', this env runs on 'pybullet'"):
         infer(other, tree)
     with pytest.raises(ValueError, match="CausalCode: the tree was discovered on 'mujoco'"):
-        CausalCode(gym.make("CausalTransferMass-v0"), tree)
+        CausalCode(closing(gym.make("CausalTransferMass-v0")), tree)
     # A tree written before the simulator was recorded (version 2) is pybullet's.
     old = {k: v for k, v in tree.to_dict().items() if k != "simulator"}
     old["version"], old["env_kwargs"] = 2, {}

@@ -138,11 +138,11 @@ def test_discovery_experiments_share_one_start() -> None:
 
 
 @pytest.mark.slow
-def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> None:
+def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs(closing) -> None:
     from cc_agents import discover, factor_alignment, infer
     from cc_agents.report import node_report
 
-    population = cc_envs.make_population(ENV_ID, workers=1)
+    population = closing(cc_envs.make_population(ENV_ID, workers=1))
     try:
         tree = discover(population, levels=1, seed=0, progress=False, num_plans=10, iterations=2)
     finally:
@@ -162,7 +162,7 @@ def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs() -> 
     assert np.array_equal(bits, heavier) or np.array_equal(bits, 1 - heavier)
     side = {int(h): int(b) for h, b in zip(heavier, bits)}
     for pair in st.SPLITS["unseen_pairs"][::3]:
-        code = infer(gym.make(ENV_ID, factors=pair), tree)
+        code = infer(closing(gym.make(ENV_ID, factors=pair)), tree)
         assert code.tolist() == [side[st.heavier_block(pair)]]
 
 
