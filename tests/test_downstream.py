@@ -266,3 +266,32 @@ def test_curious_takes_a_tree_of_the_tasks_physics_only(tmp_path: Path) -> None:
         run_downstream("lifting", "curious", tmp_path / "a", tree=tree, video=False, progress=False, **TINY)
     with pytest.raises(ValueError, match="for the curious planner"):
         run_downstream("lifting", "vanilla", tmp_path / "b", tree=tree, video=False, progress=False)
+
+
+def test_the_campaign_keeps_each_simulator_to_its_own_records(tmp_path: Path) -> None:
+    """``--simulator mujoco`` writes files of its own and refuses a records file of pybullet runs;
+    records from before the choice count as pybullet's."""
+    import subprocess
+    import sys
+
+    records = tmp_path / "downstream.json"
+    records.write_text(json.dumps({"runs": [{"task": "lifting", "planner": "vanilla", "seed": 0}]}))
+    script = Path(__file__).resolve().parents[1] / "experiments" / "downstream_campaign.py"
+
+    def campaign(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(script), *args], capture_output=True, text=True, timeout=120, check=False
+        )
+
+    mixed = campaign("--simulator", "mujoco", "--records", str(records), "--seeds", "0")
+    assert mixed.returncode != 0
+    assert f"{records} holds runs on ['pybullet']; --simulator mujoco needs a records file" in mixed.stderr
+    empty = campaign("--simulator", "mujoco", "--tabulate", "--records", str(tmp_path / "none.json"))
+    assert "no records in" in empty.stderr
+    from importlib import util
+
+    spec = util.spec_from_file_location("downstream_campaign", script)
+    module = util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.suffixed(module.RECORDS, "mujoco").name == "downstream_mujoco.json"
+    assert module.suffixed(module.RECORDS, "pybullet") == module.RECORDS
