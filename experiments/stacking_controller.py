@@ -35,6 +35,7 @@ Usage::
     python experiments/stacking_controller.py --episodes 50 --tries 6 --pick code \\
         --tree experiments/records/trees/tower_seed0.json --split unseen_pairs
     python experiments/stacking_controller.py --tabulate --doc
+    python experiments/stacking_controller.py --episodes 50 --tries 6 --pick light --simulator mujoco
 
 Episodes draw a factor set of the split, the random pick and the start poses from their own seeds
 (``--seed`` + episode), so runs repeat exactly. Each run adds a record to ``--records``.
@@ -50,11 +51,13 @@ from pathlib import Path
 import numpy as np
 
 from cc_agents import ExperimentTree
+from cc_agents.cli_flags import add_simulator_flag
 from cc_agents.controllers.rig import PHYSICS_DT
 from cc_agents.controllers.stacking import ENV_ID, PICKS, TowerRig, choose_block
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import wilson
 from cc_envs.manipulation import stacking_task as st
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR
 
 RECORDS = Path(__file__).resolve().parent / "records" / "tower_controller.json"
 DOC = Path(__file__).resolve().parents[1] / "docs" / "stacking_tower.md"
@@ -86,24 +89,36 @@ def save_record(path: Path, record: dict) -> None:
     """Add ``record`` to the runs of ``path`` (a run with the same settings is replaced)."""
     key = ("pick", "split", "episodes", "seed", "tries", "tree")
     runs = json.loads(path.read_text())["runs"] if path.exists() else []
-    runs = [r for r in runs if any(r.get(k) != record[k] for k in key)] + [record]
+    runs = [
+        r
+        for r in runs
+        if any(r.get(k) != record[k] for k in key) or simulator_of(r) != simulator_of(record)
+    ] + [record]
     write_json_atomic(path, {"runs": runs})
+
+
+def simulator_of(record: dict) -> str:
+    """The run's simulator (runs recorded before the choice existed ran on pybullet)."""
+    return str(record.get("simulator", DEFAULT_SIMULATOR))
 
 
 def table(runs: list[dict]) -> str:
     """A Markdown table of the runs: success with its interval, light block lifted, times."""
     rows = [
-        "| pick | pairs | episodes | pinches tried | tower stands | 95 % interval | light block lifted "
-        "| robot time per episode | planning per episode | wall per episode |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| simulator | pick | pairs | episodes | pinches tried | tower stands | 95 % interval "
+        "| light block lifted | robot time per episode | planning per episode | wall per episode |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(runs, key=lambda r: (r["split"], PICKS.index(r["pick"]), r["tries"])):
+    order = (DEFAULT_SIMULATOR, *sorted(set(map(simulator_of, runs)) - {DEFAULT_SIMULATOR}))
+    for r in sorted(
+        runs, key=lambda r: (order.index(simulator_of(r)), r["split"], PICKS.index(r["pick"]), r["tries"])
+    ):
         k, n = _count(r["successes"]), r["episodes"]
         lo, hi = wilson(k, n)
         light = _count(r.get("light_lifted"))
         pick = r["pick"] + (f" ({r['tree']})" if r["pick"] == "code" else "")
         rows.append(
-            f"| {pick} | {r['split']} | {n} | {r['tries']} "
+            f"| {simulator_of(r)} | {pick} | {r['split']} | {n} | {r['tries']} "
             f"| {k} ({k / n:.2f}) | {lo:.2f}-{hi:.2f} | {'-' if light is None else light} "
             f"| {_seconds(r.get('robot_s'))} | {_seconds(r.get('planned_s'))} | {r['wall_s']:.1f} s |"
         )
@@ -130,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--tries", type=int, default=1, help="pinches tried in a saved copy of the physics before the outcome"
     )
+    add_simulator_flag(parser)
     parser.add_argument("--records", type=Path, default=RECORDS, help="add the run's record here (JSON)")
     parser.add_argument("--tabulate", action="store_true", help="print the table of --records, run nothing")
     parser.add_argument("--doc", action="store_true", help="with --tabulate: write it into " + str(DOC.name))
@@ -145,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     tree = ExperimentTree.load(args.tree) if args.tree else None
     if tree is not None and tree.env_id != ENV_ID:
         parser.error(f"--tree was discovered on {tree.env_id}, not on {ENV_ID}")
-    rig = TowerRig()
+    rig = TowerRig(simulator=args.simulator or DEFAULT_SIMULATOR)
     pairs = st.SPLITS[args.split]
     successes, light, robot, planned = [], [], [], []
     start = time.perf_counter()
@@ -163,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.verbose and not ok:
             print(f"episode {episode} (seed {seed}, {factors}): tower distance {distance:.3f} m")
     record = {
+        "simulator": rig.simulator,
         "pick": args.pick,
         "split": args.split,
         "episodes": args.episodes,
