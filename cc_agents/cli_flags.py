@@ -7,6 +7,7 @@ The sub-commands' own modules (:mod:`cc_agents.cli`, :mod:`cc_agents.transfer.cl
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from typing import Any
 
 EXECUTOR_HELP = (
@@ -25,6 +26,14 @@ def add_simulator_flag(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the TriFinger scenes' simulator (default: pybullet; mujoco: the same scenes, faster)",
     )
+
+
+def recorded_simulator(record: Mapping[str, Any]) -> str:
+    """The simulator a run's record names; records written before the choice existed ran on the
+    default (pybullet)."""
+    from cc_envs.manipulation.scene import DEFAULT_SIMULATOR
+
+    return str(record.get("simulator", DEFAULT_SIMULATOR))
 
 
 def simulator_kwargs(

@@ -31,11 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from cc_agents.cli_flags import add_simulator_flag, recorded_simulator
 from cc_agents.downstream import PLANNERS, TASK_ENVS
 from cc_agents.downstream.run import curious_tree, run_downstream
 from cc_agents.io import write_atomic, write_json_atomic
 from cc_agents.metrics import fmt_interval, interval
-from cc_envs.manipulation.scene import DEFAULT_SIMULATOR, simulators
+from cc_envs.manipulation.scene import DEFAULT_SIMULATOR
 
 RUNS = Path("runs/downstream")
 RECORDS = Path("experiments/records/downstream.json")
@@ -50,11 +51,6 @@ def load_records(path: Path) -> list[dict[str, Any]]:
     return json.loads(path.read_text())["runs"] if path.exists() else []
 
 
-def simulator_of(record: dict[str, Any]) -> str:
-    """The record's simulator (records written before the choice existed ran on pybullet)."""
-    return str(record.get("simulator", DEFAULT_SIMULATOR))
-
-
 def suffixed(path: Path, simulator: str) -> Path:
     """``path`` for ``simulator``'s campaign: the default's name with ``_<simulator>`` for MuJoCo."""
     if simulator == DEFAULT_SIMULATOR:
@@ -62,14 +58,20 @@ def suffixed(path: Path, simulator: str) -> Path:
     return path.with_name(f"{path.stem}_{simulator}{path.suffix}")
 
 
-def run_campaign(args: argparse.Namespace) -> None:
-    others = {simulator_of(r) for r in load_records(args.records)} - {args.simulator}
+def check_simulator(records: list[dict[str, Any]], path: Path, simulator: str) -> None:
+    """Refuse records of another simulator: one records file holds one simulator's runs."""
+    others = {recorded_simulator(r) for r in records} - {simulator}
     if others:
         raise SystemExit(
-            f"{args.records} holds runs on {sorted(others)}; --simulator {args.simulator} needs a records "
+            f"{path} holds runs on {sorted(others)}; --simulator {simulator} needs a records "
             "file of its own (--records)"
         )
-    done = {(r["task"], r["planner"], r["seed"]) for r in load_records(args.records)}
+
+
+def run_campaign(args: argparse.Namespace) -> None:
+    records = load_records(args.records)
+    check_simulator(records, args.records, args.simulator)
+    done = {(r["task"], r["planner"], r["seed"]) for r in records}
     for seed in args.seeds:
         for task in args.tasks:
             for planner in args.planners:
@@ -320,7 +322,7 @@ def main() -> None:
         "--plans", type=int, default=None, help="CEM plans per iteration (default: the paper's)"
     )
     parser.add_argument("--iterations", type=int, default=None, help="CEM iterations (default: the paper's)")
-    parser.add_argument("--simulator", choices=simulators(), default=DEFAULT_SIMULATOR)
+    add_simulator_flag(parser)
     parser.add_argument("--runs", type=Path, default=None, help="default: runs/downstream[_SIMULATOR]")
     parser.add_argument("--records", type=Path, default=None, help="default: the records of the simulator")
     parser.add_argument("--quiet", action="store_true")
@@ -329,6 +331,7 @@ def main() -> None:
     parser.add_argument("--doc-path", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--figures", type=Path, default=FIGURES, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    args.simulator = args.simulator or DEFAULT_SIMULATOR
     args.runs = args.runs or suffixed(RUNS, args.simulator)
     args.records = args.records or suffixed(RECORDS, args.simulator)
     args.doc_path = args.doc_path or suffixed(DOC, args.simulator)
@@ -336,8 +339,7 @@ def main() -> None:
         records = load_records(args.records)
         if not records:
             raise SystemExit(f"no records in {args.records} yet: run the campaign first")
-        if {simulator_of(r) for r in records} != {args.simulator}:
-            raise SystemExit(f"{args.records} holds runs on {sorted({simulator_of(r) for r in records})}")
+        check_simulator(records, args.records, args.simulator)
         figure = suffixed(args.figures / "downstream.png", args.simulator)
         text = tabulate(records, figure if args.doc else None, args.simulator)
         print(text)

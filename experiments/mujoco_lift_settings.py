@@ -37,28 +37,33 @@ SETTINGS = {
 }
 
 
+def lift(shape: str, size: float, friction: float, mass: float, simulator: str, options: dict) -> str:
+    """One scripted lift, with the MuJoCo ``options`` set on the model: its outcome as a cell."""
+    rig = Rig(shape, size, friction, simulator=simulator)
+    try:
+        if options:
+            opt = trifinger_base(rig.env).scene.model.opt
+            for key, value in options.items():
+                setattr(opt, key, value)
+        outcome = rig.lift(mass)
+    finally:
+        rig.close()
+    verdict = "lifted" if outcome.lifted else "missed"
+    return f"{verdict} ({100 * outcome.highest:.1f} / {100 * outcome.after_hold:.1f} cm)"
+
+
 def main(argv: list[str] | None = None) -> int:
     argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args(argv)
     print("| MuJoCo option | " + " | ".join(f"{s} {z:g} m, f {f:g}, {m:g} kg" for s, z, f, m in CASES) + " |")
     print("|---" * (len(CASES) + 1) + "|")
     for name, options in SETTINGS.items():
         cells = []
-        for shape, size, friction, mass in CASES:
-            for simulator in ("pybullet", "mujoco") if name == "as built" else ("mujoco",):
-                rig = Rig(shape, size, friction, simulator=simulator)
-                try:
-                    if simulator == "mujoco":
-                        opt = trifinger_base(rig.env).scene.model.opt
-                        for key, value in options.items():
-                            setattr(opt, key, value)
-                    outcome = rig.lift(mass)
-                finally:
-                    rig.close()
-                verdict = "lifted" if outcome.lifted else "missed"
-                cell = f"{verdict} ({100 * outcome.highest:.1f} / {100 * outcome.after_hold:.1f} cm)"
-                cells.append(cell if simulator == "mujoco" else f"pybullet: {cell}; ")
-        merged = [a + b for a, b in zip(cells[::2], cells[1::2])] if name == "as built" else cells
-        print(f"| {name} | " + " | ".join(merged) + " |", flush=True)
+        for case in CASES:
+            cell = lift(*case, "mujoco", options)
+            if not options:  # as built: pybullet's outcome beside it
+                cell = f"pybullet: {lift(*case, 'pybullet', {})}; {cell}"
+            cells.append(cell)
+        print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
     print("\ncells: outcome (highest / after the 1 s hold: block bottom above the table)")
     return 0
 

@@ -51,8 +51,8 @@ from cc_agents.controllers.limits import (
 )
 from cc_agents.controllers.rig import LiftOutcome, PushOutcome
 from cc_agents.io import write_atomic
+from cc_envs.manipulation.scene import simulators
 
-SIMULATORS = ("pybullet", "mujoco")
 FRICTIONS = (0.1, 0.5, 1.0)
 SIZES = (0.01, 0.03, 0.05, 0.065, 0.08, 0.10)
 SHAPES = ("cube", "sphere")
@@ -66,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--simulators",
         nargs="+",
-        choices=SIMULATORS,
-        default=list(SIMULATORS),
+        choices=simulators(),
+        default=list(simulators()),
         help="the scenes to probe; the first is the report's main column (default: both)",
     )
     args = parser.parse_args(argv)
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     fine = QUICK["fine"] if args.quick else FINE_STEPS
     t_start = time.perf_counter()
 
-    simulator = args.simulators[0]
+    chosen = list(dict.fromkeys(args.simulators))  # in the order given, each once
 
     def log(
         kind: str, shape: str, size: float, f: float, m: float, outcome: LiftOutcome | PushOutcome
@@ -94,21 +94,21 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     runs: dict[str, Limits] = {}
-    for simulator in dict.fromkeys(args.simulators):
+    for simulator in chosen:
         runs[simulator] = measure_limits(shapes, sizes, frictions, fine=fine, log=log, simulator=simulator)
-    measured = runs[args.simulators[0]]
+    measured = runs[chosen[0]]
     soft = soft_contact_probe()
     default_friction, scene = default_scene()
     wall = time.perf_counter() - t_start
     command = "python experiments/robot_limits.py" + (" --quick" if args.quick else "")
-    if list(dict.fromkeys(args.simulators)) != list(SIMULATORS):
-        command += " --simulators " + " ".join(args.simulators)
+    if chosen != list(simulators()):
+        command += " --simulators " + " ".join(chosen)
     if args.out != "docs/robot_limits.md":
         command += f" --out {args.out}"
     text = render(
         measured=measured,
-        others={k: v for k, v in runs.items() if k != args.simulators[0]},
-        main_simulator=args.simulators[0],
+        others={k: v for k, v in runs.items() if k != chosen[0]},
+        main_simulator=chosen[0],
         scene=scene,
         soft=soft,
         default_friction=default_friction,

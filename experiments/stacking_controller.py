@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from cc_agents import ExperimentTree
-from cc_agents.cli_flags import add_simulator_flag
+from cc_agents.cli_flags import add_simulator_flag, recorded_simulator
 from cc_agents.controllers.rig import PHYSICS_DT
 from cc_agents.controllers.stacking import ENV_ID, PICKS, TowerRig, choose_block
 from cc_agents.io import write_atomic, write_json_atomic
@@ -92,14 +92,9 @@ def save_record(path: Path, record: dict) -> None:
     runs = [
         r
         for r in runs
-        if any(r.get(k) != record[k] for k in key) or simulator_of(r) != simulator_of(record)
+        if any(r.get(k) != record[k] for k in key) or recorded_simulator(r) != recorded_simulator(record)
     ] + [record]
     write_json_atomic(path, {"runs": runs})
-
-
-def simulator_of(record: dict) -> str:
-    """The run's simulator (runs recorded before the choice existed ran on pybullet)."""
-    return str(record.get("simulator", DEFAULT_SIMULATOR))
 
 
 def table(runs: list[dict]) -> str:
@@ -109,16 +104,17 @@ def table(runs: list[dict]) -> str:
         "| light block lifted | robot time per episode | planning per episode | wall per episode |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    order = (DEFAULT_SIMULATOR, *sorted(set(map(simulator_of, runs)) - {DEFAULT_SIMULATOR}))
-    for r in sorted(
-        runs, key=lambda r: (order.index(simulator_of(r)), r["split"], PICKS.index(r["pick"]), r["tries"])
-    ):
+    def order(r: dict) -> tuple:
+        simulator = recorded_simulator(r)  # the default simulator's runs first
+        return (simulator != DEFAULT_SIMULATOR, simulator, r["split"], PICKS.index(r["pick"]), r["tries"])
+
+    for r in sorted(runs, key=order):
         k, n = _count(r["successes"]), r["episodes"]
         lo, hi = wilson(k, n)
         light = _count(r.get("light_lifted"))
         pick = r["pick"] + (f" ({r['tree']})" if r["pick"] == "code" else "")
         rows.append(
-            f"| {simulator_of(r)} | {pick} | {r['split']} | {n} | {r['tries']} "
+            f"| {recorded_simulator(r)} | {pick} | {r['split']} | {n} | {r['tries']} "
             f"| {k} ({k / n:.2f}) | {lo:.2f}-{hi:.2f} | {'-' if light is None else light} "
             f"| {_seconds(r.get('robot_s'))} | {_seconds(r.get('planned_s'))} | {r['wall_s']:.1f} s |"
         )

@@ -80,18 +80,15 @@ class Trace:
         """Per step: a hash of its exact values and of its values on two grids of cell ``GRID``
         offset by half a cell, shape ``(steps, 3)``. Rounding that moves a value by far less than
         a cell leaves it in its cell on at least one of the grids."""
-        rows = [
-            np.concatenate(
+        out = np.empty((self.steps(), 3), np.uint32)
+        for t in range(self.steps()):
+            row = np.concatenate(
                 [
                     np.take(a, t, axis=axis).astype(np.float64).ravel()
                     for a, axis in zip(self.arrays, self.time_axes)
                     if t < a.shape[axis]
                 ]
             )
-            for t in range(self.steps())
-        ]
-        out = np.empty((len(rows), 3), np.uint32)
-        for t, row in enumerate(rows):
             finite = np.where(np.isfinite(row), row, 0.0)
             cells = [np.floor(finite / GRID + offset).astype(np.int64) for offset in (0.0, 0.5)]
             for j, data in enumerate((row, *cells)):
@@ -108,7 +105,10 @@ def judge(trace: Trace, digest: str, reference: np.ndarray, same_build: bool) ->
     got = trace.step_hashes()
     if got.shape != reference.shape:
         return f"{len(got)} steps, the reference has {len(reference)}"
-    t = int(np.flatnonzero(got[:, 0] != reference[:, 0])[0])
+    differing = np.flatnonzero(got[:, 0] != reference[:, 0])
+    if differing.size == 0:
+        return "digest differs, yet every step's values are the reference's (their types or layout changed)"
+    t = int(differing[0])
     if got[t, 1] != reference[t, 1] and got[t, 2] != reference[t, 2]:
         return f"where the trajectories first differ (step {t}) they differ by more than rounding ({GRID:g})"
     return None

@@ -131,7 +131,7 @@ def test_a_zero_shot_evaluation_through_ray_and_dask_equals_the_local_one(
     from cc_agents.callbacks import ZeroShotEvalCallback
     from cc_agents.transfer import get_setup, make_agent_env
 
-    population = closing(make_population("CausalMass-v0", factors=BLOCKS, workers=1))
+    population = make_population("CausalMass-v0", factors=BLOCKS, workers=1)
     try:
         tree = discover(population, levels=1, seed=0, progress=False, **SMALL)
     finally:

@@ -27,7 +27,7 @@ def mass_tree() -> ExperimentTree:
 
 
 def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: ExperimentTree, closing) -> None:
-    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
+    env = closing(CausalCode(gym.make("CausalTransferMass-v0"), mass_tree))
     assert env.observation_space.shape == (56 + mass_tree.levels,)
     bare = closing(gym.make("CausalTransferMass-v0"))
     for factors in [*SPLITS["transfer_mass"]["train"][:3], *SPLITS["transfer_mass"]["unseen_mass"]]:
@@ -47,7 +47,7 @@ def test_code_is_infer_on_a_twin_for_training_and_unseen_factors(mass_tree: Expe
 
 
 def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree, closing) -> None:
-    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
+    env = closing(CausalCode(gym.make("CausalTransferMass-v0"), mass_tree))
     light, heavy = {"mass": 0.1}, {"mass": 0.5}
     got = []
     for factors in (light, heavy, light):
@@ -64,18 +64,18 @@ def test_code_changes_with_the_factors_between_resets(mass_tree: ExperimentTree,
 
 def test_trees_that_cannot_code_the_env_are_clear_errors(mass_tree: ExperimentTree, closing) -> None:
     with pytest.raises(ValueError, match=r"cannot code factor\(s\) \['size'\]"):
-        closing(CausalCode(closing(gym.make("CausalTransferSizeMass-v0")), mass_tree))
-    population = closing(
-        make_population("CausalHopper-v0", factors=[{"mass_scale": 0.6}, {"mass_scale": 1.4}], workers=1)
+        CausalCode(closing(gym.make("CausalTransferSizeMass-v0")), mass_tree)
+    population = make_population(
+        "CausalHopper-v0", factors=[{"mass_scale": 0.6}, {"mass_scale": 1.4}], workers=1
     )
     try:
         hopper_tree = discover(population, levels=1, seed=0, progress=False, **SMALL)
     finally:
         population.close()
     with pytest.raises(ValueError, match="another scene"):
-        closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), hopper_tree))
+        CausalCode(closing(gym.make("CausalTransferMass-v0")), hopper_tree)
     with pytest.raises(ValueError, match="ExperimentTree"):
-        closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), "tree.json"))  # type: ignore[arg-type]
-    env = closing(CausalCode(closing(gym.make("CausalTransferMass-v0")), mass_tree))
+        CausalCode(closing(gym.make("CausalTransferMass-v0")), "tree.json")  # type: ignore[arg-type]
+    env = closing(CausalCode(gym.make("CausalTransferMass-v0"), mass_tree))
     with pytest.raises(ValueError, match="mass"):
         env.code_of({"mass": 5.0})

@@ -143,7 +143,6 @@ def test_max_episode_steps_sets_the_episode_length(env_id: str, closing) -> None
         obs, *_ = env.step(env.action_space.sample())
         assert obs[t] == 0.0
         assert closing(pickle.loads(pickle.dumps(env))).unwrapped.episode_steps == 300
-    env.close()
 
 
 @pytest.mark.parametrize("env_id", BLOCK_IDS)

@@ -92,7 +92,7 @@ def test_the_goal_comes_from_the_seed_or_from_goal_seed(closing) -> None:
     np.testing.assert_array_equal(ends[0], ends[1])
     np.testing.assert_array_equal(ends[0], ends[2])
     with pytest.raises(ValueError, match="goal_seed"):
-        closing(gym.make("CausalTravel-v0", goal_seed=1.5))
+        gym.make("CausalTravel-v0", goal_seed=1.5)
 
 
 def test_a_pickled_env_carries_its_moving_goal_on(closing) -> None:
@@ -109,7 +109,7 @@ def test_a_pickled_env_carries_its_moving_goal_on(closing) -> None:
 
 
 def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted(closing) -> None:
-    population = closing(make_population("CausalLifting-v0", factors=PAIR, workers=1, goal_seed=2))
+    population = make_population("CausalLifting-v0", factors=PAIR, workers=1, goal_seed=2)
     try:
         plan = np.random.default_rng(0).uniform(-1, 1, (6, 9))
         rewards = trajectory_rewards(population.rollout(plan, 33))
@@ -123,7 +123,7 @@ def test_trajectory_reward_is_the_episode_return_and_discovery_cost_is_counted(c
         assert evaluation["factors"] == PAIR
     finally:
         population.close()
-    mass = closing(make_population("CausalMass-v0", factors=PAIR + [{"mass": 0.3}, {"mass": 0.4}], workers=1))
+    mass = make_population("CausalMass-v0", factors=PAIR + [{"mass": 0.3}, {"mass": 0.4}], workers=1)
     try:
         tree = discover(mass, levels=1, seed=0, progress=False, **TINY)
         assert discovery_timesteps(tree) == mass.simulated_steps

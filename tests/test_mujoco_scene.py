@@ -83,7 +83,7 @@ def test_the_simulator_argument_is_checked_and_named(closing) -> None:
     assert simulators()[:2] == ("pybullet", "mujoco")
     assert issubclass(scene_class("mujoco"), TriFingerScene)
     with pytest.raises(ValueError, match=r"unknown simulator 'bullet'.*pybullet.*mujoco"):
-        closing(gym.make("CausalMass-v0", simulator="bullet"))
+        gym.make("CausalMass-v0", simulator="bullet")
     env = closing(gym.make("CausalMass-v0", simulator="mujoco")).unwrapped
     with pytest.raises(AttributeError, match="pybullet scene's; this env runs on 'mujoco'"):
         _ = env.client

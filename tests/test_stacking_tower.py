@@ -142,7 +142,7 @@ def test_discovery_tells_which_block_is_heavy_and_infer_codes_unseen_pairs(closi
     from cc_agents import discover, factor_alignment, infer
     from cc_agents.report import node_report
 
-    population = closing(cc_envs.make_population(ENV_ID, workers=1))
+    population = cc_envs.make_population(ENV_ID, workers=1)
     try:
         tree = discover(population, levels=1, seed=0, progress=False, num_plans=10, iterations=2)
     finally:

@@ -81,9 +81,9 @@ def test_dense_reward_is_minus_1000_times_the_goal_distance_and_shaped_is_causal
         (t0, g0), (t1, g1) = tip_and_goal(before), tip_and_goal(obs_s)
         assert r_shaped == pytest.approx(750.0 * (t0 - t1) + 250.0 * (g0 - g1))
     with pytest.raises(ValueError, match="unknown reward 'sparse'.*dense.*shaped"):
-        closing(gym.make("CausalTransferMass-v0", reward="sparse"))
+        gym.make("CausalTransferMass-v0", reward="sparse")
     with pytest.raises(ValueError, match="unknown reward"):
-        closing(gym.make("CausalMass-v0", reward="dense"))
+        gym.make("CausalMass-v0", reward="dense")
     _, info = closing(gym.make("CausalMass-v0")).reset(seed=0)
     assert "goal_distance" not in info  # no goals, no goal distance
 
