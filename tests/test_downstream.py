@@ -295,3 +295,10 @@ def test_the_campaign_keeps_each_simulator_to_its_own_records(tmp_path: Path) ->
     spec.loader.exec_module(module)
     assert module.suffixed(module.RECORDS, "mujoco").name == "downstream_mujoco.json"
     assert module.suffixed(module.RECORDS, "pybullet") == module.RECORDS
+
+
+def test_a_record_names_its_simulator_and_older_records_ran_on_pybullet() -> None:
+    from cc_agents.cli_flags import recorded_simulator
+
+    assert recorded_simulator({"simulator": "mujoco", "seed": 0}) == "mujoco"
+    assert recorded_simulator({"seed": 0}) == "pybullet"
