@@ -11,6 +11,7 @@ objective is what misses it.
 Usage::
 
     python experiments/oracle_split.py [--seed 0] [--nodes cube:small cube:big sphere:small sphere:big]
+        [--simulator mujoco]
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 import numpy as np
 
 from cc_agents.cem import CEM
+from cc_agents.cli_flags import add_simulator_flag, simulator_kwargs
 from cc_agents.metrics import threshold_alignment
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
@@ -30,10 +32,14 @@ SIZES = {"small": (0.05, 0.06, 0.07), "big": (0.08, 0.09, 0.1)}
 MASSES = (0.1, 0.2, 0.3, 0.4, 0.5)
 
 
-def oracle(shape: str, sizes: tuple[float, ...], seed: int, workers: int | None) -> dict:
+def oracle(
+    shape: str, sizes: tuple[float, ...], seed: int, workers: int | None, simulator: str | None = None
+) -> dict:
     """Run the oracle CEM on one node type; returns its best split and what the blocks did."""
     factors = [{"mass": m, "size": s, "shape": shape} for s in sizes for m in MASSES]
-    population = make_population("CausalShapeSizeMass-v0", factors=factors, workers=workers)
+    population = make_population(
+        "CausalShapeSizeMass-v0", factors=factors, workers=workers, **simulator_kwargs(simulator)
+    )
     curiosity = CausalCuriosity()
     masses = [f["mass"] for f in factors]
     space = population.single_action_space
@@ -76,12 +82,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     nodes = ["cube:small", "cube:big", "sphere:small", "sphere:big"]
     parser.add_argument("--nodes", nargs="+", default=nodes, help="shape:size")
+    add_simulator_flag(parser)
     args = parser.parse_args()
     print("| node | mass alignment | silhouette | found at iteration | bits per size, mass 0.1-0.5 |")
     print("|---|---|---|---|---|")
     for spec in args.nodes:
         shape, size = spec.split(":")
-        r = oracle(shape, SIZES[size], args.seed, args.workers)
+        r = oracle(shape, SIZES[size], args.seed, args.workers, args.simulator)
         rows = " / ".join(
             "".join(str(b) for f, b in zip(r["factors"], r["bits"]) if f["size"] == s) for s in SIZES[size]
         )

@@ -222,6 +222,28 @@ def test_mass_and_inertia_follow_the_factor() -> None:
     size = env.block_properties["size"]
     assert body.mass[0] == 0.4
     np.testing.assert_allclose(body.inertia, 0.4 * size**2 / 6.0)
+    # The constants MuJoCo derives from masses follow too (mj_setConst), not the compiled 1 kg.
+    assert env.scene.model.body_subtreemass[body.id] == pytest.approx(0.4)
+    env.close()
+
+
+def test_a_pushed_sphere_travels_as_on_pybullet_at_each_mass() -> None:
+    """The same random pushes of a light and a heavy sphere: the light one rolls further on both
+    simulators, each about as far as on pybullet (with the contact constants of a 1 kg block, both
+    masses moved the same 3 cm on MuJoCo)."""
+    factors = [{"mass": mass, "size": 0.06, "shape": "sphere"} for mass in (0.1, 0.5)]
+    plans = np.random.default_rng(0).uniform(-1.0, 1.0, size=(12, 6, 9))
+    travel = {}
+    for simulator in ("pybullet", "mujoco"):
+        population = make_population("CausalShapeSizeMass-v0", factors=factors, simulator=simulator)
+        try:
+            x = population.rollout(plans, 33).features("block_position")
+        finally:
+            population.close()
+        travel[simulator] = np.linalg.norm(x[:, :, -1, :2] - x[:, :, 0, :2], axis=-1).mean(axis=0)
+    light, heavy = travel["mujoco"]
+    assert light > 1.5 * heavy
+    np.testing.assert_allclose(travel["mujoco"], travel["pybullet"], rtol=0.4)
 
 
 def test_block_states_match_mujocos_frames() -> None:

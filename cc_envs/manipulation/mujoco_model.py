@@ -297,13 +297,23 @@ def set_friction(
 
 def set_block_dynamics(
     model: mujoco.MjModel,
+    scratch: mujoco.MjData,
     properties: Sequence[Mapping[str, FactorValue]],
     fingertip_friction: float,
 ) -> None:
-    """Every block's mass (kg; the inertia follows, a solid block) and the frictions."""
+    """Every block's mass (kg; the inertia follows, a solid block) and the frictions.
+
+    The constants that MuJoCo derives from the masses when it compiles (``body_invweight0``,
+    ``dof_invweight0``, ``body_subtreemass``, ...) are recomputed with ``mj_setConst`` on ``scratch``
+    (a data of ``model`` whose state does not matter). Left at the compiled block's 1 kg, the contact
+    impedance follows that weight and not the block's: a pushed sphere then moved about the same
+    whatever its mass (0.1 and 0.5 kg both 3.8 cm, against 20.7 and 7.2 cm with the constants of
+    their own masses, on the same plan).
+    """
     for i, p in enumerate(properties):
         body = model.body(f"block_{i}")
         mass = float(p["mass"])
         body.mass[0] = mass
         body.inertia[:] = mass * unit_inertia(str(p["shape"]), float(p["size"]))
+    mujoco.mj_setConst(model, scratch)
     set_friction(model, fingertip_friction, [float(p["friction"]) for p in properties])

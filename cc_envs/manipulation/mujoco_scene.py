@@ -121,7 +121,7 @@ class MujocoScene(TriFingerScene):
 
     def set_dynamics(self, properties: Sequence[Mapping[str, FactorValue]]) -> None:
         self._block_frictions = [float(p["friction"]) for p in properties]
-        set_block_dynamics(self.model, properties, self.fingertip_friction)
+        set_block_dynamics(self.model, self._scratch, properties, self.fingertip_friction)
 
     def restore_start(self) -> None:
         self._set_state(self._start)
