@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -34,6 +35,7 @@ from cc_agents.transfer import (
 )
 from cc_agents.transfer.agents import training_sets
 from cc_agents.transfer.cli import setup_name
+from cc_agents.transfer.run import evaluation_sets
 from cc_envs import make_population
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -441,6 +443,35 @@ def test_env_kwargs_reach_every_env_of_a_run(tmp_path: Path) -> None:
     assert abs(result["zero_shot"]["unseen_mass"]["mean_return"]) < 1000
     with open(tmp_path / "curve.csv") as f:
         assert all(abs(float(r["return"])) < 1000 for r in csv.DictReader(f))
+
+
+def test_a_run_evaluates_its_training_sets_where_asked(tmp_path: Path) -> None:
+    """``eval_training``: every training factor set is evaluated like the test sets, first, as
+    ``training``; the full pushing reward (with its goal overlap) on MuJoCo reaches the run."""
+    setup = get_setup("transfer_mass")
+    config = TransferConfig(
+        "transfer_mass",
+        "generalist",
+        timesteps=150,
+        eval_episodes=1,
+        eval_freq=150,
+        video=False,
+        ppo=ppo_preset("trifinger", n_envs=1, n_steps=150, n_minibatches=2, n_epochs=1),
+        env_kwargs={"reward": "pushing", "simulator": "mujoco"},
+        eval_training=True,
+    )
+    result = train_agent(config, tmp_path, progress=False)
+    assert json.loads((tmp_path / "config.json").read_text())["eval_training"] is True
+    final = json.loads((tmp_path / "zero_shot.json").read_text())["evaluations"][-1]
+    assert list(final["sets"]) == ["training", "unseen_mass"]
+    assert [row["factors"] for row in final["sets"]["training"]] == [dict(f) for f in setup.train]
+    training = final["sets"]["training"]
+    assert all(len(row["successes"]) == 1 and row["successes"][0] in (True, False) for row in training)
+    assert 0.0 <= result["zero_shot"]["training"]["success_rate"] <= 1.0
+    assert set(result["zero_shot"]) == {"training", "unseen_mass"}
+    with pytest.raises(ValueError, match="names a test set 'training'"):
+        evaluation_sets(dataclasses.replace(setup, test={"training": setup.train}), training=True)
+    assert list(evaluation_sets(setup)) == ["unseen_mass"]
 
 
 def test_binned_curve_averages_the_episodes_of_each_span() -> None:

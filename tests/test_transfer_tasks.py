@@ -169,3 +169,62 @@ def test_experiments_in_a_users_env_leave_its_rng_as_it_was(closing) -> None:
     twin = closing(gym.make("CausalTransferMass-v0"))
     twin.reset(seed=5)
     np.testing.assert_array_equal(obs, twin.reset()[0])  # the episode after the experiments is unchanged
+
+
+def _yaw_quaternion(angle: float) -> np.ndarray:
+    return np.array([0.0, 0.0, np.sin(angle / 2.0), np.cos(angle / 2.0)])
+
+
+def _pose_state(position, orientation, goal, goal_orientation, size=0.065) -> SceneState:
+    """A one-block state at a block pose and a goal pose; orientations as yaws (rad) or quaternions."""
+
+    def quaternion(o) -> np.ndarray:
+        return (_yaw_quaternion(o) if np.ndim(o) == 0 else np.asarray(o, float))[None]
+
+    return SceneState(
+        time=0.0,
+        fingertip_positions=np.zeros((3, 3)),
+        block_positions=np.array([position], float),
+        block_orientations=quaternion(orientation),
+        block_linear_velocities=np.zeros((1, 3)),
+        block_angular_velocities=np.zeros((1, 3)),
+        block_sizes=np.array([size]),
+        goal_positions=np.array([goal], float),
+        goal_orientations=quaternion(goal_orientation),
+    )
+
+
+def test_goal_overlap_is_causalworlds_bounding_box_fraction() -> None:
+    s, z = 0.065, 0.0325
+    assert tt.goal_overlap(_pose_state([0.02, 0.01, z], 0.3, [0.02, 0.01, z], 0.3)) == pytest.approx(1.0)
+    assert tt.goal_overlap(_pose_state([s / 4, 0.0, z], 0.0, [0.0, 0.0, z], 0.0)) == pytest.approx(0.75)
+    assert tt.goal_overlap(_pose_state([s / 2, s / 2, z], 0.0, [0.0, 0.0, z], 0.0)) == pytest.approx(0.25)
+    assert tt.goal_overlap(_pose_state([0.1, 0.0, z], 0.0, [0.0, 0.0, z], 0.0)) == 0.0
+    # A turned cube's box is wider (edge x (|cos| + |sin|)): at 45 degrees on an upright goal box at
+    # the same place it covers all of it; one edge beside it, it still reaches in (sqrt 2 - 1) / 2 edges.
+    assert tt.goal_overlap(_pose_state([0.0, 0.0, z], np.pi / 4, [0.0, 0.0, z], 0.0)) == pytest.approx(1.0)
+    beside = tt.goal_overlap(_pose_state([s, 0.0, z], np.pi / 4, [0.0, 0.0, z], 0.0))
+    assert beside == pytest.approx((np.sqrt(2.0) - 1.0) / 2.0)
+
+
+def test_the_pushing_reward_is_shaped_plus_the_goal_overlap(closing) -> None:
+    shaped = closing(gym.make("CausalTransferMass-v0", reward="shaped"))
+    pushing = closing(gym.make("CausalTransferMass-v0", reward="pushing"))
+    shaped.reset(seed=2)
+    pushing.reset(seed=2)
+    rng = np.random.default_rng(1)
+    e = shaped.unwrapped
+    overlaps = []
+    for _ in range(4):
+        action = rng.uniform(-1, 1, 9).astype(np.float32)
+        obs, r_shaped, *_ = shaped.step(action)
+        _, r_pushing, *_ = pushing.step(action)
+        state = _pose_state(
+            _parts(e, obs, "block_position"),
+            _parts(e, obs, "block_orientation"),
+            _parts(e, obs, "goal_position"),
+            _parts(e, obs, "goal_orientation"),
+        )
+        overlaps.append(tt.goal_overlap(state))
+        assert r_pushing - r_shaped == pytest.approx(tt.OVERLAP_WEIGHT * overlaps[-1], abs=1e-4)
+    assert max(overlaps) > 0.1  # seed 2 starts the block partly on its goal

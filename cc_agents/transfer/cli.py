@@ -86,6 +86,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
+    p.add_argument(
+        "--eval-training",
+        action="store_true",
+        help="also evaluate on the training factor sets (the 'training' set of zero_shot.json)",
+    )
     p.add_argument("--checkpoint-freq", type=int, default=20_000)
     p.add_argument("--tree", default=None, help="tree.json for the causal agent (default: discover one)")
     p.add_argument(
@@ -128,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         video=not args.no_video,
         env_kwargs=simulator_kwargs(args.simulator, args.env_kwargs, get_setup(name).env_id),
         code=args.code,
+        eval_training=args.eval_training,
     )
     label = agent_label(args.agent, args.code)
     out = args.out or f"runs/transfer/{name}_{label}_{args.seed}"

@@ -95,6 +95,9 @@ class TransferConfig:
     code: str = "binary"
     """The causal agent's z: ``binary`` (the paper's bits), ``graded``, ``both`` or the ``shuffled``
     control (:data:`~cc_agents.transfer.agents.TRANSFER_CODES`)."""
+    eval_training: bool = False
+    """Also evaluate on the training factor sets (the set :data:`TRAINING_SET` of ``zero_shot.json``,
+    recorded like the test sets): the training success that tells whether the task was learnt."""
     adapt_from: str | None = None
     """A finished run folder of the same setup and agent: fine-tune its model on every test factor
     set (the Specialist's training sets) instead of training from scratch -- the paper's adaptation
@@ -132,6 +135,7 @@ class TransferConfig:
             env_kwargs=dict(self.env_kwargs),
             code=self.code,
             adapt_from=self.adapt_from,
+            eval_training=bool(self.eval_training),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -145,6 +149,18 @@ class TransferConfig:
         if data.get("ppo") is not None:
             data["ppo"] = PPOSettings.from_dict(data["ppo"])
         return cls(**data)
+
+
+TRAINING_SET = "training"
+"""The name of the training factor sets among the evaluated sets (``TransferConfig.eval_training``)."""
+
+
+def evaluation_sets(setup: TransferSetup, training: bool = False) -> dict[str, tuple[FactorSet, ...]]:
+    """The sets a run evaluates: the setup's test sets, after :data:`TRAINING_SET` (its training
+    factor sets) where ``training``."""
+    if TRAINING_SET in setup.test:
+        raise ValueError(f"setup {setup.name!r} names a test set {TRAINING_SET!r}")
+    return {**({TRAINING_SET: setup.train} if training else {}), **setup.test}
 
 
 def setup_tree(
@@ -526,7 +542,7 @@ class TransferRun:
         stats.episodes = self.state["episodes"]
         zero_shot = ZeroShotEvalCallback(
             self.eval_env,
-            self.setup.test,
+            evaluation_sets(self.setup, config.eval_training),
             eval_every_timesteps=config.eval_freq,
             n_episodes=config.eval_episodes,
             seed=EVAL_SEED,

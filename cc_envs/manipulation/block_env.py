@@ -154,7 +154,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         the same goals -- a fixed task.
     reward
         None: the task's reward. Else the name of one of the task's ``reward_options`` (the
-        transfer tasks: ``"dense"``, the paper's, or ``"shaped"``, CausalWorld's pushing reward).
+        transfer tasks: ``"dense"``, the paper's; ``"shaped"``, CausalWorld's pushing reward without its
+        goal-overlap term; ``"pushing"``, with it).
     fingertip_friction
         Lateral friction coefficient of the fingertips (the lower finger links). Default: the
         task's, 0.5 (the URDF's, as on every finger link) for the experiment tasks; pybullet

@@ -11,6 +11,11 @@ Rewards (the env's ``reward`` argument)
 ``"shaped"`` (CausalWorld's pushing reward): ``750 x`` the decrease of the fingertip-block
 distance plus ``250 x`` the decrease of the block-goal distance over the step (CausalWorld's
 weights; its orientation weight is 0 and its volume-overlap term is left out).
+``"pushing"`` (CausalWorld's full pushing reward): ``"shaped"`` plus :data:`OVERLAP_WEIGHT` x the
+block's fractional overlap with its goal after the step (:func:`goal_overlap`: the intersection of
+their axis-aligned bounding boxes over the goal's box, 1 for a block at its goal pose). CausalWorld
+also multiplies every term by the step's duration; that scales the whole reward and is left out
+here, as for ``"shaped"``.
 
 Success and episode end
 -----------------------
@@ -54,6 +59,8 @@ DENSE_SCALE = 1000.0
 """The paper's dense reward: minus this times the block-goal distance (m)."""
 SHAPED_WEIGHTS = (750.0, 250.0)
 """CausalWorld's pushing weights on the fingertip-block and block-goal distance decreases."""
+OVERLAP_WEIGHT = 1.0
+"""CausalWorld's ``fractional_reward_weight``: the weight of the goal overlap in ``"pushing"``."""
 
 TRAINING_MASSES = tuple(float(m) for m in np.round(np.linspace(0.1, 0.5, 10), 4))
 """TransferMass's 10 training masses (kg), evenly spaced over the paper's 0.1-0.5 kg."""
@@ -114,6 +121,39 @@ def shaped_reward(previous: SceneState, current: SceneState) -> float:
     )
 
 
+def _box_half_extents(orientations: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(B, 3) half extents of the axis-aligned bounding boxes of cubes of edge ``sizes`` (B,) at
+    ``orientations`` (B, 4) quaternions x, y, z, w (the transfer tasks' blocks are cubes)."""
+    x, y, z, w = (np.asarray(orientations, float) / np.linalg.norm(orientations, axis=1, keepdims=True)).T
+    rotation = np.stack(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    ).transpose(2, 0, 1)
+    return 0.5 * np.asarray(sizes, float)[:, None] * np.abs(rotation).sum(axis=2)
+
+
+def goal_overlap(state: SceneState) -> float:
+    """CausalWorld's fractional success: the volume of the intersection of each block's bounding box
+    with its goal's, summed over blocks, over the goals' total box volume (in [0, 1]; 1 at the goal
+    pose, 0 once apart)."""
+    goal_positions, goal_orientations = state.goals()
+    block_half = _box_half_extents(state.block_orientations, state.block_sizes)
+    goal_half = _box_half_extents(goal_orientations, state.block_sizes)
+    low = np.maximum(state.block_positions - block_half, goal_positions - goal_half)
+    high = np.minimum(state.block_positions + block_half, goal_positions + goal_half)
+    intersection = np.prod(np.clip(high - low, 0.0, None), axis=1)
+    return float(intersection.sum() / np.prod(2.0 * goal_half, axis=1).sum())
+
+
+def pushing_reward(previous: SceneState, current: SceneState) -> float:
+    """CausalWorld's full pushing reward: :func:`shaped_reward` plus ``OVERLAP_WEIGHT x`` the goal
+    overlap after the step."""
+    return shaped_reward(previous, current) + OVERLAP_WEIGHT * goal_overlap(current)
+
+
 def cube_at_goal(state: SceneState) -> bool:
     """Within :data:`POSITION_TOLERANCE` of the goal, yaw within :data:`YAW_TOLERANCE` modulo 90 degrees."""
     goal_positions, goal_orientations = state.goals()
@@ -125,7 +165,7 @@ def cube_at_goal(state: SceneState) -> bool:
     return bool(np.all(error <= YAW_TOLERANCE))
 
 
-REWARDS = {"dense": dense_reward, "shaped": shaped_reward}
+REWARDS = {"dense": dense_reward, "shaped": shaped_reward, "pushing": pushing_reward}
 """The transfer tasks' rewards by name (the env's ``reward`` argument)."""
 
 
