@@ -6,12 +6,13 @@
   the envs each sees.
 - :mod:`~cc_agents.transfer.ppo`: :class:`PPOSettings` and :data:`PPO_PRESETS` (the paper's mapped
   to SB3 2.x).
+- :mod:`~cc_agents.transfer.learners`: :data:`ALGOS` (PPO, SAC, TQC) and :class:`OffPolicySettings`.
 - :mod:`~cc_agents.transfer.run`: :func:`train_agent`, one run with checkpoints, curves, zero-shot
   results and a video (``causal-curiosity transfer``).
 - :mod:`~cc_agents.transfer.evaluate`: :func:`evaluate_run`, a saved run zero-shot on given factor
   sets (``causal-curiosity evaluate``).
 
-Needs the ``rl`` extra (stable-baselines3, torch).
+Needs the ``rl`` extra (stable-baselines3, sb3-contrib, torch).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ if TYPE_CHECKING:
         parse_label,
     )
     from cc_agents.transfer.evaluate import evaluate_run
+    from cc_agents.transfer.learners import ALGOS, OffPolicySettings
     from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
     from cc_agents.transfer.run import TransferConfig, load_model, setup_tree, train_agent
     from cc_agents.transfer.setups import SETUPS, TransferSetup, get_setup
@@ -42,6 +44,8 @@ _EXPORTS = {
     "make_training_vec_env": "cc_agents.transfer.agents",
     "parse_label": "cc_agents.transfer.agents",
     "evaluate_run": "cc_agents.transfer.evaluate",
+    "ALGOS": "cc_agents.transfer.learners",
+    "OffPolicySettings": "cc_agents.transfer.learners",
     "PPO_PRESETS": "cc_agents.transfer.ppo",
     "PPOSettings": "cc_agents.transfer.ppo",
     "ppo_preset": "cc_agents.transfer.ppo",
@@ -56,6 +60,8 @@ _EXPORTS = {
 
 __all__ = [
     "AGENTS",
+    "ALGOS",
+    "OffPolicySettings",
     "PPO_PRESETS",
     "TRANSFER_CODES",
     "PPOSettings",

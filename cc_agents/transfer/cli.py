@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ from typing import Any
 
 from cc_agents.cli_flags import add_simulator_flag, simulator_kwargs
 from cc_agents.transfer.agents import AGENTS, TRANSFER_CODES, agent_label
+from cc_agents.transfer.learners import ALGOS, OFF_POLICY, OffPolicySettings
 from cc_agents.transfer.ppo import PPO_PRESETS, PPOSettings, ppo_preset
 from cc_agents.transfer.setups import SETUPS, get_setup
 
@@ -27,24 +29,34 @@ def setup_name(env: str) -> str:
     )
 
 
-def ppo_override(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` of a :class:`PPOSettings` field, parsed to the field's type (argparse type)."""
+def _override(settings: type, flag: str, text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of a field of the ``settings`` dataclass, parsed to the field's type."""
     name, sep, value = text.partition("=")
-    known = PPOSettings.__dataclass_fields__
+    known = {f.name for f in dataclasses.fields(settings)}
     if not sep or name not in known:
         raise argparse.ArgumentTypeError(
-            f"--ppo takes NAME=VALUE with NAME one of {sorted(known)}, got {text!r}"
+            f"{flag} takes NAME=VALUE with NAME one of {sorted(known)}, got {text!r}"
         )
-    kind = type(getattr(PPOSettings(), name))
+    kind = type(getattr(settings(), name))
     if kind is bool:
         if value.lower() not in ("true", "false", "1", "0"):
-            raise argparse.ArgumentTypeError(f"--ppo {name} takes true or false, got {value!r}")
+            raise argparse.ArgumentTypeError(f"{flag} {name} takes true or false, got {value!r}")
         return name, value.lower() in ("true", "1")
     try:
         parsed = tuple(int(u) for u in value.split(",")) if kind is tuple else kind(value)
     except ValueError as error:
-        raise argparse.ArgumentTypeError(f"--ppo {name}: {error}") from None
+        raise argparse.ArgumentTypeError(f"{flag} {name}: {error}") from None
     return name, parsed
+
+
+def ppo_override(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of a :class:`PPOSettings` field, parsed to the field's type (argparse type)."""
+    return _override(PPOSettings, "--ppo", text)
+
+
+def off_policy_override(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of an :class:`OffPolicySettings` field, parsed to the field's type (argparse type)."""
+    return _override(OffPolicySettings, "--off-policy", text)
 
 
 def ppo_from_flags(setup: str, preset: str | None, overrides: list[tuple[str, Any]]) -> PPOSettings | None:
@@ -75,6 +87,19 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--preset", default=None, help=f"PPO preset {sorted(PPO_PRESETS)} (default: the setup's)")
     p.add_argument(
         "--ppo", type=ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
+    )
+    p.add_argument(
+        "--algo",
+        default="ppo",
+        choices=ALGOS,
+        help="the learner: ppo (the paper's), sac or tqc (off-policy, with a replay buffer)",
+    )
+    p.add_argument(
+        "--off-policy",
+        type=off_policy_override,
+        action="append",
+        default=[],
+        help="with --algo sac or tqc, override a setting: NAME=VALUE (e.g. learning_starts=5000)",
     )
     p.add_argument(
         "--env-kwargs",
@@ -119,12 +144,17 @@ def run(args: argparse.Namespace) -> int:
 
     name = setup_name(args.env)
     ppo = ppo_from_flags(name, args.preset, args.ppo)
+    off_policy = OffPolicySettings(**dict(args.off_policy)) if args.off_policy else None
+    if args.off_policy and args.algo not in OFF_POLICY:
+        raise SystemExit(f"--off-policy is for --algo {' or '.join(OFF_POLICY)}, not {args.algo}")
     config = TransferConfig(
         setup=name,
         agent=args.agent,
         seed=args.seed,
         timesteps=args.timesteps,
         ppo=ppo,
+        algo=args.algo,
+        off_policy=off_policy,
         schedule=args.schedule,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,

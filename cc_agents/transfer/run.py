@@ -5,7 +5,7 @@
 - ``config.json``: the run's settings, every default filled in (a resumed run must match it);
 - ``tree.json``: the causally-curious agent's tree (discovered on the setup's experiment env over
   the training factors with the run's seed, unless one is given);
-- ``model.zip``: the trained SB3 PPO model (``stable_baselines3.PPO.load``);
+- ``model.zip``: the trained SB3 model (``PPO``, ``SAC`` or ``TQC`` by ``algo``; :func:`load_model`);
 - ``curve.csv`` and ``curve.png``: every training episode (steps, return, length, success,
   factors) and the smoothed learning curve;
 - ``zero_shot.json``: the evaluations on the test sets during and after training
@@ -51,6 +51,7 @@ from cc_agents.transfer.agents import (
     make_training_vec_env,
     training_sets,
 )
+from cc_agents.transfer.learners import OFF_POLICY, OffPolicySettings, check_algo, learner_class
 from cc_agents.transfer.ppo import PPOSettings, ppo_preset
 from cc_agents.transfer.setups import FactorSet, TransferSetup, get_setup
 from cc_envs.checks import check_int
@@ -65,6 +66,8 @@ RANDOM_EPISODES = 20
 FILES = ("config.json", "model.zip", "curve.csv", "curve.png", "zero_shot.json", "result.json")
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 """A checkpoint's reward-normalisation statistics (``VecNormalize.save``)."""
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+"""An off-policy run's checkpointed replay buffer (``save_replay_buffer``)."""
 LEGACY_VECNORMALIZE_FILE = "reward_norm.pkl"
 """The same statistics as checkpoints written before :data:`VECNORMALIZE_FILE` name them (still read)."""
 """What a finished run's folder always holds (plus ``tree.json`` for the causal agent)."""
@@ -82,6 +85,11 @@ class TransferConfig:
     """Seeds PPO, the sub-envs' resets and the tree's discovery."""
     timesteps: int | None = None
     ppo: PPOSettings | None = None
+    """PPO's settings (default: the setup's preset); for ``algo="ppo"`` only."""
+    algo: str = "ppo"
+    """The learner (:data:`~cc_agents.transfer.learners.ALGOS`): ``ppo``, ``sac`` or ``tqc``."""
+    off_policy: OffPolicySettings | None = None
+    """SAC's or TQC's settings (default: :class:`OffPolicySettings`' own); for those only."""
     schedule: str = "round_robin"
     eval_freq: int | None = None
     """Zero-shot evaluation every this many steps (default: a tenth of the budget)."""
@@ -120,12 +128,19 @@ class TransferConfig:
             raise ValueError(f"--code is for the causal agent, not {self.agent!r}")
         if self.adapt_from is not None and self.tree is not None:
             raise ValueError("an adaptation run takes the tree of the run it adapts (adapt_from), not --tree")
+        off_policy = check_algo(self.algo) in OFF_POLICY
+        if off_policy and self.ppo is not None:
+            raise ValueError(f"PPO settings (--preset, --ppo) are for algo 'ppo', not {self.algo!r}")
+        if not off_policy and self.off_policy is not None:
+            raise ValueError(f"off-policy settings (--off-policy) are for {OFF_POLICY}, not 'ppo'")
         return TransferConfig(
             setup=self.setup,
             agent=self.agent,
             seed=int(self.seed),
             timesteps=timesteps,
-            ppo=self.ppo or ppo_preset(setup.ppo_preset),
+            ppo=None if off_policy else self.ppo or ppo_preset(setup.ppo_preset),
+            algo=self.algo,
+            off_policy=(self.off_policy or OffPolicySettings()) if off_policy else None,
             schedule=self.schedule,
             eval_freq=self.eval_freq or max(1, timesteps // 10),
             eval_episodes=self.eval_episodes or setup.eval_episodes,
@@ -141,6 +156,7 @@ class TransferConfig:
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["ppo"] = None if self.ppo is None else self.ppo.to_dict()
+        out["off_policy"] = None if self.off_policy is None else self.off_policy.to_dict()
         return out
 
     @classmethod
@@ -148,6 +164,8 @@ class TransferConfig:
         data = dict(data)
         if data.get("ppo") is not None:
             data["ppo"] = PPOSettings.from_dict(data["ppo"])
+        if data.get("off_policy") is not None:
+            data["off_policy"] = OffPolicySettings.from_dict(data["off_policy"])
         return cls(**data)
 
 
@@ -238,13 +256,14 @@ def _adaptation_source(config: TransferConfig) -> Path:
 
 
 def load_model(out: str | os.PathLike, name: str = "model.zip") -> Any:
-    """The PPO model saved in a run folder (``FileNotFoundError`` naming the path if there is none)."""
-    from stable_baselines3 import PPO
-
+    """The model saved in a run folder, by the learner its ``config.json`` names (PPO for runs
+    written before the choice existed); ``FileNotFoundError`` naming the path if there is none."""
     path = Path(out) / name
     if not path.is_file():
         raise FileNotFoundError(f"no model at {path}: train one with `causal-curiosity transfer --out {out}`")
-    return PPO.load(path, device="cpu")
+    config = Path(out) / "config.json"
+    algo = json.loads(config.read_text()).get("algo", "ppo") if config.is_file() else "ppo"
+    return learner_class(algo).load(path, device="cpu")
 
 
 def _log_formats() -> list[str]:
@@ -379,11 +398,17 @@ class TransferRun:
     (:meth:`get_tree`), builds the training and evaluation envs (:meth:`make_envs`), the model and
     its callbacks (:meth:`make_model`, :meth:`make_callbacks`), trains (:meth:`learn`, which saves
     a checkpoint on any interruption) and finishes (curve, final evaluation, ``result.json``,
-    video). Checkpoints use SB3's own serialisation (``PPO.save``/``load``,
+    video). Checkpoints use SB3's own serialisation (``save``/``load``, ``save_replay_buffer``,
     ``VecNormalize.save``/``load``), written atomically.
     """
 
-    CHECKPOINT_FILES = ("checkpoint.zip", "state.json", VECNORMALIZE_FILE, LEGACY_VECNORMALIZE_FILE)
+    CHECKPOINT_FILES = (
+        "checkpoint.zip",
+        "state.json",
+        VECNORMALIZE_FILE,
+        LEGACY_VECNORMALIZE_FILE,
+        REPLAY_BUFFER_FILE,
+    )
     """What a running (or interrupted) run keeps beside the finished run's files, removed at its end."""
 
     def __init__(
@@ -398,8 +423,11 @@ class TransferRun:
         base = get_setup(self.config.setup)
         self.setup = replace(base, env_kwargs={**base.env_kwargs, **self.config.env_kwargs})
         self.out, self.resume, self.progress, self.executor = Path(out), resume, progress, executor
-        assert self.config.ppo is not None and self.config.timesteps is not None  # resolved
-        self.ppo: PPOSettings = self.config.ppo
+        assert self.config.timesteps is not None  # resolved
+        learning = self.config.off_policy if self.config.algo in OFF_POLICY else self.config.ppo
+        assert learning is not None  # resolved
+        self.learning: PPOSettings | OffPolicySettings = learning
+        """The learner's settings (n_envs, gamma, normalize_reward and its SB3 kwargs)."""
         self.source = None if self.config.adapt_from is None else _adaptation_source(self.config)
         self.coding: dict[str, Any] = {
             "code": self.config.code,
@@ -485,7 +513,7 @@ class TransferRun:
     def make_envs(self) -> None:
         """The training sub-envs (reward-normalised where the preset says, with the statistics of the
         checkpoint when resuming) and the zero-shot evaluation env."""
-        config, ppo = self.config, self.ppo
+        config, ppo = self.config, self.learning
         sets = self.setup.specialist_train if self.source is not None else None
         venv = make_training_vec_env(
             self.setup,
@@ -509,21 +537,27 @@ class TransferRun:
         self.eval_env = make_agent_env(self.setup, config.agent, self.tree, **self.coding)
 
     def make_model(self) -> None:
-        """PPO from the checkpoint (resuming), from the source run's model (adapting) or new."""
-        from stable_baselines3 import PPO
+        """The learner from the checkpoint (resuming; an off-policy one with its replay buffer),
+        from the source run's model (adapting) or new."""
         from stable_baselines3.common.logger import configure
 
         config = self.config
+        learner = learner_class(config.algo)
         if self.resume:
-            self.model = PPO.load(self.out / "checkpoint.zip", env=self.venv, device="cpu")
+            self.model = learner.load(self.out / "checkpoint.zip", env=self.venv, device="cpu")
+            if config.algo in OFF_POLICY:
+                self.model.load_replay_buffer(self.out / REPLAY_BUFFER_FILE)
             self.state = json.loads((self.out / "state.json").read_text())
         elif self.source is not None:
-            self.model = PPO.load(self.source / "model.zip", env=self.venv, device="cpu")
+            self.model = learner.load(self.source / "model.zip", env=self.venv, device="cpu")
             self.model.set_random_seed(config.seed)
         else:
-            self.model = PPO(
-                "MlpPolicy", self.venv, seed=config.seed, device="cpu", verbose=0, **self.ppo.sb3_kwargs()
-            )
+            learning = self.learning
+            if isinstance(learning, OffPolicySettings):
+                kwargs = learning.sb3_kwargs(config.algo)
+            else:
+                kwargs = learning.sb3_kwargs()
+            self.model = learner("MlpPolicy", self.venv, seed=config.seed, device="cpu", verbose=0, **kwargs)
         self.model.set_logger(configure(str(_log_folder(self.out, self.resume)), _log_formats()))
 
     def make_callbacks(self) -> list[Any]:
@@ -579,8 +613,11 @@ class TransferRun:
         """The model (``checkpoint.zip``), the reward normalisation's running statistics
         (``vecnormalize.pkl``: ``VecNormalize.save``, without the sub-envs) and the callbacks' records
         with the wall time so far (``state.json``), each written atomically."""
-        _save_model(self.model if model is None else model, self.out / "checkpoint.zip")
-        if self.ppo.normalize_reward:
+        model = self.model if model is None else model
+        _save_model(model, self.out / "checkpoint.zip")
+        if self.config.algo in OFF_POLICY:
+            save_atomic(self.out / REPLAY_BUFFER_FILE, model.save_replay_buffer)
+        if self.learning.normalize_reward:
             save_atomic(self.out / VECNORMALIZE_FILE, self.venv.save)
             (self.out / LEGACY_VECNORMALIZE_FILE).unlink(missing_ok=True)
         wall = self.state["wall_s"] + time.perf_counter() - self._start
