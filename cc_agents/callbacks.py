@@ -10,6 +10,7 @@ SB3's logger (``self.logger.record``: stdout, CSV, TensorBoard as configured) an
   SB3's ``EvalCallback``, grouped by factor set).
 - :class:`FactorStatsCallback`: the training episodes' returns grouped by ``info["factors"]``.
 - :class:`CuriosityLogCallback`: the population's score and split under ``CuriosityReward``.
+- :class:`GoalDistanceCurriculum`: goals drawn ever farther from the block's start over training.
 """
 
 from __future__ import annotations
@@ -29,11 +30,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from cc_agents.context import factor_key
 from cc_agents.io import write_json_atomic
-from cc_envs.checks import check_int
+from cc_envs.checks import check_int, check_number
 
 __all__ = [
     "CuriosityLogCallback",
     "FactorStatsCallback",
+    "GoalDistanceCurriculum",
     "PeriodicCheckpoint",
     "ReturnProgressBar",
     "ZeroShotEvalCallback",
@@ -426,3 +428,51 @@ class PeriodicCheckpoint(BaseCallback):
         if self.num_timesteps - self._last >= self.every:
             self._last = int(self.num_timesteps)
             self.save(self.model)
+
+
+class GoalDistanceCurriculum(BaseCallback):
+    """A curriculum of goal distances on the TriFinger goal tasks (``CausalTransferMass-v0``, ...).
+
+    At the training start and at every rollout's start it sets the training envs' ``goal_distance``
+    (``env_method("set_goal_distance", d)``; goals are redrawn until within ``d`` m of the block's
+    start) to ``start`` m at step 0, growing linearly to ``end`` m at ``steps`` env steps and kept
+    there. It depends on ``num_timesteps`` alone, so a resumed run goes on where it was. The value
+    set is :attr:`distance` and is logged as ``curriculum/goal_distance``; evaluation envs keep
+    their own goals (the task itself).
+
+    Parameters
+    ----------
+    start, end
+        The first and the last largest goal distance (m), ``0 < start <= end``.
+    steps
+        Env steps (``num_timesteps``, summed over sub-envs) over which it grows.
+    """
+
+    def __init__(self, start: float, end: float, steps: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.start, self.end = check_number("start", start, 0.0), check_number("end", end, 0.0)
+        if not 0.0 < self.start <= self.end:
+            raise ValueError(f"a goal-distance curriculum needs 0 < start <= end, got {start}, {end}")
+        self.steps = check_int("steps", steps, 1)
+        self.distance: float | None = None
+
+    def distance_at(self, timesteps: int) -> float:
+        """The largest goal distance (m) after ``timesteps`` env steps."""
+        fraction = min(max(timesteps, 0) / self.steps, 1.0)
+        return self.start + fraction * (self.end - self.start)
+
+    def _apply(self) -> None:
+        distance = self.distance_at(self.num_timesteps)
+        if distance != self.distance:
+            self.training_env.env_method("set_goal_distance", distance)
+            self.distance = distance
+        self.logger.record("curriculum/goal_distance", distance)
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_rollout_start(self) -> None:
+        self._apply()
+
+    def _on_step(self) -> bool:
+        return True

@@ -222,3 +222,14 @@ def test_factor_stats_keep_the_envs_own_returns_under_reward_normalisation() -> 
     returns = [e["return"] for e in stats.episodes["mass_scale=1.0"]]
     assert len(returns) >= 3
     np.testing.assert_allclose(returns, monitor.get_episode_rewards()[: len(returns)], rtol=1e-6)
+
+
+def test_goal_distance_curriculum_grows_linearly_and_checks_its_arguments() -> None:
+    from cc_agents.callbacks import GoalDistanceCurriculum
+
+    curriculum = GoalDistanceCurriculum(0.02, 0.10, 400)
+    grown = [curriculum.distance_at(t) for t in (0, 100, 400, 10_000)]
+    assert grown == pytest.approx([0.02, 0.04, 0.10, 0.10])
+    for bad in ((0.0, 0.1, 10), (0.1, 0.05, 10), (0.02, 0.1, 0)):
+        with pytest.raises(ValueError):
+            GoalDistanceCurriculum(*bad)

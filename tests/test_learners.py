@@ -117,3 +117,5 @@ def test_the_command_line_takes_the_learner_and_its_settings(
     with pytest.raises(SystemExit) as exit_info:
         main([*argv, "--algo", "sac", "--off-policy", "n_steps=4"])
     assert exit_info.value.code == 2 and "--off-policy takes NAME=VALUE" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--goal-curriculum takes START END STEPS"):
+        main([*argv[:-1], str(tmp_path / "third"), "--goal-curriculum", "0.02", "0.1", "many"])

@@ -474,6 +474,38 @@ def test_a_run_evaluates_its_training_sets_where_asked(tmp_path: Path) -> None:
     assert list(evaluation_sets(setup)) == ["unseen_mass"]
 
 
+def test_a_goal_curriculum_reaches_the_training_envs_and_resumes_from_the_step_count(tmp_path: Path) -> None:
+    from cc_agents.transfer.run import TransferRun
+
+    class Probe(TransferRun):
+        def learn(self, callbacks: list) -> None:
+            super().learn(callbacks)
+            self.seen = self.venv.get_attr("goal_distance")
+
+    config = TransferConfig(
+        "transfer_mass",
+        "generalist",
+        timesteps=300,
+        eval_episodes=1,
+        eval_freq=300,
+        video=False,
+        ppo=ppo_preset("trifinger", n_envs=2, n_steps=75, n_minibatches=2, n_epochs=1),
+        env_kwargs={"simulator": "mujoco"},
+        goal_curriculum=(0.02, 0.10, 300),
+    )
+    run = Probe(config, tmp_path, progress=False)
+    run.run()
+    # Set at the start of the second and last rollout, after 150 of the 300 steps.
+    assert run.seen == pytest.approx([0.06, 0.06])
+    with open(tmp_path / "logs" / "progress.csv") as f:
+        logged = [float(r["curriculum/goal_distance"]) for r in csv.DictReader(f)]
+    assert logged == pytest.approx([0.02, 0.06])
+    assert run.eval_env.unwrapped.goal_distance is None  # evaluations keep the task's own goals
+    assert TransferConfig.from_dict(json.loads((tmp_path / "config.json").read_text())) == config.resolve()
+    with pytest.raises(ValueError, match="goal_curriculum needs 0 < start <= end"):
+        TransferConfig("transfer_mass", "generalist", goal_curriculum=(0.1, 0.05, 10)).resolve()
+
+
 def test_binned_curve_averages_the_episodes_of_each_span() -> None:
     from cc_agents.transfer.run import binned_curve
 

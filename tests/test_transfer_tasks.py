@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -228,3 +230,27 @@ def test_the_pushing_reward_is_shaped_plus_the_goal_overlap(closing) -> None:
         overlaps.append(tt.goal_overlap(state))
         assert r_pushing - r_shaped == pytest.approx(tt.OVERLAP_WEIGHT * overlaps[-1], abs=1e-4)
     assert max(overlaps) > 0.1  # seed 2 starts the block partly on its goal
+
+
+def test_goals_drawn_within_a_goal_distance_of_the_start(closing) -> None:
+    env = closing(gym.make("CausalTransferMass-v0", goal_distance=0.03))
+    assert env.unwrapped.goal_distance == 0.03
+    seen = []
+    for seed in range(15):
+        obs, _ = env.reset(seed=seed)
+        gap = np.linalg.norm(_parts(env, obs, "goal_position") - _parts(env, obs, "block_position"))
+        assert gap <= 0.03 + 1e-6
+        seen.append(gap)
+    assert max(seen) > 0.015  # the limit conditions the task's goals; it does not pin them
+    again = closing(gym.make("CausalTransferMass-v0", goal_distance=0.03))
+    np.testing.assert_array_equal(again.reset(seed=4)[0], env.reset(seed=4)[0])
+    copy = pickle.loads(pickle.dumps(env.unwrapped))
+    assert copy.goal_distance == 0.03
+    copy.close()
+    env.unwrapped.set_goal_distance(None)
+    plain = closing(gym.make("CausalTransferMass-v0"))
+    np.testing.assert_array_equal(env.reset(seed=4)[0], plain.reset(seed=4)[0])
+    with pytest.raises(ValueError, match="has no goals"):
+        gym.make("CausalMass-v0", goal_distance=0.05)
+    with pytest.raises(ValueError, match="goal_distance must be > 0"):
+        env.unwrapped.set_goal_distance(0.0)

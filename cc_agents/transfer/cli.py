@@ -59,6 +59,13 @@ def off_policy_override(text: str) -> tuple[str, Any]:
     return _override(OffPolicySettings, "--off-policy", text)
 
 
+def _curriculum(values: list[str]) -> tuple[float, float, int]:
+    try:
+        return float(values[0]), float(values[1]), int(values[2])
+    except ValueError:
+        raise SystemExit(f"--goal-curriculum takes START END STEPS (m, m, steps), got {values}") from None
+
+
 def ppo_from_flags(setup: str, preset: str | None, overrides: list[tuple[str, Any]]) -> PPOSettings | None:
     """``--preset`` (default: the setup's) with the ``--ppo`` overrides; None when neither is given
     (the run then takes the setup's preset)."""
@@ -112,6 +119,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
     p.add_argument(
+        "--goal-curriculum",
+        nargs=3,
+        metavar=("START", "END", "STEPS"),
+        default=None,
+        help="train on goals within START m of the block's start, growing to END m over STEPS env steps",
+    )
+    p.add_argument(
         "--eval-training",
         action="store_true",
         help="also evaluate on the training factor sets (the 'training' set of zero_shot.json)",
@@ -164,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs=simulator_kwargs(args.simulator, args.env_kwargs, get_setup(name).env_id),
         code=args.code,
         eval_training=args.eval_training,
+        goal_curriculum=None if args.goal_curriculum is None else _curriculum(args.goal_curriculum),
     )
     label = agent_label(args.agent, args.code)
     out = args.out or f"runs/transfer/{name}_{label}_{args.seed}"

@@ -103,6 +103,10 @@ class TransferConfig:
     code: str = "binary"
     """The causal agent's z: ``binary`` (the paper's bits), ``graded``, ``both`` or the ``shuffled``
     control (:data:`~cc_agents.transfer.agents.TRANSFER_CODES`)."""
+    goal_curriculum: tuple[float, float, int] | None = None
+    """``(start, end, steps)``: train on goals within ``start`` m of the block's start, growing to
+    ``end`` m over ``steps`` env steps (:class:`~cc_agents.callbacks.GoalDistanceCurriculum`; the
+    TriFinger goal tasks only); evaluations keep the task's own goals."""
     eval_training: bool = False
     """Also evaluate on the training factor sets (the set :data:`TRAINING_SET` of ``zero_shot.json``,
     recorded like the test sets): the training success that tells whether the task was learnt."""
@@ -128,6 +132,14 @@ class TransferConfig:
             raise ValueError(f"--code is for the causal agent, not {self.agent!r}")
         if self.adapt_from is not None and self.tree is not None:
             raise ValueError("an adaptation run takes the tree of the run it adapts (adapt_from), not --tree")
+        curriculum = None
+        if self.goal_curriculum is not None:
+            if len(self.goal_curriculum) != 3:
+                raise ValueError(f"goal_curriculum is (start, end, steps), got {self.goal_curriculum!r}")
+            start, end, steps = self.goal_curriculum
+            curriculum = (float(start), float(end), check_int("goal_curriculum steps", steps, 1))
+            if not 0.0 < curriculum[0] <= curriculum[1]:
+                raise ValueError(f"goal_curriculum needs 0 < start <= end, got {self.goal_curriculum!r}")
         off_policy = check_algo(self.algo) in OFF_POLICY
         if off_policy and self.ppo is not None:
             raise ValueError(f"PPO settings (--preset, --ppo) are for algo 'ppo', not {self.algo!r}")
@@ -150,6 +162,7 @@ class TransferConfig:
             env_kwargs=dict(self.env_kwargs),
             code=self.code,
             adapt_from=self.adapt_from,
+            goal_curriculum=curriculum,
             eval_training=bool(self.eval_training),
         )
 
@@ -166,6 +179,8 @@ class TransferConfig:
             data["ppo"] = PPOSettings.from_dict(data["ppo"])
         if data.get("off_policy") is not None:
             data["off_policy"] = OffPolicySettings.from_dict(data["off_policy"])
+        if data.get("goal_curriculum") is not None:
+            data["goal_curriculum"] = tuple(data["goal_curriculum"])
         return cls(**data)
 
 
@@ -562,9 +577,11 @@ class TransferRun:
 
     def make_callbacks(self) -> list[Any]:
         """The per-factor statistics, the zero-shot evaluation (both carrying a resumed run's
-        records), the periodic checkpoint and, with ``progress``, the progress bar, in that order."""
+        records), the periodic checkpoint, the goal-distance curriculum where configured and, with
+        ``progress``, the progress bar, in that order."""
         from cc_agents.callbacks import (
             FactorStatsCallback,
+            GoalDistanceCurriculum,
             PeriodicCheckpoint,
             ReturnProgressBar,
             ZeroShotEvalCallback,
@@ -591,6 +608,8 @@ class TransferRun:
             zero_shot,
             PeriodicCheckpoint(config.checkpoint_freq, self.save_checkpoint),
         ]
+        if config.goal_curriculum is not None:
+            callbacks.append(GoalDistanceCurriculum(*config.goal_curriculum))
         if self.progress:
             callbacks.append(
                 ReturnProgressBar(config.timesteps, description=f"{config.agent} {config.setup}")

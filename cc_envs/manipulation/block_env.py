@@ -46,6 +46,8 @@ from cc_envs.manipulation.tasks import (
 ACTION_MODES = ("joint_positions", "joint_torques")
 DEFAULT_EPISODE_STEPS = 198
 """The length of an env built directly: the paper's experiment, 6 actions held 33 steps each."""
+GOAL_DRAWS = 100_000
+"""Draws of the task's goal sampler before a ``goal_distance`` that none meets is an error."""
 PAPER_EXPERIMENT = CEMSettings(horizon=6, action_repeat=33)
 """The paper's experiment shape: 6 actions, each held 33 physics steps of 4 ms (0.8 s in all); the
 ``experiment_defaults`` of an env with ``frame_skip`` 1."""
@@ -152,6 +154,11 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         None: tasks with goals draw them from ``np_random`` at every reset. An int: from a generator
         seeded with it at every reset instead, so every reset (and every env of a population) faces
         the same goals -- a fixed task.
+    goal_distance
+        None: goals as the task draws them. A distance (m): each goal is redrawn (from the same
+        generator) until every block's goal lies within it of the block's start -- the task's goals
+        conditioned on being that near, for a curriculum of goal distances
+        (:meth:`set_goal_distance`; ``cc_agents.callbacks.GoalDistanceCurriculum``).
     reward
         None: the task's reward. Else the name of one of the task's ``reward_options`` (the
         transfer tasks: ``"dense"``, the paper's; ``"shaped"``, CausalWorld's pushing reward without its
@@ -206,6 +213,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         reward: str | None = None,
         goal_seed: int | None = None,
         simulator: str = DEFAULT_SIMULATOR,
+        goal_distance: float | None = None,
     ) -> None:
         task = _task_with_reward(_task_of(task), reward)
         scene_type = scene_class(simulator)
@@ -221,6 +229,8 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"goal_seed must be None or an int, got {goal_seed!r}")
         self.goal_seed = None if goal_seed is None else int(goal_seed)
         self.task: BlockTask = task
+        self.goal_distance: float | None = None
+        self.set_goal_distance(goal_distance)
         self.robot_name = robot
         self.simulator = simulator
         self.fingertip_friction = float(fingertip_friction)
@@ -312,6 +322,18 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                     part = self.observation_slices[name]
                     low[part], high[part] = -np.inf, np.inf
             self.observation_space = spaces.Box(low, high, dtype=np.float64)
+
+    def set_goal_distance(self, limit: float | None) -> None:
+        """From the next reset on, draw goals within ``limit`` (m) of the blocks' starts (None: no
+        limit; see the ``goal_distance`` argument). ``ValueError`` for a task without goals."""
+        if limit is not None:
+            if self.task.goal_sampler is None:
+                raise ValueError(f"task {self.task.name!r} has no goals to bring nearer (goal_distance)")
+            limit = check_number("goal_distance", limit, 0.0)
+            if limit <= 0.0:
+                raise ValueError(f"goal_distance must be > 0, got {limit}")
+        self.goal_distance = limit
+        self._init_arguments[1]["goal_distance"] = limit  # a copy keeps the limit
 
     def set_episode_steps(self, episode_steps: int) -> None:
         """Change the episode length of a built env: the time-left countdown, its observation bounds
@@ -473,7 +495,7 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
         if task.goal_sampler is not None:
             rng = self.np_random if self.goal_seed is None else np.random.default_rng(self.goal_seed)
             start = self._scene_state()
-            goals = np.asarray(task.goal_sampler(rng, start), float)
+            goals = self._draw_goals(rng, start)
             if task.goal_motion_time is not None:
                 self._goal_path = (np.column_stack([start.block_positions, start.block_orientations]), goals)
                 goals = self._goal_path[0]
@@ -491,6 +513,18 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
                 self._first = {"first_lifted": -1, "first_moved": -1}
                 info.update(self._first)
         return observation, info
+
+    def _draw_goals(self, rng: np.random.Generator, start: SceneState) -> np.ndarray:
+        """The task's goals, redrawn until within :attr:`goal_distance` of the starts where set."""
+        assert self.task.goal_sampler is not None
+        for _ in range(GOAL_DRAWS):
+            goals = np.asarray(self.task.goal_sampler(rng, start), float)
+            limit = self.goal_distance
+            if limit is None or np.linalg.norm(goals[:, :3] - start.block_positions, axis=1).max() <= limit:
+                return goals
+        raise RuntimeError(
+            f"no goal within goal_distance={self.goal_distance} m of the start in {GOAL_DRAWS} draws"
+        )
 
     def _set_goals(self, goals: np.ndarray) -> None:
         if goals.shape != (self.num_blocks, 7):
