@@ -45,7 +45,8 @@ from cc_agents.transfer import (
     setup_tree,
     train_agent,
 )
-from cc_agents.transfer.cli import ppo_from_flags, ppo_override
+from cc_agents.transfer.cli import off_policy_override, ppo_from_flags, ppo_override
+from cc_agents.transfer.learners import ALGOS, OffPolicySettings
 from cc_envs.executors import executor_from_address
 
 LABELS = (*AGENTS, *(agent_label("causal", code) for code in TRANSFER_CODES[1:]))
@@ -151,6 +152,7 @@ def job_config(
             env_kwargs=args.env_kwargs,
             adapt_from=str(source),
             video=False,
+            **learner_kwargs(args),
         )
     tree = None
     if agent == "causal":
@@ -169,7 +171,24 @@ def job_config(
         env_kwargs=args.env_kwargs,
         tree=None if tree is None else str(tree),
         video=seed == args.seeds[0],
+        **learner_kwargs(args),
     )
+
+
+def learner_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The learner, its off-policy settings, the goal curriculum and the training-set evaluation of
+    a campaign's runs (``TransferConfig`` fields; the defaults where not given)."""
+    off_policy = OffPolicySettings(**dict(args.off_policy)) if args.off_policy else None
+    curriculum = None
+    if args.goal_curriculum:
+        start, end, steps = args.goal_curriculum
+        curriculum = (start, end, int(steps))
+    return {
+        "algo": args.algo,
+        "off_policy": off_policy,
+        "goal_curriculum": curriculum,
+        "eval_training": args.eval_training,
+    }
 
 
 def experiment_steps(tree: ExperimentTree, codes: dict[str, dict[str, list[int]]]) -> dict[str, int]:
@@ -584,6 +603,19 @@ def main() -> None:
     )
     parser.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
+    parser.add_argument("--algo", default="ppo", choices=ALGOS, help="the learner (as transfer's)")
+    parser.add_argument(
+        "--off-policy", type=off_policy_override, action="append", default=[], help="NAME=VALUE (sac, tqc)"
+    )
+    parser.add_argument(
+        "--goal-curriculum",
+        nargs=3,
+        type=float,
+        metavar=("START", "END", "STEPS"),
+        default=None,
+        help="goals within START m of the start, growing to END m over STEPS env steps",
+    )
+    parser.add_argument("--eval-training", action="store_true", help="also evaluate the training factors")
     parser.add_argument("--tag", default="", help="a name for a variant campaign (its own records and runs)")
     parser.add_argument("--runs", type=Path, default=RUNS)
     parser.add_argument(

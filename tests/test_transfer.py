@@ -506,6 +506,42 @@ def test_a_goal_curriculum_reaches_the_training_envs_and_resumes_from_the_step_c
         TransferConfig("transfer_mass", "generalist", goal_curriculum=(0.1, 0.05, 10)).resolve()
 
 
+def test_the_pilots_run_their_cells_as_campaigns_and_tabulate_the_training_success(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A tiny cell of ``experiments/trifinger_pilots.py``: both agents run as a tagged campaign on
+    MuJoCo with the pushing reward, the curriculum and the training sets evaluated; the table's row
+    holds each run's training success as its record has it."""
+    import importlib.util
+
+    script = REPO / "experiments" / "trifinger_pilots.py"
+    spec = importlib.util.spec_from_file_location("trifinger_pilots", script)
+    assert spec is not None and spec.loader is not None
+    pilots = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "trifinger_pilots", pilots)  # its dataclass looks itself up
+    spec.loader.exec_module(pilots)
+    monkeypatch.setattr(pilots, "HERE", REPO / "experiments")
+    tiny = ("n_envs=1", "learning_starts=50", "batch_size=16", "net_arch=16,16")
+    cell = pilots.Cell("sac", "pushing", 150, curriculum=(0.02, 0.1, 150), off_policy=tiny)
+    monkeypatch.setattr(pilots, "CELLS", {"tiny": cell})
+    monkeypatch.chdir(tmp_path)
+    records = tmp_path / "records"
+    argv = ["x", "--cells", "tiny", "--records", str(records), "--quiet", "--eval-freq=150"]
+    argv.append("--eval-episodes=1")
+    monkeypatch.setattr(sys, "argv", argv)
+    pilots.main()
+    saved = json.loads((records / "transfer_transfer_mass_pilot_tiny.json").read_text())["runs"]
+    assert sorted(r["config"]["agent"] for r in saved) == ["generalist", "oracle"]
+    assert all(r["config"]["algo"] == "sac" and r["config"]["eval_training"] for r in saved)
+    assert all(r["config"]["env_kwargs"] == {"simulator": "mujoco", "reward": "pushing"} for r in saved)
+    table = pilots.tabulate(records).splitlines()
+    assert len(table) == 4
+    for record in saved:
+        row = next(line for line in table if f"| {record['config']['agent']} |" in line)
+        assert f"| {record['zero_shot']['training']['success_rate']:.2f} |" in row
+        assert "| 0.02 to 0.1 m over 150 |" in row
+
+
 def test_binned_curve_averages_the_episodes_of_each_span() -> None:
     from cc_agents.transfer.run import binned_curve
 
