@@ -29,7 +29,8 @@ CASES = (
     ("sphere", 0.08, 1.0, 0.5),
     ("sphere", 0.065, 0.1, 0.05),
 )
-"""(shape, size m, fingertip friction, mass kg): lifted on pybullet, missed on MuJoCo."""
+"""(shape, size m, fingertip friction, mass kg): lifted on pybullet, missed on MuJoCo before the
+block masses' contact constants were recomputed (``mj_setConst``); the second and the last lift now."""
 SETTINGS = {
     "as built": {},
     "noslip_iterations 10": {"noslip_iterations": 10},
