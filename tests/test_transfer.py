@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -423,20 +424,23 @@ def test_importing_the_packages_and_the_cli_loads_neither_sb3_nor_torch() -> Non
     assert out.stdout.strip() == "[]"
 
 
+def _tiny_transfer_mass(**overrides: Any) -> TransferConfig:
+    """A Generalist on TransferMass for one short rollout, evaluated once on one episode per set."""
+    settings: dict[str, Any] = {
+        "timesteps": 150,
+        "eval_episodes": 1,
+        "eval_freq": 150,
+        "video": False,
+        "ppo": ppo_preset("trifinger", n_envs=1, n_steps=150, n_minibatches=2, n_epochs=1),
+    }
+    return TransferConfig("transfer_mass", "generalist", **{**settings, **overrides})
+
+
 @pytest.mark.slow
 def test_env_kwargs_reach_every_env_of_a_run(tmp_path: Path) -> None:
     """CausalWorld's shaped reward on TransferMass: training, evaluation and the random baseline all
     use it (the dense reward is about -1000 x 0.1 m per step, the shaped one near 0 for random play)."""
-    config = TransferConfig(
-        "transfer_mass",
-        "generalist",
-        timesteps=150,
-        eval_episodes=1,
-        eval_freq=150,
-        video=False,
-        ppo=ppo_preset("trifinger", n_envs=1, n_steps=150, n_minibatches=2, n_epochs=1),
-        env_kwargs={"reward": "shaped"},
-    )
+    config = _tiny_transfer_mass(env_kwargs={"reward": "shaped"})
     result = train_agent(config, tmp_path, progress=False)
     assert result["config"]["env_kwargs"] == {"reward": "shaped"}
     assert abs(result["random_return"]) < 1000
@@ -449,17 +453,7 @@ def test_a_run_evaluates_its_training_sets_where_asked(tmp_path: Path) -> None:
     """``eval_training``: every training factor set is evaluated like the test sets, first, as
     ``training``; the full pushing reward (with its goal overlap) on MuJoCo reaches the run."""
     setup = get_setup("transfer_mass")
-    config = TransferConfig(
-        "transfer_mass",
-        "generalist",
-        timesteps=150,
-        eval_episodes=1,
-        eval_freq=150,
-        video=False,
-        ppo=ppo_preset("trifinger", n_envs=1, n_steps=150, n_minibatches=2, n_epochs=1),
-        env_kwargs={"reward": "pushing", "simulator": "mujoco"},
-        eval_training=True,
-    )
+    config = _tiny_transfer_mass(env_kwargs={"reward": "pushing", "simulator": "mujoco"}, eval_training=True)
     result = train_agent(config, tmp_path, progress=False)
     assert json.loads((tmp_path / "config.json").read_text())["eval_training"] is True
     final = json.loads((tmp_path / "zero_shot.json").read_text())["evaluations"][-1]
@@ -482,13 +476,9 @@ def test_a_goal_curriculum_reaches_the_training_envs_and_resumes_from_the_step_c
             super().learn(callbacks)
             self.seen = self.venv.get_attr("goal_distance")
 
-    config = TransferConfig(
-        "transfer_mass",
-        "generalist",
+    config = _tiny_transfer_mass(
         timesteps=300,
-        eval_episodes=1,
         eval_freq=300,
-        video=False,
         ppo=ppo_preset("trifinger", n_envs=2, n_steps=75, n_minibatches=2, n_epochs=1),
         env_kwargs={"simulator": "mujoco"},
         goal_curriculum=(0.02, 0.10, 300),
