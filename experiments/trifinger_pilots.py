@@ -6,8 +6,9 @@ Each cell of :data:`CELLS` is a variant campaign of ``experiments/transfer_campa
 so a cell resumes and can span sessions) with the Generalist and the Oracle, evaluated on the
 training factor sets too (``--eval-training``). *Training success* is the success rate of the
 deterministic evaluation episodes on the training factor sets at the end of training; the table
-gives it with the final goal distance (m) on the training and the unseen masses, the budget, the
-wall time and the env steps per second of every run.
+gives it with the share of those episodes that end with the block placed (within 2 cm of its goal,
+whatever its yaw: the position half of success), the final goal distance (m) on the training and
+the unseen masses, the budget, the wall time and the env steps per second of every run.
 
 Usage::
 
@@ -23,6 +24,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from cc_envs.manipulation.transfer_tasks import POSITION_TOLERANCE
 
 HERE = Path(__file__).resolve().parent
 SETUP = "transfer_mass"
@@ -92,6 +95,16 @@ def _final(record: dict[str, Any], name: str, key: str) -> float | None:
     return None if value is None else float(value)
 
 
+def _placed(record: dict[str, Any], name: str) -> float | None:
+    """The share of the final evaluation's episodes on set ``name`` that end with the block within
+    the position tolerance of its goal, whatever its yaw (the position half of success)."""
+    final = next((e for e in reversed(record["evaluations"]) if e["final"]), None)
+    if final is None or name not in final["sets"]:
+        return None
+    distances = [d for row in final["sets"][name] for d in row["goal_distances"] if d is not None]
+    return sum(d <= POSITION_TOLERANCE for d in distances) / len(distances) if distances else None
+
+
 def _cell(value: float | None, digits: int) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
@@ -100,9 +113,10 @@ def tabulate(records_folder: Path) -> str:
     """The pilot table: one row per recorded run of every cell."""
     campaign = _campaign()
     rows = [
-        "| cell | learner | reward | curriculum | budget | agent | seed | training success | training goal "
-        "distance (m) | unseen success | unseen goal distance (m) | wall | env steps/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| cell | learner | reward | curriculum | budget | agent | seed | training success | "
+        "training: placed | training goal distance (m) | unseen success | unseen goal distance (m) | "
+        "wall | env steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, cell in CELLS.items():
         for record in campaign.load_records(campaign.records_path(records_folder, SETUP, f"pilot_{name}")):
@@ -111,9 +125,10 @@ def tabulate(records_folder: Path) -> str:
             curriculum = "-" if cell.curriculum is None else "{} to {} m over {:,}".format(*cell.curriculum)
             wall = float(record["wall_s"])
             trained = _cell(_final(record, "training", "success_rate"), 2)
+            placed = _cell(_placed(record, "training"), 2)
             rows.append(
                 f"| {name} | {learner} | {cell.reward} | {curriculum} | {config['timesteps']:,} | "
-                f"{config['agent']} | {config['seed']} | {trained} | "
+                f"{config['agent']} | {config['seed']} | {trained} | {placed} | "
                 f"{_cell(_final(record, 'training', 'goal_distance'), 3)} | "
                 f"{_cell(_final(record, 'unseen_mass', 'success_rate'), 2)} | "
                 f"{_cell(_final(record, 'unseen_mass', 'goal_distance'), 3)} | {wall / 60:.0f} min | "

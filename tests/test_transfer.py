@@ -529,6 +529,9 @@ def test_the_pilots_run_their_cells_as_campaigns_and_tabulate_the_training_succe
     for record in saved:
         row = next(line for line in table if f"| {record['config']['agent']} |" in line)
         assert f"| {record['zero_shot']['training']['success_rate']:.2f} |" in row
+        final = record["evaluations"][-1]["sets"]["training"]
+        placed = np.mean([d <= 0.02 for r in final for d in r["goal_distances"]])
+        assert f" | {placed:.2f} | " in row
         assert "| 0.02 to 0.1 m over 150 |" in row
 
 
