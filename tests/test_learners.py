@@ -11,7 +11,7 @@ from sb3_contrib import TQC
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from cc_agents.transfer import ALGOS, OffPolicySettings, TransferConfig, load_model
+from cc_agents.transfer import ALGOS, OffPolicySettings, TransferConfig, evaluate_run, get_setup, load_model
 from cc_agents.transfer.learners import learner_class
 from cc_agents.transfer.run import REPLAY_BUFFER_FILE, TransferRun
 
@@ -98,6 +98,12 @@ def test_an_interrupted_off_policy_run_resumes_with_its_replay_buffer(algo: str,
     assert isinstance(model, learner_class(algo)) and model.num_timesteps == 240
     assert not (tmp_path / REPLAY_BUFFER_FILE).exists() and not (tmp_path / "checkpoint.zip").exists()
     assert set(result["zero_shot"]) == {"interpolation", "extrapolation"}
+    # evaluate_run loads it by its learner: the final zero-shot episodes again, the same returns.
+    again = evaluate_run(tmp_path, {"interpolation": list(get_setup("pendulum").test["interpolation"])})
+    assert again["timesteps"] == 240
+    assert again["summary"]["interpolation"]["mean_return"] == pytest.approx(
+        result["zero_shot"]["interpolation"]["mean_return"]
+    )
 
 
 def test_the_command_line_takes_the_learner_and_its_settings(
