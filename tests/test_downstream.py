@@ -295,6 +295,10 @@ def test_the_campaign_keeps_each_simulator_to_its_own_records(tmp_path: Path) ->
     spec.loader.exec_module(module)
     assert module.suffixed(module.RECORDS, "mujoco").name == "downstream_mujoco.json"
     assert module.suffixed(module.RECORDS, "pybullet") == module.RECORDS
+    figure = Path("docs/figures/downstream.png")
+    assert module.task_figure(figure, "lifting").name == "downstream_lifting.png"
+    on_mujoco = module.task_figure(module.suffixed(figure, "mujoco"), "travel")
+    assert on_mujoco.name == "downstream_mujoco_travel.png"
 
 
 def test_a_record_names_its_simulator_and_older_records_ran_on_pybullet() -> None:
