@@ -13,6 +13,7 @@ import pytest
 
 from cc_agents.controllers import PICKS, TowerRig, choose_block, root_side
 from cc_agents.controllers.rig import PHYSICS_DT
+from cc_agents.controllers.stacking import ENV_ID as TOWER_ID
 from cc_envs.manipulation import stacking_task as st
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +82,38 @@ def test_picks_follow_their_rule(rig):
         choose_block(rig, "code", FACTORS, rng, None)
     with pytest.raises(ValueError, match="pick"):
         choose_block(rig, "heaviest", FACTORS, rng, None)
+
+
+def test_the_code_pick_codes_a_twin_on_the_rig_s_simulator():
+    """A tree discovered on MuJoCo picks on a MuJoCo rig (its twin env on MuJoCo too); a pybullet
+    rig refuses it, naming both simulators."""
+    import gymnasium as gym
+
+    from cc_agents import discover, infer
+    from cc_envs import make_population
+
+    pairs = [{"block0_mass": 0.1, "block1_mass": 0.5}, {"block0_mass": 0.5, "block1_mass": 0.1}] * 2
+    population = make_population(TOWER_ID, factors=pairs, simulator="mujoco", workers=1)
+    try:
+        tree = discover(population, levels=1, seed=0, num_plans=4, iterations=1, progress=False)
+    finally:
+        population.close()
+    mujoco_rig = TowerRig(simulator="mujoco")
+    try:
+        picked = choose_block(mujoco_rig, "code", FACTORS, np.random.default_rng(0), tree)
+    finally:
+        mujoco_rig.close()
+    twin = gym.make(TOWER_ID, factors=FACTORS, simulator="mujoco")
+    try:
+        assert picked == 1 - root_side(tree)[int(infer(twin, tree)[0])]
+    finally:
+        twin.close()
+    pybullet_rig = TowerRig()
+    try:
+        with pytest.raises(ValueError, match="discovered on 'mujoco', this env runs on 'pybullet'"):
+            choose_block(pybullet_rig, "code", FACTORS, np.random.default_rng(0), tree)
+    finally:
+        pybullet_rig.close()
 
 
 def test_root_side_reads_the_majority_of_the_training_pairs():

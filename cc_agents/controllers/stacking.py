@@ -322,7 +322,7 @@ def choose_block(
     if pick == "code":
         if tree is None:
             raise ValueError('pick "code" needs a tree')
-        twin = gym.make(ENV_ID, factors=factors)
+        twin = gym.make(ENV_ID, factors=factors, simulator=rig.simulator)
         try:
             bit = int(infer(twin, tree)[0])
         finally:
