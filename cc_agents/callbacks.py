@@ -36,6 +36,7 @@ __all__ = [
     "CuriosityLogCallback",
     "FactorStatsCallback",
     "GoalDistanceCurriculum",
+    "check_goal_curriculum",
     "PeriodicCheckpoint",
     "ReturnProgressBar",
     "ZeroShotEvalCallback",
@@ -430,6 +431,15 @@ class PeriodicCheckpoint(BaseCallback):
             self.save(self.model)
 
 
+def check_goal_curriculum(start: float, end: float, steps: int) -> tuple[float, float, int]:
+    """``(start, end, steps)`` of a goal-distance curriculum as floats and an int, or a ``ValueError``
+    unless ``0 < start <= end`` (m) and ``steps >= 1``."""
+    first, last = check_number("start", start, 0.0), check_number("end", end, 0.0)
+    if not 0.0 < first <= last:
+        raise ValueError(f"goal_curriculum needs 0 < start <= end, got ({start}, {end}, {steps})")
+    return first, last, check_int("steps", steps, 1)
+
+
 class GoalDistanceCurriculum(BaseCallback):
     """A curriculum of goal distances on the TriFinger goal tasks (``CausalTransferMass-v0``, ...).
 
@@ -450,10 +460,7 @@ class GoalDistanceCurriculum(BaseCallback):
 
     def __init__(self, start: float, end: float, steps: int, verbose: int = 0) -> None:
         super().__init__(verbose)
-        self.start, self.end = check_number("start", start, 0.0), check_number("end", end, 0.0)
-        if not 0.0 < self.start <= self.end:
-            raise ValueError(f"a goal-distance curriculum needs 0 < start <= end, got {start}, {end}")
-        self.steps = check_int("steps", steps, 1)
+        self.start, self.end, self.steps = check_goal_curriculum(start, end, steps)
         self.distance: float | None = None
 
     def distance_at(self, timesteps: int) -> float:

@@ -45,8 +45,7 @@ from cc_agents.transfer import (
     setup_tree,
     train_agent,
 )
-from cc_agents.transfer.cli import off_policy_override, ppo_from_flags, ppo_override
-from cc_agents.transfer.learners import ALGOS, OffPolicySettings
+from cc_agents.transfer.cli import add_learner_flags, learner_kwargs, ppo_from_flags, ppo_override
 from cc_envs.executors import executor_from_address
 
 LABELS = (*AGENTS, *(agent_label("causal", code) for code in TRANSFER_CODES[1:]))
@@ -173,22 +172,6 @@ def job_config(
         video=seed == args.seeds[0],
         **learner_kwargs(args),
     )
-
-
-def learner_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """The learner, its off-policy settings, the goal curriculum and the training-set evaluation of
-    a campaign's runs (``TransferConfig`` fields; the defaults where not given)."""
-    off_policy = OffPolicySettings(**dict(args.off_policy)) if args.off_policy else None
-    curriculum = None
-    if args.goal_curriculum:
-        start, end, steps = args.goal_curriculum
-        curriculum = (start, end, int(steps))
-    return {
-        "algo": args.algo,
-        "off_policy": off_policy,
-        "goal_curriculum": curriculum,
-        "eval_training": args.eval_training,
-    }
 
 
 def experiment_steps(tree: ExperimentTree, codes: dict[str, dict[str, list[int]]]) -> dict[str, int]:
@@ -582,7 +565,7 @@ def write_block(doc: Path, name: str, text: str) -> None:
     write_atomic(doc, body)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--setup", default="hopper")
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=LABELS)
@@ -603,19 +586,7 @@ def main() -> None:
     )
     parser.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
-    parser.add_argument("--algo", default="ppo", choices=ALGOS, help="the learner (as transfer's)")
-    parser.add_argument(
-        "--off-policy", type=off_policy_override, action="append", default=[], help="NAME=VALUE (sac, tqc)"
-    )
-    parser.add_argument(
-        "--goal-curriculum",
-        nargs=3,
-        type=float,
-        metavar=("START", "END", "STEPS"),
-        default=None,
-        help="goals within START m of the start, growing to END m over STEPS env steps",
-    )
-    parser.add_argument("--eval-training", action="store_true", help="also evaluate the training factors")
+    add_learner_flags(parser)
     parser.add_argument("--tag", default="", help="a name for a variant campaign (its own records and runs)")
     parser.add_argument("--runs", type=Path, default=RUNS)
     parser.add_argument(
@@ -625,7 +596,7 @@ def main() -> None:
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--tabulate", action="store_true", help="print the tables from the records")
     parser.add_argument("--doc", action="store_true", help="with --tabulate: update docs/transfer.md")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.tabulate:
         records = load_records(records_path(args.records, args.setup, args.tag))
         if not records:

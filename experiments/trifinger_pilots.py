@@ -19,8 +19,8 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,7 +72,9 @@ CELLS: dict[str, Cell] = {
 MuJoCo scene with both cores; an off-policy run costs its updates besides)."""
 
 
+@functools.cache
 def _campaign() -> Any:
+    """``transfer_campaign.py`` as a module (loaded once)."""
     spec = importlib.util.spec_from_file_location("transfer_campaign", HERE / "transfer_campaign.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -86,8 +88,7 @@ def run(cells: list[str], seeds: list[int], records: Path, quiet: bool, evaluati
         argv = ["--setup", SETUP, "--agents", *AGENTS, "--seeds", *map(str, seeds)]
         argv += ["--tag", f"pilot_{name}", *CELLS[name].flags(), "--eval-training"]
         argv += ["--records", str(records), *evaluation] + (["--quiet"] if quiet else [])
-        sys.argv = ["transfer_campaign.py", *argv]
-        campaign.main()
+        campaign.main(argv)
 
 
 def _final(record: dict[str, Any], name: str, key: str) -> float | None:

@@ -59,11 +59,56 @@ def off_policy_override(text: str) -> tuple[str, Any]:
     return _override(OffPolicySettings, "--off-policy", text)
 
 
-def _curriculum(values: list[str]) -> tuple[float, float, int]:
-    try:
-        return float(values[0]), float(values[1]), int(values[2])
-    except ValueError:
-        raise SystemExit(f"--goal-curriculum takes START END STEPS (m, m, steps), got {values}") from None
+def add_learner_flags(p: argparse.ArgumentParser) -> None:
+    """``--algo``, ``--off-policy``, ``--goal-curriculum`` and ``--eval-training``, which ``transfer``
+    and the campaign scripts share (read back by :func:`learner_kwargs`)."""
+    p.add_argument(
+        "--algo",
+        default="ppo",
+        choices=ALGOS,
+        help="the learner: ppo (the paper's), sac or tqc (off-policy, with a replay buffer)",
+    )
+    p.add_argument(
+        "--off-policy",
+        type=off_policy_override,
+        action="append",
+        default=[],
+        help="with --algo sac or tqc, override a setting: NAME=VALUE (e.g. learning_starts=5000)",
+    )
+    p.add_argument(
+        "--goal-curriculum",
+        nargs=3,
+        metavar=("START", "END", "STEPS"),
+        default=None,
+        help="train on goals within START m of the block's start, growing to END m over STEPS env steps",
+    )
+    p.add_argument(
+        "--eval-training",
+        action="store_true",
+        help="also evaluate on the training factor sets (the 'training' set of zero_shot.json)",
+    )
+
+
+def learner_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`TransferConfig` fields of :func:`add_learner_flags`' flags: ``algo``,
+    ``off_policy``, ``goal_curriculum`` and ``eval_training`` (``SystemExit`` for flags that do not go
+    together or numbers that are not)."""
+    if args.off_policy and args.algo not in OFF_POLICY:
+        raise SystemExit(f"--off-policy is for --algo {' or '.join(OFF_POLICY)}, not {args.algo}")
+    curriculum = None
+    if args.goal_curriculum is not None:
+        start, end, steps = args.goal_curriculum
+        try:
+            curriculum = (float(start), float(end), int(steps))
+        except ValueError:
+            given = args.goal_curriculum
+            raise SystemExit(f"--goal-curriculum takes START END STEPS (m, m, steps), got {given}") from None
+    return {
+        "algo": args.algo,
+        "off_policy": OffPolicySettings(**dict(args.off_policy)) if args.off_policy else None,
+        "goal_curriculum": curriculum,
+        "eval_training": args.eval_training,
+    }
 
 
 def ppo_from_flags(setup: str, preset: str | None, overrides: list[tuple[str, Any]]) -> PPOSettings | None:
@@ -95,19 +140,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--ppo", type=ppo_override, action="append", default=[], help="override a PPO setting: NAME=VALUE"
     )
-    p.add_argument(
-        "--algo",
-        default="ppo",
-        choices=ALGOS,
-        help="the learner: ppo (the paper's), sac or tqc (off-policy, with a replay buffer)",
-    )
-    p.add_argument(
-        "--off-policy",
-        type=off_policy_override,
-        action="append",
-        default=[],
-        help="with --algo sac or tqc, override a setting: NAME=VALUE (e.g. learning_starts=5000)",
-    )
+    add_learner_flags(p)
     p.add_argument(
         "--env-kwargs",
         type=json.loads,
@@ -118,18 +151,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--schedule", default="round_robin", help="factor schedule: round_robin or random")
     p.add_argument("--eval-freq", type=int, default=None, help="zero-shot evaluation every N steps")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per test factor set")
-    p.add_argument(
-        "--goal-curriculum",
-        nargs=3,
-        metavar=("START", "END", "STEPS"),
-        default=None,
-        help="train on goals within START m of the block's start, growing to END m over STEPS env steps",
-    )
-    p.add_argument(
-        "--eval-training",
-        action="store_true",
-        help="also evaluate on the training factor sets (the 'training' set of zero_shot.json)",
-    )
     p.add_argument("--checkpoint-freq", type=int, default=20_000)
     p.add_argument("--tree", default=None, help="tree.json for the causal agent (default: discover one)")
     p.add_argument(
@@ -158,17 +179,12 @@ def run(args: argparse.Namespace) -> int:
 
     name = setup_name(args.env)
     ppo = ppo_from_flags(name, args.preset, args.ppo)
-    off_policy = OffPolicySettings(**dict(args.off_policy)) if args.off_policy else None
-    if args.off_policy and args.algo not in OFF_POLICY:
-        raise SystemExit(f"--off-policy is for --algo {' or '.join(OFF_POLICY)}, not {args.algo}")
     config = TransferConfig(
         setup=name,
         agent=args.agent,
         seed=args.seed,
         timesteps=args.timesteps,
         ppo=ppo,
-        algo=args.algo,
-        off_policy=off_policy,
         schedule=args.schedule,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
@@ -177,8 +193,7 @@ def run(args: argparse.Namespace) -> int:
         video=not args.no_video,
         env_kwargs=simulator_kwargs(args.simulator, args.env_kwargs, get_setup(name).env_id),
         code=args.code,
-        eval_training=args.eval_training,
-        goal_curriculum=None if args.goal_curriculum is None else _curriculum(args.goal_curriculum),
+        **learner_kwargs(args),
     )
     label = agent_label(args.agent, args.code)
     out = args.out or f"runs/transfer/{name}_{label}_{args.seed}"

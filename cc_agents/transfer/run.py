@@ -64,13 +64,13 @@ EVAL_SEED = 10_000
 RANDOM_EPISODES = 20
 """Episodes of the random policy whose mean return ``result.json`` reports (``random_return``)."""
 FILES = ("config.json", "model.zip", "curve.csv", "curve.png", "zero_shot.json", "result.json")
+"""What a finished run's folder always holds (plus ``tree.json`` for the causal agent)."""
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 """A checkpoint's reward-normalisation statistics (``VecNormalize.save``)."""
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 """An off-policy run's checkpointed replay buffer (``save_replay_buffer``)."""
 LEGACY_VECNORMALIZE_FILE = "reward_norm.pkl"
 """The same statistics as checkpoints written before :data:`VECNORMALIZE_FILE` name them (still read)."""
-"""What a finished run's folder always holds (plus ``tree.json`` for the causal agent)."""
 
 
 @dataclass(frozen=True)
@@ -134,12 +134,11 @@ class TransferConfig:
             raise ValueError("an adaptation run takes the tree of the run it adapts (adapt_from), not --tree")
         curriculum = None
         if self.goal_curriculum is not None:
+            from cc_agents.callbacks import check_goal_curriculum  # SB3: a curriculum trains with it
+
             if len(self.goal_curriculum) != 3:
                 raise ValueError(f"goal_curriculum is (start, end, steps), got {self.goal_curriculum!r}")
-            start, end, steps = self.goal_curriculum
-            curriculum = (float(start), float(end), check_int("goal_curriculum steps", steps, 1))
-            if not 0.0 < curriculum[0] <= curriculum[1]:
-                raise ValueError(f"goal_curriculum needs 0 < start <= end, got {self.goal_curriculum!r}")
+            curriculum = check_goal_curriculum(*self.goal_curriculum)
         off_policy = check_algo(self.algo) in OFF_POLICY
         if off_policy and self.ppo is not None:
             raise ValueError(f"PPO settings (--preset, --ppo) are for algo 'ppo', not {self.algo!r}")

@@ -516,15 +516,13 @@ class TriFingerBlockEnv(CausalEnv, gym.Env[np.ndarray, np.ndarray]):
 
     def _draw_goals(self, rng: np.random.Generator, start: SceneState) -> np.ndarray:
         """The task's goals, redrawn until within :attr:`goal_distance` of the starts where set."""
-        assert self.task.goal_sampler is not None
+        sampler, limit = self.task.goal_sampler, self.goal_distance
+        assert sampler is not None
         for _ in range(GOAL_DRAWS):
-            goals = np.asarray(self.task.goal_sampler(rng, start), float)
-            limit = self.goal_distance
+            goals = np.asarray(sampler(rng, start), float)
             if limit is None or np.linalg.norm(goals[:, :3] - start.block_positions, axis=1).max() <= limit:
                 return goals
-        raise RuntimeError(
-            f"no goal within goal_distance={self.goal_distance} m of the start in {GOAL_DRAWS} draws"
-        )
+        raise RuntimeError(f"no goal within goal_distance={limit} m of the start in {GOAL_DRAWS} draws")
 
     def _set_goals(self, goals: np.ndarray) -> None:
         if goals.shape != (self.num_blocks, 7):

@@ -124,14 +124,9 @@ def shaped_reward(previous: SceneState, current: SceneState) -> float:
 def _box_half_extents(orientations: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """(B, 3) half extents of the axis-aligned bounding boxes of cubes of edge ``sizes`` (B,) at
     ``orientations`` (B, 4) quaternions x, y, z, w (the transfer tasks' blocks are cubes)."""
-    x, y, z, w = (np.asarray(orientations, float) / np.linalg.norm(orientations, axis=1, keepdims=True)).T
-    rotation = np.stack(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    ).transpose(2, 0, 1)
+    from scipy.spatial.transform import Rotation
+
+    rotation = Rotation.from_quat(np.asarray(orientations, float)).as_matrix()  # (B, 3, 3)
     return 0.5 * np.asarray(sizes, float)[:, None] * np.abs(rotation).sum(axis=2)
 
 
