@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -100,6 +101,8 @@ class ChunkedSubprocVecEnv(VecEnv):
         self.remotes: list[Connection] = []
         self.processes: list[BaseProcess] = []
         self.waiting = self.closed = False
+        self._pending: list[bool] = [False] * len(self.chunks)
+        """Per worker: a reply to ``step`` not yet read (an interrupted ``step_wait`` leaves some)."""
         for a, b in self.chunks:
             remote, work_remote = ctx.Pipe()
             # typeshed's BaseContext (what get_context(str) returns) lacks the Process every
@@ -126,10 +129,14 @@ class ChunkedSubprocVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         for remote, (a, b) in zip(self.remotes, self.chunks):
             remote.send(("step", actions[a:b]))
+        self._pending = [True] * len(self.remotes)
         self.waiting = True
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        results = [remote.recv() for remote in self.remotes]
+        results = []
+        for k, remote in enumerate(self.remotes):
+            results.append(remote.recv())
+            self._pending[k] = False
         self.waiting = False
         obs, rewards, dones, infos, reset_infos = zip(*results)
         self.reset_infos = [info for chunk in reset_infos for info in chunk]
@@ -146,19 +153,30 @@ class ChunkedSubprocVecEnv(VecEnv):
         self._reset_options()
         return np.concatenate(obs)
 
-    def close(self) -> None:
+    def close(self, timeout: float = 30.0) -> None:
+        """Close every worker's envs and end the workers.
+
+        After an interrupted ``step_wait`` (Ctrl-C), only the replies still pending are read, so
+        a worker whose reply was already read is not waited for; a worker that does not answer or
+        exit within ``timeout`` seconds (a pipe left mid-message by the interruption) is terminated.
+        """
         if self.closed:
             return
-        if self.waiting:
-            for remote in self.remotes:
-                remote.recv()
-        for remote in self.remotes:
-            remote.send(("close", None))
+        self.closed = True
+        for remote, pending in zip(self.remotes, self._pending):
+            try:
+                if pending and remote.poll(timeout):
+                    remote.recv()
+                remote.send(("close", None))
+            except (OSError, EOFError, ValueError, pickle.UnpicklingError):  # a worker gone, a garbled reply
+                pass
         for process in self.processes:
-            process.join()
+            process.join(timeout)
+            if process.is_alive():
+                process.terminate()
+                process.join()
         for remote in self.remotes:
             remote.close()
-        self.closed = True
 
     def _targets(self, indices: Any) -> tuple[list[int], list[tuple[Connection, list[int], list[int]]]]:
         """The sub-envs ``indices`` names, and per worker: (remote, chunk-local indices, their

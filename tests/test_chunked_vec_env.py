@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import signal
+import threading
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -79,3 +83,44 @@ def test_set_attr_reaches_only_the_named_sub_envs() -> None:
         assert venv.has_attr("tag") is False  # the others have none
     finally:
         venv.close()
+
+
+class _SlowStep(gym.Wrapper):
+    """Steps ``delay`` seconds late: a worker whose reply is still pending when Ctrl-C comes."""
+
+    def __init__(self, env: gym.Env, delay: float) -> None:
+        super().__init__(env)
+        self.delay = delay
+
+    def step(self, action):  # noqa: ANN001, ANN201
+        time.sleep(self.delay)
+        return self.env.step(action)
+
+
+def test_close_after_an_interrupted_step_wait_returns_and_ends_the_workers() -> None:
+    """Ctrl-C inside ``step_wait`` after the first worker's reply was read and before the last's:
+    ``close`` reads only the pending reply (not the one already read, which would block forever),
+    and every worker exits."""
+    fns = [lambda: _hopper(0.5), lambda: _hopper(0.8), lambda: Monitor(_SlowStep(_hopper(1.5).env, 2.0))]
+    venv = ChunkedSubprocVecEnv(fns, workers=2)
+    processes = list(venv.processes)
+
+    def interrupt(signum, frame):  # noqa: ANN001, ANN202
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        venv.reset()
+        venv.step_async(np.zeros((3, 3), dtype=np.float32))
+        signal.setitimer(signal.ITIMER_REAL, 0.5)
+        with pytest.raises(KeyboardInterrupt):
+            venv.step_wait()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert venv._pending == [False, True]  # the fast worker's reply was read, the slow one's not
+    closer = threading.Thread(target=venv.close, daemon=True)
+    closer.start()
+    closer.join(20)
+    assert not closer.is_alive(), "close blocked on a reply already read"
+    assert venv.closed and not any(process.is_alive() for process in processes)
