@@ -169,7 +169,7 @@ def job_config(
         eval_episodes=args.eval_episodes,
         env_kwargs=args.env_kwargs,
         tree=None if tree is None else str(tree),
-        video=seed == args.seeds[0],
+        video=seed == args.seeds[0] and not args.no_video,
         **learner_kwargs(args),
     )
 
@@ -594,6 +594,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--executor", default=None, help=EXECUTOR_HELP)
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--no-video", action="store_true", help="no policy video (default: the first seed's)")
     parser.add_argument("--tabulate", action="store_true", help="print the tables from the records")
     parser.add_argument("--doc", action="store_true", help="with --tabulate: update docs/transfer.md")
     args = parser.parse_args(argv)

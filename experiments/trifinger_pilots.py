@@ -144,6 +144,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--records", type=Path, default=Path("experiments/records"))
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--no-video", action="store_true", help="no policy video (default: the first seed's)")
     parser.add_argument("--eval-freq", type=int, default=None, help="evaluate every N steps (a tenth)")
     parser.add_argument("--eval-episodes", type=int, default=None, help="per factor set (the setup's)")
     parser.add_argument("--tabulate", action="store_true", help="print the pilot table, run nothing")
@@ -157,6 +158,7 @@ def main() -> None:
         return
     given = (("eval-freq", args.eval_freq), ("eval-episodes", args.eval_episodes))
     evaluation = [f"--{flag}={value}" for flag, value in given if value]
+    evaluation += ["--no-video"] if args.no_video else []
     run(args.cells, args.seeds, args.records, args.quiet, evaluation)
 
 

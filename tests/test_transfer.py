@@ -361,6 +361,7 @@ def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> No
         "--eval-episodes",
         "1",
         "--quiet",
+        "--no-video",
         *tiny,
         "--runs",
         str(tmp_path / "runs"),
@@ -378,6 +379,7 @@ def test_the_campaign_saves_each_run_resumes_and_tabulates(tmp_path: Path) -> No
         [(a, s, False) for a in ("generalist", "specialist", "oracle") for s in (0, 1)]
         + [(a, s, True) for a in ("generalist", "oracle") for s in (0, 1)]
     )
+    assert not any(r["config"]["video"] or (Path(r["run_dir"]) / "policy.gif").exists() for r in records)
     # An adaptation starts from its trained run and trains on the test factors.
     adapted = next(r for r in records if r["config"]["adapt_from"] and r["config"]["agent"] == "oracle")
     assert adapted["config"]["adapt_from"].endswith("oracle_" + str(adapted["config"]["seed"]))
@@ -517,13 +519,14 @@ def test_the_pilots_run_their_cells_as_campaigns_and_tabulate_the_training_succe
     monkeypatch.chdir(tmp_path)
     records = tmp_path / "records"
     argv = ["x", "--cells", "tiny", "--records", str(records), "--quiet", "--eval-freq=150"]
-    argv.append("--eval-episodes=1")
+    argv += ["--eval-episodes=1", "--no-video"]
     monkeypatch.setattr(sys, "argv", argv)
     pilots.main()
     saved = json.loads((records / "transfer_transfer_mass_pilot_tiny.json").read_text())["runs"]
     assert sorted(r["config"]["agent"] for r in saved) == ["generalist", "oracle"]
     assert all(r["config"]["algo"] == "sac" and r["config"]["eval_training"] for r in saved)
     assert all(r["config"]["env_kwargs"] == {"simulator": "mujoco", "reward": "pushing"} for r in saved)
+    assert not any(r["config"]["video"] or (Path(r["run_dir"]) / "policy.gif").exists() for r in saved)
     table = pilots.tabulate(records).splitlines()
     assert len(table) == 4
     for record in saved:

@@ -144,6 +144,7 @@ def test_a_campaign_of_graded_and_shuffled_codes_records_what_each_policy_saw(tm
         "--eval-episodes",
         "1",
         "--quiet",
+        "--no-video",
         *tiny,
         "--runs",
         str(tmp_path / "runs"),
