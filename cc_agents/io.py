@@ -6,13 +6,15 @@ data goes to a temporary file in the target's folder, is flushed to disk and ren
 target (``os.replace``, atomic on POSIX and Windows within one file system). A reader sees the old
 file or the new one; an error leaves the old one and no temporary file. The file gets the usual
 permissions (``0o666`` less the umask), not ``tempfile``'s ``0o600``.
-:func:`json_argument` reads the JSON that command-line flags take (inline, or a file's path).
+:func:`json_argument` reads the JSON that command-line flags take (inline, or a file's path);
+:func:`replace_doc_block` rewrites one generated block of a Markdown document.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 from collections.abc import Callable
 from pathlib import Path
@@ -92,3 +94,21 @@ def json_argument(text: str, flag: str, example: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as error:
         raise argparse.ArgumentTypeError(f"{flag} is not valid JSON ({error}); {example}") from None
+
+
+def replace_doc_block(doc: str | os.PathLike, kind: str, name: str, text: str) -> Path:
+    """Replace the block of ``doc`` between ``<!-- KIND:NAME -->`` and ``<!-- /KIND:NAME -->`` with
+    ``text`` (atomically; one newline after the start marker and before the end marker, whether
+    ``text`` ends with one or not); a block the document lacks is appended at its end, and a
+    missing document is created. The scripts of ``experiments/`` write their tables into ``docs/``
+    this way."""
+    path = Path(doc)
+    content = path.read_text() if path.exists() else ""
+    start, end = f"<!-- {kind}:{name} -->", f"<!-- /{kind}:{name} -->"
+    block = f"{start}\n{text.removesuffix(chr(10))}\n{end}"
+    pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
+    if pattern.search(content):
+        updated = pattern.sub(lambda _: block, content)
+    else:
+        updated = f"{content.rstrip()}\n\n{block}\n".lstrip()
+    return write_atomic(path, updated)

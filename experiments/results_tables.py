@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import time
 from pathlib import Path
 
 from cc_agents import ExperimentTree, discover
-from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.io import replace_doc_block, write_json_atomic
 from cc_agents.report import node_label, node_report, tree_summary
 from cc_envs import make_population
 from cc_envs.curiosity import CausalCuriosity
@@ -228,14 +227,7 @@ RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results.md"
 def replace_block(doc: Path, block: str, text: str) -> None:
     """Replace the block of ``doc`` between the results markers named ``block`` (atomically); a block
     the document lacks is appended at its end."""
-    content = doc.read_text() if doc.exists() else ""
-    start, end = f"<!-- results:{block} -->", f"<!-- /results:{block} -->"
-    pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
-    if pattern.search(content):
-        updated = pattern.sub(lambda _: f"{start}\n{text}\n{end}", content)
-    else:
-        updated = f"{content.rstrip()}\n\n{start}\n{text}\n{end}\n".lstrip()
-    write_atomic(doc, updated)
+    replace_doc_block(doc, "results", block, text)
 
 
 def main() -> None:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import fcntl
 import json
-import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -33,7 +32,7 @@ import numpy as np
 
 from cc_agents.cli_flags import EXECUTOR_HELP
 from cc_agents.discovery import ExperimentTree
-from cc_agents.io import write_atomic, write_json_atomic
+from cc_agents.io import replace_doc_block, write_json_atomic
 from cc_agents.metrics import fmt_interval, interval
 from cc_agents.transfer import (
     AGENTS,
@@ -553,16 +552,7 @@ def _preset_name(run: dict[str, Any]) -> str:
 
 def write_block(doc: Path, name: str, text: str) -> None:
     """Replace (or append) the block between ``<!-- transfer:NAME -->`` markers in ``doc``."""
-    start, end = f"<!-- transfer:{name} -->", f"<!-- /transfer:{name} -->"
-    body = doc.read_text() if doc.exists() else "# Transfer results\n"
-    block = f"{start}\n{text}{end}"
-    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
-    body = (
-        pattern.sub(lambda _: block, body)
-        if pattern.search(body)
-        else body.rstrip("\n") + "\n\n" + block + "\n"
-    )
-    write_atomic(doc, body)
+    replace_doc_block(doc, "transfer", name, text)
 
 
 def main(argv: list[str] | None = None) -> None:

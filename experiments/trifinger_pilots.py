@@ -135,7 +135,7 @@ def tabulate(records_folder: Path) -> str:
                 f"{_cell(_final(record, 'unseen_mass', 'goal_distance'), 3)} | {wall / 60:.0f} min | "
                 f"{config['timesteps'] / wall:.0f} |"
             )
-    return "\n".join(rows)
+    return "\n".join(rows) if len(rows) > 2 else "No pilot run is recorded yet."
 
 
 def main() -> None:

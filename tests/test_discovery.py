@@ -737,6 +737,25 @@ def test_save_atomic_puts_a_savers_file_in_place_or_leaves_the_old_one(tmp_path)
     assert target.read_bytes() == b"new" and [p.name for p in tmp_path.iterdir()] == ["stats.pkl"]
 
 
+def test_replace_doc_block_rewrites_only_its_own_block_and_appends_a_missing_one(tmp_path) -> None:
+    from cc_agents.io import replace_doc_block
+
+    doc = tmp_path / "docs" / "results.md"
+    replace_doc_block(doc, "results", "a", "| x |\n")  # a missing document is created
+    assert doc.read_text() == "<!-- results:a -->\n| x |\n<!-- /results:a -->\n"
+    doc.write_text(
+        "# T\n\ntext\n<!-- results:a -->\nold\n<!-- /results:a -->\nafter\n"
+        "<!-- transfer:a -->\nkeep\n<!-- /transfer:a -->\n"
+    )
+    replace_doc_block(doc, "results", "a", "new")  # with or without a final newline: the same
+    replace_doc_block(doc, "results", "b", "added\n")
+    assert doc.read_text() == (
+        "# T\n\ntext\n<!-- results:a -->\nnew\n<!-- /results:a -->\nafter\n"
+        "<!-- transfer:a -->\nkeep\n<!-- /transfer:a -->\n\n<!-- results:b -->\nadded\n<!-- /results:b -->\n"
+    )
+    assert [p.name for p in doc.parent.iterdir()] == ["results.md"], "no temporary file left"
+
+
 def test_tree_json_helpers_and_codes_as_text() -> None:
     import math
 
