@@ -100,7 +100,7 @@ class ChunkedSubprocVecEnv(VecEnv):
         self.chunks = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
         self.remotes: list[Connection] = []
         self.processes: list[BaseProcess] = []
-        self.waiting = self.closed = False
+        self.closed = False
         self._pending: list[bool] = [False] * len(self.chunks)
         """Per worker: a reply to ``step`` not yet read (an interrupted ``step_wait`` leaves some)."""
         for a, b in self.chunks:
@@ -126,18 +126,21 @@ class ChunkedSubprocVecEnv(VecEnv):
         super().__init__(n, observation_space, action_space)
         self.render_mode = render_mode
 
+    @property
+    def waiting(self) -> bool:
+        """Whether a ``step_async`` has replies not yet read (as SB3's ``SubprocVecEnv.waiting``)."""
+        return any(self._pending)
+
     def step_async(self, actions: np.ndarray) -> None:
         for remote, (a, b) in zip(self.remotes, self.chunks):
             remote.send(("step", actions[a:b]))
         self._pending = [True] * len(self.remotes)
-        self.waiting = True
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         results = []
         for k, remote in enumerate(self.remotes):
             results.append(remote.recv())
             self._pending[k] = False
-        self.waiting = False
         obs, rewards, dones, infos, reset_infos = zip(*results)
         self.reset_infos = [info for chunk in reset_infos for info in chunk]
         flat_infos = [info for chunk in infos for info in chunk]
